@@ -1,0 +1,56 @@
+"""Controllers that act in robotenv: NMPC agents (PSO, MOPSO, weighted sum), reference
+controllers (IPOPT NMPC, a tracking law) and RL policies, all behind one interface.
+
+Example:
+    >>> import agents, robotenv
+    >>> ctrl = agents.make("mopso", "paper-fast", seed=0)
+    >>> env = robotenv.parallel_env(scenario="paper-fast")
+    >>> obs, infos = env.reset(seed=0); ctrl.reset(seed=0)
+    >>> actions = ctrl.act(obs, infos)
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from agents.base import Controller, StepResult, WorldView, read_world
+
+__all__ = ["Controller", "StepResult", "WorldView", "available", "make", "read_world", "register"]
+
+# name -> "module:attribute" of the controller class; imported lazily so that optional
+# dependencies (casadi, torch) are only needed by the agents that use them.
+_REGISTRY: dict[str, str] = {}
+
+
+def register(name: str, target: str) -> None:
+    """Make ``agents.make(name, ...)`` build the class at ``"module:Class"``."""
+    _REGISTRY[name] = target
+
+
+def available() -> list[str]:
+    """Names accepted by :func:`make`."""
+    return list(_REGISTRY)
+
+
+def make(name: str, scenario: Any = None, **options: Any) -> Controller:
+    """Build the controller ``name`` for ``scenario`` (preset name, TOML path or Scenario).
+
+    Options are the controller class's keyword arguments; an unknown option fails at once.
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown agent {name!r}; available: {', '.join(available())}")
+    module, attr = _REGISTRY[name].split(":")
+    cls = getattr(importlib.import_module(module), attr)
+    return cls(scenario, **options)
+
+
+# --- the known agents (in table order) ----------------------------------------------------
+register("pso", "agents.mpc.pso_nmpc:PSONMPC")
+register("mopso", "agents.mpc.mopso_nmpc:MOPSONMPC")
+register("ws", "agents.mpc.ws_mompc:WSMOMPC")
+register("ipopt", "agents.reference.ipopt_nmpc:IpoptNMPC")
+register("ipopt-central", "agents.reference.ipopt_nmpc:CentralIpoptNMPC")
+register("tracker", "agents.reference.tracker:KanayamaTracker")
+register("ppo", "agents.rl.policy:PPOPolicy")
+register("sac", "agents.rl.policy:SACPolicy")
