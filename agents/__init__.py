@@ -1,5 +1,7 @@
-"""Controllers that act in robotenv: NMPC agents (PSO, MOPSO, weighted sum), reference
-controllers (IPOPT NMPC, a tracking law) and RL policies, all behind one interface.
+"""Controllers that act in robotenv, all behind one interface.
+
+NMPC agents (PSO, MOPSO, weighted sum), reference controllers (IPOPT NMPC, a tracking law) and
+RL policies.
 
 Example:
     >>> import agents, robotenv

@@ -64,15 +64,11 @@ def saturate(
     v, omega = wheels_to_body(clipped, wheel_base)
     omega_c = np.clip(omega, -max_angular_rate, max_angular_rate)
     omega_excess = np.abs(omega - omega_c)
-    out = np.where(
-        (omega_excess > 0)[..., None], body_to_wheels(v, omega_c, wheel_base), clipped
-    )
+    out = np.where((omega_excess > 0)[..., None], body_to_wheels(v, omega_c, wheel_base), clipped)
     return Saturation(out, wheel_excess, omega_excess)
 
 
-def integrate(
-    state: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float
-) -> np.ndarray:
+def integrate(state: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
     """Exact unicycle motion over ``dt`` with constant ``v`` and ``omega``.
 
     The robot moves on a circular arc; its chord has length ``v dt sinc(omega dt / 2)`` and
@@ -106,9 +102,7 @@ def step(state: np.ndarray, wheels: np.ndarray, wheel_base: float, dt: float) ->
     return integrate(state, v, omega, dt)
 
 
-def rollout(
-    state: np.ndarray, wheels: np.ndarray, wheel_base: float, dt: float
-) -> np.ndarray:
+def rollout(state: np.ndarray, wheels: np.ndarray, wheel_base: float, dt: float) -> np.ndarray:
     """Predict poses under a control sequence.
 
     Args:

@@ -115,9 +115,7 @@ class RobotTrackingEnv(ParallelEnv):
         self._obs_c = np.array([[o.x, o.y] for o in sc.obstacles], float).reshape(-1, 2)
         self._obs_r = np.array([o.radius for o in sc.obstacles], float)
         self._look_t = sc.lookahead_dt * np.arange(1, sc.n_lookahead + 1)
-        self._others = [
-            [j for j in range(sc.n_robots) if j != i] for i in range(sc.n_robots)
-        ]
+        self._others = [[j for j in range(sc.n_robots) if j != i] for i in range(sc.n_robots)]
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
         self._renderer = None
@@ -159,11 +157,21 @@ class RobotTrackingEnv(ParallelEnv):
         allowed = ("start_noise", "heading_noise", "phase_noise")
         unknown = set(opts) - set(allowed)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: {allowed}")
+            # a warning, not an error: PettingZoo's own API checkers pass arbitrary options
+            import gymnasium
+
+            gymnasium.logger.warn(
+                f"ignoring unknown reset option(s) {sorted(unknown)}; allowed: {allowed}"
+            )
         noise = {}
         for k in allowed:
-            v = float(opts.get(k, 0.0))
-            if not math.isfinite(v) or v < 0:
+            v = opts.get(k, 0.0)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v < 0
+            ):
                 raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
             noise[k] = v
         sc = self.scenario
@@ -227,19 +235,10 @@ class RobotTrackingEnv(ParallelEnv):
             raise ValueError(f"missing action(s) for {missing}; every live agent must act")
         try:
             req = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
-        except (ValueError, TypeError) as exc:
-            raise ValueError(
-                f"each action must be a length-2 array (v_r, v_l) [m/s]: {exc}"
-            ) from None
-        if req.shape != (n, 2):
-            bad = [a for a in self.possible_agents if np.shape(actions[a]) != (2,)]
-            raise ValueError(
-                f"action of {bad[0] if bad else '?'} must have shape (2,) = (v_r, v_l), "
-                f"got {np.shape(actions[bad[0]]) if bad else req.shape}"
-            )
-        if not np.all(np.isfinite(req)):
-            bad = [a for a in self.possible_agents if not np.all(np.isfinite(actions[a]))]
-            raise ValueError(f"action of {bad[0]} is not finite: {actions[bad[0]]!r}")
+        except (ValueError, TypeError):
+            req = None
+        if req is None or req.shape != (n, 2) or not np.all(np.isfinite(req)):
+            raise ValueError(self._diagnose_actions(actions))
         rb = sc.robot
         sat = dynamics.saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
         self._wheels = sat.wheels
@@ -248,7 +247,7 @@ class RobotTrackingEnv(ParallelEnv):
         truncated = self._step >= sc.max_steps
         obs, infos, collided, reward = self._observe(sat.wheel_excess, sat.omega_excess)
         terminate = self.collision_mode == "terminate" and bool(collided.any())
-        rewards = dict(zip(self.possible_agents, reward.tolist()))
+        rewards = dict(zip(self.possible_agents, reward.tolist(), strict=True))
         terms = dict.fromkeys(self.possible_agents, terminate)
         truncs = dict.fromkeys(self.possible_agents, truncated and not terminate)
         if terminate or truncated:
@@ -256,6 +255,21 @@ class RobotTrackingEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
+
+    def _diagnose_actions(self, actions: dict[str, Any]) -> str:
+        """Name the first agent whose action is malformed (slow path, errors only)."""
+        for a in self.possible_agents:
+            try:
+                arr = np.asarray(actions[a], dtype=np.float64)
+            except (ValueError, TypeError):
+                return (
+                    f"action of {a} must be a length-2 array (v_r, v_l) [m/s], got {actions[a]!r}"
+                )
+            if arr.shape != (2,):
+                return f"action of {a} must have shape (2,) = (v_r, v_l), got shape {arr.shape}"
+            if not np.all(np.isfinite(arr)):
+                return f"action of {a} is not finite: {actions[a]!r}"
+        return "malformed actions"
 
     def _observe(self, wheel_excess: np.ndarray, omega_excess: np.ndarray):
         """Observations, infos, contact flags and rewards at the current state."""
@@ -302,17 +316,13 @@ class RobotTrackingEnv(ParallelEnv):
         if n > 1:
             vel = np.column_stack([v * cos_t, v * sin_t])
             for i, others in enumerate(self._others):
-                blk = np.column_stack(
-                    [d[i, others], cos_t[others], sin_t[others], vel[others]]
-                )
+                blk = np.column_stack([d[i, others], cos_t[others], sin_t[others], vel[others]])
                 obs[i, L.slices["others"]] = blk.ravel()
         m = min(sc.n_obstacle_obs, len(self._obs_r))
         if m:
             order = np.argsort(clr, axis=1)[:, :m]
             rel = self._obs_c[order] - xy[:, None, :]  # (n, m, 2)
-            blk = np.concatenate(
-                [rel, self._obs_r[order][..., None], np.ones((n, m, 1))], axis=-1
-            )
+            blk = np.concatenate([rel, self._obs_r[order][..., None], np.ones((n, m, 1))], axis=-1)
             s = L.slices["obstacles"]
             obs[:, s.start : s.start + 4 * m] = blk.reshape(n, -1)
         # rewards
@@ -344,7 +354,7 @@ class RobotTrackingEnv(ParallelEnv):
                     "wheel_excess": float(wheel_excess[i]),
                     "omega_excess": float(omega_excess[i]),
                 },
-                "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist())),
+                "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True)),
             }
         return obs_d, infos, collided, reward
 

@@ -8,7 +8,7 @@ __all__ = ["obstacle_clearance", "pairwise_distances"]
 
 
 def pairwise_distances(xy: np.ndarray) -> np.ndarray:
-    """Centre distances between robots: ``(..., n, 2)`` -> ``(..., n, n)``, ``inf`` on the diagonal."""
+    """Centre distances between robots, ``(..., n, 2)`` -> ``(..., n, n)``, inf on the diagonal."""
     d = xy[..., :, None, :] - xy[..., None, :, :]
     dist = np.sqrt(np.sum(d * d, axis=-1))
     n = xy.shape[-2]

@@ -52,8 +52,6 @@ def reference(
     ax_arg = p.w0 * t + p.phase
     ay_arg = p.ratio * p.w0 * t + p.phase
     pos = np.stack([p.cx + p.ax * np.cos(ax_arg), p.cy + p.ay * np.sin(ay_arg)], axis=-1)
-    vel = np.stack(
-        [-p.ax * p.w0 * np.sin(ax_arg), p.ay * p.ratio * p.w0 * np.cos(ay_arg)], axis=-1
-    )
+    vel = np.stack([-p.ax * p.w0 * np.sin(ax_arg), p.ay * p.ratio * p.w0 * np.cos(ay_arg)], axis=-1)
     heading = np.arctan2(vel[..., 1], vel[..., 0])
     return pos, vel, heading

@@ -31,8 +31,14 @@ def draw_scene(ax, scenario: Scenario, leaders: LeaderParams | None = None, n_cu
     for o in scenario.obstacles:
         ax.add_patch(Circle((o.x, o.y), o.radius, color="0.3"))
         ax.add_patch(
-            Circle((o.x, o.y), o.radius + r + scenario.obstacle_margin, fill=False, ls=":",
-                   color="0.3", lw=0.8)
+            Circle(
+                (o.x, o.y),
+                o.radius + r + scenario.obstacle_margin,
+                fill=False,
+                ls=":",
+                color="0.3",
+                lw=0.8,
+            )
         )
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -83,8 +89,9 @@ class Renderer:
             tr = np.asarray(self.trails[i])
             ax.plot(tr[:, 0], tr[:, 1], "-", color=c, lw=1.2)
             ax.add_patch(Circle((x, y), r, color=c, alpha=0.8))
-            ax.add_patch(Circle((x, y), sc.safety_distance / 2, fill=False, color=c, lw=0.6,
-                                ls="--"))
+            ax.add_patch(
+                Circle((x, y), sc.safety_distance / 2, fill=False, color=c, lw=0.6, ls="--")
+            )
             ax.plot([x, x + 1.5 * r * np.cos(th)], [y, y + 1.5 * r * np.sin(th)], "k-", lw=1.5)
             ax.plot(ref[i, 0], ref[i, 1], "x", color=c, ms=8, mew=2)
         ax.set_xlim(-1.4, 1.4)

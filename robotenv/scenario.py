@@ -206,9 +206,7 @@ class Scenario:
     def __post_init__(self) -> None:
         # normalise sequences to tuples so the dataclass stays hashable and immutable
         object.__setattr__(self, "leaders", tuple(self.leaders))
-        object.__setattr__(
-            self, "starts", tuple(tuple(float(v) for v in s) for s in self.starts)
-        )
+        object.__setattr__(self, "starts", tuple(tuple(float(v) for v in s) for s in self.starts))
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
@@ -224,9 +222,7 @@ class Scenario:
             )
         for i, s in enumerate(self.starts):
             if len(s) != 3 or not all(math.isfinite(v) for v in s):
-                raise ValueError(
-                    f"Scenario.starts[{i}] must be a finite (x, y, theta), got {s!r}"
-                )
+                raise ValueError(f"Scenario.starts[{i}] must be a finite (x, y, theta), got {s!r}")
         for i, o in enumerate(self.obstacles):
             if not isinstance(o, Obstacle):
                 raise ValueError(f"Scenario.obstacles[{i}] must be an Obstacle, got {o!r}")
@@ -303,7 +299,7 @@ class Scenario:
         d["weights"] = dataclasses.asdict(self.weights)
         d["robots"] = [
             {"start": list(s), "leader": dataclasses.asdict(lead)}
-            for s, lead in zip(self.starts, self.leaders)
+            for s, lead in zip(self.starts, self.leaders, strict=True)
         ]
         d["obstacles"] = [dataclasses.asdict(o) for o in self.obstacles]
         return d
@@ -358,9 +354,7 @@ class Scenario:
             if "robot" in data:
                 kwargs["robot"] = _build(RobotSpec, data.pop("robot"), f"{source}: robot")
             if "weights" in data:
-                kwargs["weights"] = _build(
-                    RewardWeights, data.pop("weights"), f"{source}: weights"
-                )
+                kwargs["weights"] = _build(RewardWeights, data.pop("weights"), f"{source}: weights")
             kwargs.update(data)
             return cls(**kwargs)
         except TypeError as exc:  # wrong value types reaching the dataclasses
@@ -442,7 +436,7 @@ def _paper(w0: float, name: str) -> Scenario:
 
 
 def _ring(n: int, w0: float = 0.2) -> Scenario:
-    """n robots, leaders spread in phase on the same figure-8, no obstacles."""
+    """N robots, leaders spread in phase on the same figure-8, no obstacles."""
     leaders = tuple(Lissajous(w0=w0, phase=2 * math.pi * i / n) for i in range(n))
     starts = []
     for lead in leaders:

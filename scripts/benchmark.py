@@ -25,8 +25,10 @@ def main(argv: list[str] | None = None) -> int:
     names = list(TARGETS) if target == "all" else [target]
     for name in names:
         if name not in TARGETS:
-            print(f"unknown benchmark {name!r}; choose from {', '.join(TARGETS)} or all",
-                  file=sys.stderr)
+            print(
+                f"unknown benchmark {name!r}; choose from {', '.join(TARGETS)} or all",
+                file=sys.stderr,
+            )
             return 2
     rc = 0
     for name in names:
