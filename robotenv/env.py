@@ -9,8 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from robotenv import dynamics
-from robotenv.geometry import obstacle_clearance
+from robotenv._kernels import env_step_kernel
 from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
 from robotenv.scenario import Scenario, get_scenario
@@ -115,7 +114,21 @@ class RobotTrackingEnv(ParallelEnv):
         self._obs_c = np.array([[o.x, o.y] for o in sc.obstacles], float).reshape(-1, 2)
         self._obs_r = np.array([o.radius for o in sc.obstacles], float)
         self._look_t = sc.lookahead_dt * np.arange(1, sc.n_lookahead + 1)
-        self._others = [[j for j in range(sc.n_robots) if j != i] for i in range(sc.n_robots)]
+        rb = sc.robot
+        self._robot_row = np.array(
+            [
+                rb.wheel_base,
+                rb.radius,
+                rb.max_wheel_speed,
+                rb.max_angular_rate,
+                sc.dt,
+                sc.safety_distance,
+                sc.obstacle_margin,
+            ]
+        )
+        w = sc.weights
+        self._weight_row = np.array([w.tracking, w.effort, w.proximity, w.collision])
+        self._zero_req = np.zeros((sc.n_robots, 2))
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
         self._renderer = None
@@ -205,7 +218,10 @@ class RobotTrackingEnv(ParallelEnv):
         self._ended = False
         if self._renderer is not None:
             self._renderer.reset()
-        obs, infos, _, _ = self._observe(np.zeros(n), np.zeros(n))
+        self._lead_rows = np.array(
+            [getattr(self._leaders, k) for k in ("w0", "phase", "ax", "ay", "ratio", "cx", "cy")]
+        )
+        obs, infos, _, _ = self._advance(None)
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -239,13 +255,9 @@ class RobotTrackingEnv(ParallelEnv):
             req = None
         if req is None or req.shape != (n, 2) or not np.all(np.isfinite(req)):
             raise ValueError(self._diagnose_actions(actions))
-        rb = sc.robot
-        sat = dynamics.saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
-        self._wheels = sat.wheels
-        self._pose = dynamics.step(self._pose, sat.wheels, rb.wheel_base, sc.dt)
         self._step += 1
         truncated = self._step >= sc.max_steps
-        obs, infos, collided, reward = self._observe(sat.wheel_excess, sat.omega_excess)
+        obs, infos, collided, reward = self._advance(req)
         terminate = self.collision_mode == "terminate" and bool(collided.any())
         rewards = dict(zip(self.possible_agents, reward.tolist(), strict=True))
         terms = dict.fromkeys(self.possible_agents, terminate)
@@ -271,90 +283,53 @@ class RobotTrackingEnv(ParallelEnv):
                 return f"action of {a} is not finite: {actions[a]!r}"
         return "malformed actions"
 
-    def _observe(self, wheel_excess: np.ndarray, omega_excess: np.ndarray):
-        """Observations, infos, contact flags and rewards at the current state."""
+    def _advance(self, req: np.ndarray | None):
+        """Step (unless ``req`` is None) and observe: obs, infos, contact flags, rewards."""
         sc = self.scenario
-        n = sc.n_robots
         t = self._step * sc.dt
-        pose = self._pose
-        xy = pose[:, :2]
-        cos_t = np.cos(pose[:, 2])
-        sin_t = np.sin(pose[:, 2])
-        v, omega = dynamics.wheels_to_body(self._wheels, sc.robot.wheel_base)
-        lp = self._leaders
-        times = np.concatenate(([t], t + self._look_t))
-        ref, ref_vel, _ = reference(lp, times[:, None])  # (K+1, n, 2)
-        err = ref[0] - xy
-        err2 = np.sum(err * err, axis=-1)
-        # robots
-        d = xy[None, :, :] - xy[:, None, :]  # d[i, j] = xy_j - xy_i
-        dist = np.sqrt(np.sum(d * d, axis=-1))
-        np.fill_diagonal(dist, np.inf)
-        nearest_robot = dist.min(axis=1) if n > 1 else np.full(n, np.inf)
-        robot_contact = nearest_robot < 2 * sc.robot.radius
-        # obstacles
-        if len(self._obs_r):
-            clr = obstacle_clearance(xy, self._obs_c, self._obs_r, sc.robot.radius)
-            min_clr = clr.min(axis=1)
-        else:
-            clr = np.zeros((n, 0))
-            min_clr = np.full(n, np.inf)
-        obstacle_contact = min_clr < 0
-        collided = robot_contact | obstacle_contact
-        # observation matrix
-        L = self.layout
-        obs = np.zeros((n, L.size), dtype=np.float32)
-        obs[:, L.slices["pose"]] = np.column_stack([xy, cos_t, sin_t])
-        obs[:, L.slices["velocity"]] = np.column_stack([v, omega])
-        obs[:, L.slices["time"]] = t
-        arg = lp.w0 * t + lp.phase
-        obs[:, L.slices["leader_phase"]] = np.column_stack([np.cos(arg), np.sin(arg)])
-        obs[:, L.slices["leader_rel"]] = err
-        obs[:, L.slices["leader_vel"]] = ref_vel[0]
-        if sc.n_lookahead:
-            obs[:, L.slices["lookahead"]] = (ref[1:] - xy[None]).transpose(1, 0, 2).reshape(n, -1)
-        if n > 1:
-            vel = np.column_stack([v * cos_t, v * sin_t])
-            for i, others in enumerate(self._others):
-                blk = np.column_stack([d[i, others], cos_t[others], sin_t[others], vel[others]])
-                obs[i, L.slices["others"]] = blk.ravel()
-        m = min(sc.n_obstacle_obs, len(self._obs_r))
-        if m:
-            order = np.argsort(clr, axis=1)[:, :m]
-            rel = self._obs_c[order] - xy[:, None, :]  # (n, m, 2)
-            blk = np.concatenate([rel, self._obs_r[order][..., None], np.ones((n, m, 1))], axis=-1)
-            s = L.slices["obstacles"]
-            obs[:, s.start : s.start + 4 * m] = blk.reshape(n, -1)
-        # rewards
-        w = sc.weights
-        effort = np.sum(self._wheels * self._wheels, axis=-1)
-        prox = np.maximum(sc.safety_distance - nearest_robot, 0.0) ** 2
-        if len(self._obs_r):
-            prox = prox + np.sum(np.maximum(sc.obstacle_margin - clr, 0.0) ** 2, axis=1)
-        terms = np.column_stack(
-            [w.tracking * err2, w.effort * effort, w.proximity * prox, w.collision * collided]
+        pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
+            self._pose,
+            self._zero_req if req is None else req,
+            req is not None,
+            t,
+            self._lead_rows,
+            self._look_t,
+            self._obs_c,
+            self._obs_r,
+            self._robot_row,
+            self._weight_row,
+            sc.n_obstacle_obs,
+            self.layout.size,
         )
+        self._pose = pose
+        if req is not None:
+            self._wheels = wheels
         reward = -terms.sum(axis=1)
-        ref_now = ref[0]
+        collided = (scal[:, 3] + scal[:, 4]) > 0
+        # python floats once per array: cheaper than per-element numpy scalar conversions
+        sl, tl, el, phl = scal.tolist(), terms.tolist(), excess.tolist(), self._lead_rows[1]
         obs_d, infos = {}, {}
         for i, a in enumerate(self.possible_agents):
             obs_d[a] = obs[i]
+            si, ti = sl[i], tl[i]
             infos[a] = {
                 "time": t,
-                "pose": pose[i].copy(),
-                "reference": ref_now[i].copy(),
-                "leader_phase": float(lp.phase[i]),
-                "tracking_error": float(math.sqrt(err2[i])),
-                "robot_distance": float(nearest_robot[i]),
-                "obstacle_clearance": float(min_clr[i]),
-                "robot_collision": bool(robot_contact[i]),
-                "obstacle_collision": bool(obstacle_contact[i]),
-                "wheels": self._wheels[i].copy(),
-                "saturation": {
-                    "wheel_excess": float(wheel_excess[i]),
-                    "omega_excess": float(omega_excess[i]),
+                "pose": pose[i],
+                "reference": ref[i],
+                "leader_phase": float(phl[i]),
+                "tracking_error": si[0],
+                "robot_distance": si[1],
+                "obstacle_clearance": si[2],
+                "robot_collision": si[3] > 0,
+                "obstacle_collision": si[4] > 0,
+                "wheels": self._wheels[i],
+                "saturation": {"wheel_excess": el[i][0], "omega_excess": el[i][1]},
+                "reward_terms": {
+                    "tracking": ti[0],
+                    "effort": ti[1],
+                    "proximity": ti[2],
+                    "collision": ti[3],
                 },
-                "reward_terms": dict(zip(REWARD_TERMS, terms[i].tolist(), strict=True)),
             }
         return obs_d, infos, collided, reward
 

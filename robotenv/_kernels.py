@@ -1,0 +1,218 @@
+"""Compiled per-step kernel of the environment (numba, cached on disk).
+
+One call does everything a step needs for all robots at once -- saturation, exact integration,
+leader references, distances, the observation matrix and the reward terms -- because a chain of
+small numpy calls costs more in dispatch than in arithmetic at n = 2 robots. The physics here is
+:mod:`robotenv.dynamics` written for scalars; ``tests/env/test_kernels.py`` proves the two agree.
+The observation layout is the one of :class:`robotenv.observations.ObservationLayout`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["env_step_kernel", "integrate_one", "saturate_one"]
+
+
+@njit(cache=True, inline="always")
+def saturate_one(vr, vl, b, vmax, omax):
+    """Scalar :func:`robotenv.dynamics.saturate`: feasible (v_r, v_l) and the two excesses."""
+    cr = min(max(vr, -vmax), vmax)
+    cl = min(max(vl, -vmax), vmax)
+    wex = max(abs(vr - cr), abs(vl - cl))
+    v = 0.5 * (cr + cl)
+    om = (cr - cl) / b
+    oc = min(max(om, -omax), omax)
+    oex = abs(om - oc)
+    if oex > 0.0:
+        half = 0.5 * b * oc
+        cr = v + half
+        cl = v - half
+    return cr, cl, wex, oex
+
+
+@njit(cache=True, inline="always")
+def integrate_one(x, y, th, v, om, dt):
+    """Scalar :func:`robotenv.dynamics.integrate` (exact arc, sinc form)."""
+    half = 0.5 * om * dt
+    if half == 0.0:
+        sinc = 1.0
+    else:
+        sinc = math.sin(half) / half
+    chord = v * dt * sinc
+    mid = th + half
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), th + 2.0 * half
+
+
+@njit(cache=True)
+def env_step_kernel(
+    pose, req, do_step, t, lead, look_t, obs_c, obs_r, robot, weights, n_obs_slots, obs_size
+):
+    """Advance (if ``do_step``) and observe.
+
+    Args:
+        pose: ``(n, 3)`` poses before the step.
+        req: ``(n, 2)`` requested wheel speeds (ignored when ``do_step`` is False).
+        do_step: integrate one step (False at reset: only observe).
+        t: time after the step [s].
+        lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
+        look_t: ``(K,)`` look-ahead offsets [s].
+        obs_c, obs_r: obstacle centres ``(m, 2)`` and radii ``(m,)``.
+        robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
+        weights: ``[tracking, effort, proximity, collision]``.
+        n_obs_slots: obstacles in the observation.
+        obs_size: observation length.
+
+    Returns:
+        new pose ``(n, 3)``, applied wheels ``(n, 2)``, excess ``(n, 2)`` (wheel, omega),
+        obs ``(n, obs_size)`` float32, terms ``(n, 4)``, scalars ``(n, 6)`` (tracking error,
+        nearest robot distance, min obstacle clearance, robot contact, obstacle contact,
+        reference x, y are in ``ref (n, 2)``), ref ``(n, 2)``.
+    """
+    n = pose.shape[0]
+    m = obs_r.shape[0]
+    k_look = look_t.shape[0]
+    b, rad, vmax, omax, dt, safety, margin = (
+        robot[0],
+        robot[1],
+        robot[2],
+        robot[3],
+        robot[4],
+        robot[5],
+        robot[6],
+    )
+    new = np.empty((n, 3))
+    wheels = np.zeros((n, 2))
+    excess = np.zeros((n, 2))
+    vel = np.zeros((n, 2))  # v, omega
+    for i in range(n):
+        if do_step:
+            cr, cl, wex, oex = saturate_one(req[i, 0], req[i, 1], b, vmax, omax)
+            wheels[i, 0] = cr
+            wheels[i, 1] = cl
+            excess[i, 0] = wex
+            excess[i, 1] = oex
+            v = 0.5 * (cr + cl)
+            om = (cr - cl) / b
+            vel[i, 0] = v
+            vel[i, 1] = om
+            x, y, th = integrate_one(pose[i, 0], pose[i, 1], pose[i, 2], v, om, dt)
+            new[i, 0] = x
+            new[i, 1] = y
+            new[i, 2] = th
+        else:
+            new[i, 0] = pose[i, 0]
+            new[i, 1] = pose[i, 1]
+            new[i, 2] = pose[i, 2]
+    obs = np.zeros((n, obs_size), dtype=np.float32)
+    terms = np.zeros((n, 4))
+    scal = np.zeros((n, 5))
+    ref = np.empty((n, 2))
+    cos_t = np.cos(new[:, 2])
+    sin_t = np.sin(new[:, 2])
+    for i in range(n):
+        x = new[i, 0]
+        y = new[i, 1]
+        w0, ph, ax, ay, ratio, cx, cy = (
+            lead[0, i],
+            lead[1, i],
+            lead[2, i],
+            lead[3, i],
+            lead[4, i],
+            lead[5, i],
+            lead[6, i],
+        )
+        a1 = w0 * t + ph
+        a2 = ratio * w0 * t + ph
+        rx = cx + ax * math.cos(a1)
+        ry = cy + ay * math.sin(a2)
+        ref[i, 0] = rx
+        ref[i, 1] = ry
+        ex = rx - x
+        ey = ry - y
+        err2 = ex * ex + ey * ey
+        # nearest robot
+        dmin = np.inf
+        for j in range(n):
+            if j != i:
+                dx = new[j, 0] - x
+                dy = new[j, 1] - y
+                d = math.sqrt(dx * dx + dy * dy)
+                if d < dmin:
+                    dmin = d
+        # obstacles
+        cmin = np.inf
+        prox_obs = 0.0
+        for k in range(m):
+            dx = obs_c[k, 0] - x
+            dy = obs_c[k, 1] - y
+            c = math.sqrt(dx * dx + dy * dy) - obs_r[k] - rad
+            if c < cmin:
+                cmin = c
+            if c < margin:
+                prox_obs += (margin - c) ** 2
+        robot_hit = dmin < 2.0 * rad
+        obst_hit = cmin < 0.0
+        # observation
+        o = obs[i]
+        o[0] = x
+        o[1] = y
+        o[2] = cos_t[i]
+        o[3] = sin_t[i]
+        o[4] = vel[i, 0]
+        o[5] = vel[i, 1]
+        o[6] = t
+        o[7] = math.cos(a1)
+        o[8] = math.sin(a1)
+        o[9] = ex
+        o[10] = ey
+        o[11] = -ax * w0 * math.sin(a1)
+        o[12] = ay * ratio * w0 * math.cos(a2)
+        p = 13
+        for kk in range(k_look):
+            tk = t + look_t[kk]
+            o[p] = cx + ax * math.cos(w0 * tk + ph) - x
+            o[p + 1] = cy + ay * math.sin(ratio * w0 * tk + ph) - y
+            p += 2
+        for j in range(n):
+            if j != i:
+                o[p] = new[j, 0] - x
+                o[p + 1] = new[j, 1] - y
+                o[p + 2] = cos_t[j]
+                o[p + 3] = sin_t[j]
+                o[p + 4] = vel[j, 0] * cos_t[j]
+                o[p + 5] = vel[j, 0] * sin_t[j]
+                p += 6
+        # nearest obstacles by clearance (selection; m is small)
+        n_slots = min(n_obs_slots, m)
+        if n_slots > 0:
+            clr = np.empty(m)
+            for k in range(m):
+                dx = obs_c[k, 0] - x
+                dy = obs_c[k, 1] - y
+                clr[k] = math.sqrt(dx * dx + dy * dy) - obs_r[k]
+            order = np.argsort(clr)
+            for s in range(n_slots):
+                k = order[s]
+                o[p] = obs_c[k, 0] - x
+                o[p + 1] = obs_c[k, 1] - y
+                o[p + 2] = obs_r[k]
+                o[p + 3] = 1.0
+                p += 4
+        # reward terms
+        prox = prox_obs
+        if dmin < safety:
+            prox += (safety - dmin) ** 2
+        terms[i, 0] = weights[0] * err2
+        terms[i, 1] = weights[1] * (wheels[i, 0] ** 2 + wheels[i, 1] ** 2)
+        terms[i, 2] = weights[2] * prox
+        terms[i, 3] = weights[3] * (1.0 if (robot_hit or obst_hit) else 0.0)
+        scal[i, 0] = math.sqrt(err2)
+        scal[i, 1] = dmin
+        scal[i, 2] = cmin
+        scal[i, 3] = 1.0 if robot_hit else 0.0
+        scal[i, 4] = 1.0 if obst_hit else 0.0
+    return new, wheels, excess, obs, terms, scal, ref
