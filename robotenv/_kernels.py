@@ -60,7 +60,8 @@ def env_step_kernel(
         t: time after the step [s].
         lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
         look_t: ``(K,)`` look-ahead offsets [s].
-        obs_c, obs_r: obstacle centres ``(m, 2)`` and radii ``(m,)``.
+        obs_c: obstacle centres ``(m, 2)``.
+        obs_r: obstacle radii ``(m,)``.
         robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
         weights: ``[tracking, effort, proximity, collision]``.
         n_obs_slots: obstacles in the observation.
@@ -68,9 +69,9 @@ def env_step_kernel(
 
     Returns:
         new pose ``(n, 3)``, applied wheels ``(n, 2)``, excess ``(n, 2)`` (wheel, omega),
-        obs ``(n, obs_size)`` float32, terms ``(n, 4)``, scalars ``(n, 6)`` (tracking error,
-        nearest robot distance, min obstacle clearance, robot contact, obstacle contact,
-        reference x, y are in ``ref (n, 2)``), ref ``(n, 2)``.
+        obs ``(n, obs_size)`` float32, weighted reward terms ``(n, 4)``, scalars ``(n, 5)``
+        (tracking error, nearest robot distance, min obstacle clearance, robot contact,
+        obstacle contact) and the leader points ``(n, 2)``.
     """
     n = pose.shape[0]
     m = obs_r.shape[0]
