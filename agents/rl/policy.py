@@ -1,0 +1,162 @@
+"""A saved SB3 model as a controller: one shared policy acts for every robot.
+
+Example:
+    >>> import agents
+    >>> ctrl = agents.make("ppo", "paper-fast", model="models/ppo_paper-fast_s0.zip")
+    >>> actions = ctrl.act(observations, infos)   # deterministic
+
+The model's ``VecNormalize`` statistics are loaded from ``<model>.vecnormalize.pkl`` beside
+the ``.zip`` when present (as :func:`agents.rl.train.train` writes them).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.base import Controller, StepResult
+from agents.rl._deps import require
+from robotenv.scenario import Scenario
+
+__all__ = ["PPOPolicy", "RLPolicy", "SACPolicy", "TD3Policy", "model_paths"]
+
+
+def model_paths(model: str | Path) -> tuple[Path, Path, Path]:
+    """``(model.zip, model.vecnormalize.pkl, model.json)`` for a model path with or w/o .zip."""
+    p = Path(model)
+    stem = p.with_suffix("") if p.suffix == ".zip" else p
+    return (
+        stem.with_name(stem.name + ".zip"),
+        stem.with_name(stem.name + ".vecnormalize.pkl"),
+        stem.with_name(stem.name + ".json"),
+    )
+
+
+class RLPolicy(Controller):
+    """A trained SB3 policy as a :class:`~agents.base.Controller` (deterministic actions).
+
+    Args:
+        scenario: the scenario the controller acts in (its observation size must match the
+            model's).
+        model: path of the saved model (``.zip``; the suffix may be left out).
+        seed: unused by a deterministic policy; accepted for the common interface.
+        vecnormalize: path of the ``VecNormalize`` statistics; default ``<model>.vecnormalize.pkl``
+            if it exists. ``False`` to ignore them.
+        deterministic: act with the policy's mean action (default) or sample.
+        device: torch device.
+        n_threads: torch CPU threads to use (``None`` leaves torch's setting alone).
+    """
+
+    name = "rl"
+    algo: str = ""
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        model: str | Path | None = None,
+        seed: int | None = None,
+        vecnormalize: str | Path | bool | None = None,
+        deterministic: bool = True,
+        device: str = "cpu",
+        n_threads: int | None = 1,
+    ):
+        super().__init__(scenario)
+        if model is None:
+            raise ValueError(
+                f"agent {self.name!r} needs model=<path to the saved .zip>, e.g. "
+                f"agents.make({self.name!r}, scenario, "
+                f"model='models/{self.algo}_paper-fast_s0.zip'); "
+                "train one with scripts/train_rl.py"
+            )
+        zip_path, vn_default, json_path = model_paths(model)
+        if not zip_path.is_file():
+            raise FileNotFoundError(
+                f"no model at {str(zip_path)!r}; train one with "
+                f"`python scripts/train_rl.py --algo {self.algo} --scenario "
+                f"{self.scenario.name} --out {zip_path.parent}`"
+            )
+        torch = require("torch")
+        sb3 = require("stable_baselines3")
+        if n_threads is not None:
+            torch.set_num_threads(n_threads)
+        cls = getattr(sb3, self.algo.upper())
+        self.model = cls.load(str(zip_path), device=device)
+        self.model_path = zip_path
+        obs_shape = self.model.observation_space.shape
+        if obs_shape != (self.layout.size,):
+            raise ValueError(
+                f"model {str(zip_path)!r} takes observations of shape {obs_shape}, scenario "
+                f"{self.scenario.name!r} gives ({self.layout.size},): use the scenario it was "
+                "trained on (or one with as many robots, look-ahead points and obstacles)"
+            )
+        if vecnormalize is False:
+            vn_path = None
+        elif vecnormalize is None or vecnormalize is True:
+            vn_path = vn_default if vn_default.is_file() else None
+            if vecnormalize is True and vn_path is None:
+                raise FileNotFoundError(f"no VecNormalize statistics at {str(vn_default)!r}")
+        else:
+            vn_path = Path(vecnormalize)
+            if not vn_path.is_file():
+                raise FileNotFoundError(f"no VecNormalize statistics at {str(vn_path)!r}")
+        self._normalizer = None
+        if vn_path is not None:
+            require("stable_baselines3.common.vec_env")
+            with open(vn_path, "rb") as f:
+                self._normalizer = pickle.load(f)
+            self._normalizer.training = False
+        self.vecnormalize_path = vn_path
+        self.metadata: dict[str, Any] = (
+            json.loads(json_path.read_text()) if json_path.is_file() else {}
+        )
+        self.deterministic = deterministic
+
+    def reset(self, seed: int | None = None) -> None:  # noqa: D102
+        super().reset(seed)
+        if seed is not None:
+            self.model.set_random_seed(seed)
+
+    def act(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None = None
+    ) -> dict[str, np.ndarray]:
+        """One action per robot from its own observation, through the shared policy."""
+        t0 = time.perf_counter()
+        missing = [a for a in self.agents if a not in observations]
+        if missing:
+            raise ValueError(f"observations lack agent(s) {missing}; expected {self.agents}")
+        obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
+        if self._normalizer is not None:
+            obs = self._normalizer.normalize_obs(obs).astype(np.float32)
+        actions, _ = self.model.predict(obs, deterministic=self.deterministic)
+        actions = np.asarray(actions, dtype=np.float64).reshape(len(self.agents), 2)
+        self.last_result = StepResult(
+            actions=actions, solve_time=time.perf_counter() - t0, status="ok"
+        )
+        return self._actions_dict(actions)
+
+
+class PPOPolicy(RLPolicy):
+    """A saved Stable-Baselines3 PPO model as a controller."""
+
+    name = "ppo"
+    algo = "ppo"
+
+
+class SACPolicy(RLPolicy):
+    """A saved Stable-Baselines3 SAC model as a controller."""
+
+    name = "sac"
+    algo = "sac"
+
+
+class TD3Policy(RLPolicy):
+    """A saved Stable-Baselines3 TD3 model as a controller."""
+
+    name = "td3"
+    algo = "td3"

@@ -1,0 +1,419 @@
+"""Train an SB3 policy (PPO, SAC, TD3) in robotenv with parameter sharing, and save it.
+
+:func:`train` runs one training from a :class:`TrainConfig` and writes, for
+``name = f"{algo}_{scenario}_s{seed}"`` under ``config.out``::
+
+    name.zip                      the final model (what ``agents.make("ppo", model=...)`` loads)
+    name.vecnormalize.pkl         its observation-normalization statistics (if normalizing)
+    name.json                     the config, the scenario, package versions, timings
+    name/progress.csv             SB3's logger (also name/ TensorBoard event files)
+    name/monitor.csv              every robot-episode: return, length, episode metrics
+    name/best/best_model.zip      best model in periodic evaluation (+ .vecnormalize.pkl)
+    name/checkpoints/             periodic checkpoints (+ VecNormalize statistics)
+    name/learning_curve.png       training and evaluation curves
+
+The training reward is :class:`~agents.rl.rewards.ShapedReward` unless ``reward="env"``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from agents.rl._deps import require, versions
+from agents.rl.policy import model_paths
+from agents.rl.rewards import ShapedReward
+from robotenv.scenario import get_scenario
+
+__all__ = [
+    "ALGOS",
+    "DEFAULT_HYPERPARAMS",
+    "TrainConfig",
+    "TrainResult",
+    "model_paths",
+    "plot_learning_curve",
+    "train",
+]
+
+ALGOS = ("ppo", "sac", "td3")
+
+DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "ppo": {
+        "learning_rate": 3e-4,
+        "n_steps": 256,
+        "batch_size": 256,
+        "n_epochs": 10,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+        "max_grad_norm": 0.5,
+        "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.0},
+    },
+    "sac": {
+        "learning_rate": 3e-4,
+        "buffer_size": 300_000,
+        "learning_starts": 5_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [128, 128]},
+    },
+    "td3": {
+        "learning_rate": 1e-3,
+        "buffer_size": 300_000,
+        "learning_starts": 5_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [128, 128]},
+    },
+}
+"""SB3 keyword arguments per algorithm; :attr:`TrainConfig.hyperparams` overrides them."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on (saved beside the model)."""
+
+    algo: str = "ppo"
+    """``"ppo"``, ``"sac"`` or ``"td3"``."""
+    scenario: str = "paper-fast"
+    """Preset name or TOML path."""
+    timesteps: int = 500_000
+    """SB3 timesteps: one per robot per env step."""
+    seed: int = 0
+    """Seed of the model, the training envs and the evaluation env."""
+    out: str = "models"
+    """Folder of the outputs (see the module docstring)."""
+    n_envs: int = 4
+    """Copies of the parallel env; the vector env has ``n_envs * n_robots`` slots."""
+    normalize: bool = True
+    """Normalize observations (and rewards, for PPO) with ``VecNormalize``."""
+    randomize: bool = True
+    """Randomize start poses and leader phases at every training reset."""
+    start_noise: float = 0.05
+    """Std of the start-position offset when randomizing [m]."""
+    heading_noise: float = 0.3
+    """Half-width of the start-heading offset when randomizing [rad]."""
+    phase_noise: float = 0.3
+    """Half-width of each leader's phase offset when randomizing [rad]."""
+    reward: str = "shaped"
+    """``"shaped"`` (:class:`ShapedReward`) or ``"env"`` (the env's own reward)."""
+    shaping: ShapedReward = field(default_factory=ShapedReward)
+    """Weights of the shaped reward."""
+    collision_mode: str = "terminate"
+    """Env collision mode during training."""
+    route: str = "robotenv"
+    """Vector env: ``"robotenv"`` (our SB3 VecEnv) or ``"supersuit"``."""
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
+    eval_freq: int = 50_000
+    """Evaluate every this many timesteps (0: never)."""
+    n_eval_episodes: int = 10
+    """Robot-episodes per evaluation (both robots of an episode count)."""
+    checkpoint_freq: int = 250_000
+    """Save a checkpoint every this many timesteps (0: never)."""
+    device: str = "cpu"
+    """Torch device."""
+    n_threads: int = 1
+    """Torch CPU threads (``torch.set_num_threads``)."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+    verbose: int = 0
+    """SB3 verbosity (1 prints the logger's tables)."""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.reward not in ("shaped", "env"):
+            raise ValueError(f"TrainConfig.reward must be 'shaped' or 'env', got {self.reward!r}")
+        for name in ("timesteps", "n_envs", "n_eval_episodes", "n_threads"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")
+        for name in ("eval_freq", "checkpoint_freq"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
+        for name in ("start_noise", "heading_noise", "phase_noise"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"TrainConfig.{name} must be a finite number >= 0, got {v!r}")
+        get_scenario(self.scenario)  # fails on an unknown preset or file
+
+    @property
+    def name(self) -> str:
+        """File stem of the outputs."""
+        return f"{self.algo}_{get_scenario(self.scenario).name}_s{self.seed}"
+
+    @property
+    def reset_options(self) -> dict[str, float]:
+        """Reset options of the training envs."""
+        if not self.randomize:
+            return {}
+        return {
+            "start_noise": self.start_noise,
+            "heading_noise": self.heading_noise,
+            "phase_noise": self.phase_noise,
+        }
+
+    @property
+    def algo_kwargs(self) -> dict[str, Any]:
+        """SB3 keyword arguments: the defaults for ``algo`` with :attr:`hyperparams` on top."""
+        kw = {**DEFAULT_HYPERPARAMS[self.algo], **self.hyperparams}
+        kw["policy_kwargs"] = dict(kw.get("policy_kwargs") or {})
+        return kw
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON."""
+        d = asdict(self)
+        d["algo_kwargs"] = self.algo_kwargs
+        return d
+
+
+class TrainResult(NamedTuple):
+    """Paths and timings of a finished run."""
+
+    model_path: Path
+    """The final model (``name.zip``)."""
+    vecnormalize_path: Path | None
+    """Its ``VecNormalize`` statistics, if normalizing."""
+    run_dir: Path
+    """Logs, checkpoints, best model, learning curve."""
+    best_model_path: Path | None
+    """Best model in periodic evaluation, if any evaluation ran."""
+    wall_time: float
+    """Seconds spent in ``learn`` (rollouts, updates, evaluations)."""
+    timesteps: int
+    """SB3 timesteps done (one per robot per env step)."""
+    steps_per_second: float
+    """``timesteps / wall_time``."""
+    env_steps_per_second: float
+    """Parallel-env steps per second (``steps_per_second / n_robots``)."""
+
+
+def _algo_class(algo: str) -> Any:
+    sb3 = require("stable_baselines3")
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+
+
+def _make_model(config: TrainConfig, env: Any) -> Any:
+    kw = config.algo_kwargs
+    if config.algo == "td3" and "action_noise" not in kw:
+        import numpy as np
+
+        noise = require("stable_baselines3.common.noise").NormalActionNoise
+        vmax = float(env.action_space.high[0])
+        kw["action_noise"] = noise(np.zeros(2), 0.1 * vmax * np.ones(2))
+    cls = _algo_class(config.algo)
+    return cls(
+        "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
+    )
+
+
+def train(config: TrainConfig) -> TrainResult:
+    """Run one training and write its outputs (see the module docstring)."""
+    torch = require("torch")
+    require("stable_baselines3")
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.rl.callbacks import (
+        EpisodeMetricsCallback,
+        MetricsEvalCallback,
+        ProgressBarCallback,
+        SaveVecNormalizeCallback,
+    )
+    from agents.rl.vec_env import make_vec_env
+
+    torch.set_num_threads(config.n_threads)
+    sc = get_scenario(config.scenario)
+    out = Path(config.out)
+    run_dir = out / config.name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    model_path, vn_path, json_path = model_paths(out / config.name)
+    shaping = config.shaping if config.reward == "shaped" else None
+    env = make_vec_env(
+        sc,
+        config.n_envs,
+        seed=config.seed,
+        reset_options=config.reset_options,
+        shaping=shaping,
+        collision_mode=config.collision_mode,
+        route=config.route,
+        monitor_file=str(run_dir / "monitor.csv"),
+    )
+    gamma = config.algo_kwargs.get("gamma", 0.99)
+    if config.normalize:
+        env = VecNormalize(
+            env, norm_obs=True, norm_reward=config.algo == "ppo", gamma=gamma, clip_obs=10.0
+        )
+    model = _make_model(config, env)
+    model.set_logger(
+        configure(str(run_dir), ["csv", "tensorboard"] + (["stdout"] if config.verbose else []))
+    )
+
+    callbacks: list[Any] = [EpisodeMetricsCallback()]
+    best_dir = run_dir / "best"
+    if config.eval_freq:
+        eval_env = make_vec_env(
+            sc,
+            1,
+            seed=config.seed + 10_000,
+            reset_options=config.reset_options,
+            shaping=shaping,
+            collision_mode=config.collision_mode,
+        )
+        if config.normalize:
+            eval_env = VecNormalize(
+                eval_env, norm_obs=True, norm_reward=False, training=False, clip_obs=10.0
+            )
+        callbacks.append(
+            MetricsEvalCallback(
+                eval_env,
+                n_eval_episodes=config.n_eval_episodes,
+                eval_freq=max(config.eval_freq // env.num_envs, 1),
+                best_model_save_path=str(best_dir),
+                log_path=str(run_dir),
+                deterministic=True,
+                callback_on_new_best=(
+                    SaveVecNormalizeCallback(best_dir / "best_model.vecnormalize.pkl")
+                    if config.normalize
+                    else None
+                ),
+            )
+        )
+    if config.checkpoint_freq:
+        callbacks.append(
+            CheckpointCallback(
+                max(config.checkpoint_freq // env.num_envs, 1),
+                str(run_dir / "checkpoints"),
+                name_prefix=config.name,
+                save_vecnormalize=config.normalize,
+            )
+        )
+    if config.progress_bar:
+        callbacks.append(ProgressBarCallback(config.timesteps))
+
+    t0 = time.perf_counter()
+    model.learn(config.timesteps, callback=CallbackList(callbacks))
+    wall = time.perf_counter() - t0
+    done = int(model.num_timesteps)
+
+    model.save(str(model_path))
+    if config.normalize:
+        env.save(str(vn_path))
+    elif vn_path.exists():
+        vn_path.unlink()  # stale statistics of an earlier run would be loaded with this model
+    best = best_dir / "best_model.zip"
+    sps = done / wall if wall > 0 else float("nan")
+    result = TrainResult(
+        model_path=model_path,
+        vecnormalize_path=vn_path if config.normalize else None,
+        run_dir=run_dir,
+        best_model_path=best if best.exists() else None,
+        wall_time=wall,
+        timesteps=done,
+        steps_per_second=sps,
+        env_steps_per_second=sps / sc.n_robots,
+    )
+    meta = {
+        "config": config.to_dict(),
+        "scenario": sc.to_dict(),
+        "n_robots": sc.n_robots,
+        "num_envs": env.num_envs,
+        "versions": versions(),
+        "wall_time_s": wall,
+        "timesteps": done,
+        "steps_per_second": sps,
+        "env_steps_per_second": result.env_steps_per_second,
+        "best_model": str(result.best_model_path) if result.best_model_path else None,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    json_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    if result.best_model_path is not None:
+        shutil.copyfile(json_path, best_dir / "best_model.json")
+    env.close()
+    try:
+        plot_learning_curve(
+            run_dir / "progress.csv", run_dir / "learning_curve.png", title=config.name
+        )
+    except (FileNotFoundError, ValueError):
+        pass  # too short a run to have logged anything
+    return result
+
+
+def plot_learning_curve(progress_csv: str | Path, png: str | Path, title: str = "") -> Path:
+    """Plot training return, tracking RMSE and collision rate against timesteps from SB3's CSV.
+
+    Raises:
+        FileNotFoundError: if the CSV does not exist.
+        ValueError: if it holds no logged row.
+    """
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    with open(progress_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{progress_csv} holds no logged row")
+
+    def series(key: str) -> tuple[list[float], list[float]]:
+        xs, ys = [], []
+        for r in rows:
+            x, y = r.get("time/total_timesteps", ""), r.get(key, "")
+            if x not in ("", None) and y not in ("", None):
+                xs.append(float(x))
+                ys.append(float(y))
+        return xs, ys
+
+    panels = [
+        (
+            "return per robot-episode",
+            [
+                ("rollout/ep_rew_mean", "train (training reward)"),
+                ("eval/mean_reward", "eval (training reward)"),
+            ],
+        ),
+        (
+            "tracking RMSE [m]",
+            [
+                ("rollout/tracking_rmse", "train"),
+                ("rollout/steady_rmse", "train, steady state"),
+                ("eval/steady_rmse", "eval, steady state"),
+            ],
+        ),
+        ("collision rate", [("rollout/collision_rate", "train"), ("eval/collision_rate", "eval")]),
+    ]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8), constrained_layout=True)
+    for ax, (ylabel, keys) in zip(axes, panels, strict=True):
+        for key, label in keys:
+            xs, ys = series(key)
+            if xs:
+                ax.plot(xs, ys, label=label, marker="." if key.startswith("eval") else None)
+        ax.set_xlabel("timesteps (robot steps)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    png = Path(png)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png

@@ -1,0 +1,167 @@
+"""Train a Stable-Baselines3 policy (one policy shared by all robots) in robotenv.
+
+Example:
+    python scripts/train_rl.py --algo ppo --scenario paper-fast --timesteps 500000 --out models/
+
+writes models/ppo_paper-fast_s0.zip (+ .vecnormalize.pkl, .json) and models/ppo_paper-fast_s0/
+(logs, TensorBoard, checkpoints, best model, learning_curve.png), prints the training throughput
+and, with --eval-episodes N, evaluates the saved model through ``agents.make``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from agents.rl.rewards import ShapedReward  # noqa: E402
+from agents.rl.train import ALGOS, TrainConfig  # noqa: E402
+
+
+def _hp(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--hp takes KEY=VALUE (VALUE as JSON), got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    d = TrainConfig()
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--algo", choices=ALGOS, default=d.algo)
+    p.add_argument("--scenario", default=d.scenario, help="preset name or .toml path")
+    p.add_argument("--timesteps", type=int, default=d.timesteps, help="robot steps in total")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--out", default=d.out, help="output folder")
+    p.add_argument("--n-envs", type=int, default=d.n_envs, help="copies of the parallel env")
+    p.add_argument("--normalize", action=argparse.BooleanOptionalAction, default=d.normalize)
+    p.add_argument(
+        "--randomize",
+        action=argparse.BooleanOptionalAction,
+        default=d.randomize,
+        help="randomize start poses and leader phases at every training reset",
+    )
+    p.add_argument("--start-noise", type=float, default=d.start_noise, help="[m]")
+    p.add_argument("--heading-noise", type=float, default=d.heading_noise, help="[rad]")
+    p.add_argument("--phase-noise", type=float, default=d.phase_noise, help="[rad]")
+    p.add_argument("--reward", choices=("shaped", "env"), default=d.reward)
+    for f in fields(ShapedReward):
+        p.add_argument(
+            f"--shaping-{f.name.replace('_', '-')}",
+            type=float,
+            default=f.default,
+            dest=f"shaping_{f.name}",
+        )
+    p.add_argument("--collision-mode", choices=("terminate", "continue"), default=d.collision_mode)
+    p.add_argument(
+        "--route",
+        choices=("robotenv", "supersuit"),
+        default=d.route,
+        help="vector env: our SB3 VecEnv or SuperSuit's",
+    )
+    p.add_argument(
+        "--hp",
+        type=_hp,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="SB3 hyperparameter override, VALUE as JSON (repeatable)",
+    )
+    p.add_argument("--eval-freq", type=int, default=d.eval_freq, help="timesteps; 0: never")
+    p.add_argument("--n-eval-episodes", type=int, default=d.n_eval_episodes)
+    p.add_argument("--checkpoint-freq", type=int, default=d.checkpoint_freq)
+    p.add_argument("--device", default=d.device)
+    p.add_argument("--threads", type=int, default=d.n_threads, help="torch CPU threads")
+    p.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=d.progress_bar)
+    p.add_argument("--verbose", type=int, default=d.verbose)
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=0,
+        help="after training, run the saved model for this many seeded episodes",
+    )
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    shaping = ShapedReward(
+        **{f.name: getattr(a, f"shaping_{f.name}") for f in fields(ShapedReward)}
+    )
+    try:
+        config = TrainConfig(
+            algo=a.algo,
+            scenario=a.scenario,
+            timesteps=a.timesteps,
+            seed=a.seed,
+            out=a.out,
+            n_envs=a.n_envs,
+            normalize=a.normalize,
+            randomize=a.randomize,
+            start_noise=a.start_noise,
+            heading_noise=a.heading_noise,
+            phase_noise=a.phase_noise,
+            reward=a.reward,
+            shaping=shaping,
+            collision_mode=a.collision_mode,
+            route=a.route,
+            hyperparams=dict(a.hp),
+            eval_freq=a.eval_freq,
+            n_eval_episodes=a.n_eval_episodes,
+            checkpoint_freq=a.checkpoint_freq,
+            device=a.device,
+            n_threads=a.threads,
+            progress_bar=a.progress_bar,
+            verbose=a.verbose,
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    from agents.rl.train import train
+
+    print(
+        f"training {config.name}: {config.timesteps} timesteps, {config.n_envs} env copies, "
+        f"reward={config.reward}, randomize={config.randomize}, route={config.route}"
+    )
+    result = train(config)
+    print(
+        f"saved {result.model_path}"
+        + (f" (+ {result.vecnormalize_path.name})" if result.vecnormalize_path else "")
+    )
+    print(f"run folder {result.run_dir} (learning_curve.png, progress.csv, TensorBoard)")
+    print(
+        f"training throughput: {result.steps_per_second:.0f} env steps/s "
+        f"(SB3 timesteps, one per robot) = {result.env_steps_per_second:.0f} parallel-env "
+        f"steps/s; {result.timesteps} timesteps in {result.wall_time:.1f} s"
+    )
+
+    if a.eval_episodes > 0:
+        import agents
+        from agents.rl.evaluation import rollout, summarize
+
+        ctrl = agents.make(config.algo, config.scenario, model=str(result.model_path))
+        seeds = range(a.eval_episodes)
+        for label, opts in (("nominal start", {}), ("randomized start", config.reset_options)):
+            if label == "randomized start" and not opts:
+                continue
+            s = summarize(rollout(ctrl, config.scenario, seeds, reset_options=opts))
+            print(
+                f"evaluation ({label}, {s['episodes']} episodes): "
+                f"steady-state RMSE {s['steady_rmse']:.4f} m, "
+                f"collision rate {s['collision_rate']:.0%}, "
+                f"min robot distance {s['min_robot_distance']:.3f} m, "
+                f"min obstacle clearance {s['min_obstacle_clearance']:.3f} m"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
