@@ -14,6 +14,7 @@ Example:
 from __future__ import annotations
 
 import importlib
+import inspect
 from typing import Any
 
 from agents.base import Controller, StepResult, WorldView, read_world
@@ -43,7 +44,18 @@ def make(name: str, scenario: Any = None, **options: Any) -> Controller:
     if name not in _REGISTRY:
         raise ValueError(f"unknown agent {name!r}; available: {', '.join(available())}")
     module, attr = _REGISTRY[name].split(":")
-    cls = getattr(importlib.import_module(module), attr)
+    try:
+        cls = getattr(importlib.import_module(module), attr)
+    except ImportError as exc:
+        raise ImportError(f"agent {name!r} cannot be imported ({module}): {exc}") from exc
+    params = inspect.signature(cls.__init__).parameters
+    if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        allowed = [k for k, p in params.items() if p.kind is p.KEYWORD_ONLY]
+        unknown = sorted(set(options) - set(allowed))
+        if unknown:
+            raise ValueError(
+                f"unknown option(s) {unknown} for agent {name!r}; allowed: {', '.join(allowed)}"
+            )
     return cls(scenario, **options)
 
 

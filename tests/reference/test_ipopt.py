@@ -1,0 +1,80 @@
+"""IPOPT NMPC reference agents: convergence, constraints, comparison with PSO-NMPC, bad options."""
+
+import numpy as np
+import pytest
+
+import agents
+import robotenv
+
+pytest.importorskip("casadi")
+
+
+def _run(name, scenario, steps, seed=0, **options):
+    env = robotenv.parallel_env(scenario=scenario, collision_mode="continue")
+    ctrl = agents.make(name, scenario, **options)
+    obs, infos = env.reset(seed=seed)
+    ctrl.reset(seed=seed)
+    cost, err, acts, statuses = 0.0, [], [], []
+    for _ in range(steps):
+        a = ctrl.act(obs, infos)
+        acts.append(np.stack([a[x] for x in env.possible_agents]))
+        statuses.append(ctrl.last_result.status)
+        obs, rew, _, _, infos = env.step(a)
+        cost -= sum(rew.values())
+        err.append([infos[x]["tracking_error"] for x in env.possible_agents])
+        for x in env.possible_agents:
+            assert not infos[x]["robot_collision"] and not infos[x]["obstacle_collision"]
+    return cost, np.array(err), np.array(acts, dtype=np.float64), statuses
+
+
+def _assert_feasible(acts, sc):
+    rb = sc.robot
+    assert np.all(np.isfinite(acts))
+    assert np.all(np.abs(acts) <= rb.max_wheel_speed)
+    assert np.all(np.abs(acts[..., 0] - acts[..., 1]) / rb.wheel_base <= rb.max_angular_rate)
+
+
+@pytest.mark.parametrize("name", ["ipopt", "ipopt-central"])
+def test_ipopt_converges_to_reference_without_obstacles(name):
+    # one robot, no obstacles: starts 0.75 m behind its leader, must be on it after 15 s
+    _, err, acts, statuses = _run(name, "single", 200)
+    _assert_feasible(acts, robotenv.get_scenario("single"))
+    assert err[0, 0] > 0.5
+    assert err[150:].max() < 0.02  # measured: 0.0047 m
+    assert statuses.count("ok") >= 190
+
+
+def test_ipopt_and_pso_closed_loop_costs_agree():
+    # 120 steps of paper-fast: the start transient, the first obstacle; measured ratio 1.15
+    c_ip, _, acts, _ = _run("ipopt", "paper-fast", 120)
+    c_pso, _, _, _ = _run("pso", "paper-fast", 120)
+    _assert_feasible(acts, robotenv.get_scenario("paper-fast"))
+    assert c_pso / c_ip == pytest.approx(1.0, abs=0.35)
+
+
+def test_ipopt_record():
+    env = robotenv.parallel_env(scenario="paper-fast")
+    ctrl = agents.make("ipopt", "paper-fast", horizon=6)
+    obs, infos = env.reset(seed=0)
+    ctrl.reset(seed=0)
+    ctrl.act(obs, infos)
+    r = ctrl.last_result
+    assert r.plan.shape == (2, 6, 2) and r.predicted.shape == (2, 6, 3)
+    assert r.iterations > 0 and r.solve_time > 0 and r.status == "ok"
+    np.testing.assert_array_equal(r.plan[:, 0], r.actions)
+
+
+@pytest.mark.parametrize(
+    "options,match",
+    [
+        ({"horizon": 0}, r"horizon must be in \[1, 100\]"),
+        ({"max_iter": 0}, r"max_iter must be in"),
+        ({"max_cpu_time": -1.0}, r"max_cpu_time must be in \(0.0"),
+        ({"tol": 2.0}, r"tol must be in"),
+        ({"weights": {"tracking": 1}}, r"weights must be an agents.mpc.MPCWeights"),
+        ({"horizn": 5}, r"unknown option\(s\) \['horizn'\] for agent 'ipopt'; allowed: horizon"),
+    ],
+)
+def test_bad_options(options, match):
+    with pytest.raises(ValueError, match=match):
+        agents.make("ipopt", "paper-fast", **options)
