@@ -7,7 +7,8 @@ nonlinear program in multiple-shooting form:
 * decision variables per controlled robot: wheel speeds ``u_0..u_{N-1}`` and poses
   ``x_1..x_N``; each step is the exact unicycle arc of :mod:`robotenv.dynamics`
   (``sinc`` replaced by its Taylor polynomial near 0 so the derivatives exist everywhere);
-* bounds ``|v_r|, |v_l| <= 0.7`` and the linear constraint ``|v_r - v_l| <= b * 5`` (eqs. (15)-(16));
+* bounds ``|v_r|, |v_l| <= 0.7`` and the linear constraint ``|v_r - v_l| <= 5 b``
+  (eqs. (15)-(16));
 * the hard limits (obstacle contact radius plus ``obstacle_margin``; ``safety_distance``
   between robots) as elastic constraints ``d + s >= d_min`` with slacks ``s >= 0`` priced at
   ``MPCWeights.hard`` per metre: the exact-penalty twin of the PSO problem's ``hard * G``, and
