@@ -1,0 +1,172 @@
+"""What the three NMPC controllers share: option checks, warm starts, safe actions, records.
+
+The controllers themselves (:mod:`pso_nmpc`, :mod:`ws_mompc`, :mod:`mopso_nmpc`) only say which
+problem they build and which optimizer solves it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agents.base import Controller, StepResult, read_world
+from agents.mpc.problem import MPCWeights, NMPCProblem
+from robotenv.scenario import Scenario
+
+__all__ = ["MPCController", "check_float", "check_int", "safe_actions"]
+
+
+def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
+    """Return ``value`` if it is an int in ``[lo, hi]``, else raise naming the option."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an int, got {value!r}")
+    if value < lo or (hi is not None and value > hi):
+        rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ValueError(f"{name} must be in {rng}, got {value!r}")
+    return int(value)
+
+
+def check_float(
+    name: str, value: Any, lo: float, hi: float = math.inf, *, open_lo: bool = False
+) -> float:
+    """Return ``value`` as float if it is finite and in the range, else raise naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    bad = not math.isfinite(v) or v > hi or (v <= lo if open_lo else v < lo)
+    if bad:
+        left = "(" if open_lo else "["
+        raise ValueError(f"{name} must be in {left}{lo}, {hi}], got {value!r}")
+    return v
+
+
+def safe_actions(wheels: np.ndarray, wheel_base: float, vmax: float, omax: float) -> np.ndarray:
+    """Float32 wheel speeds that satisfy both limits exactly after the env's float64 cast.
+
+    Float32 rounding could lift ``|v_r - v_l| / b`` a hair above ``omax``; this nudges such a
+    pair towards its mean by float32 ulps until the float64 check holds, and replaces anything
+    non-finite by standstill.
+    """
+    w = np.where(np.isfinite(wheels), wheels, 0.0)
+    w = np.clip(w, -vmax, vmax)
+    a = w.astype(np.float32)
+    for i in range(a.shape[0]):
+        r, left = a[i, 0], a[i, 1]
+        for _ in range(64):
+            om = (float(r) - float(left)) / wheel_base
+            if abs(om) <= omax and abs(float(r)) <= vmax and abs(float(left)) <= vmax:
+                break
+            mid = np.float32(0.5 * (float(r) + float(left)))
+            r = np.nextafter(r, mid)
+            left = np.nextafter(left, mid)
+        a[i, 0], a[i, 1] = r, left
+    return a
+
+
+class MPCController(Controller):
+    """Base of the NMPC controllers: the receding-horizon loop around one optimizer call.
+
+    ``controlled="each"`` builds one sub-problem per robot (decentralized), ``"all"`` one
+    sub-problem over all robots (centralized). Subclasses implement :meth:`_solve`, which returns
+    the chosen plans ``(n, N, 2)`` and the record fields.
+    """
+
+    name = "mpc"
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None,
+        *,
+        controlled: str,
+        horizon: int,
+        move_blocking: int | Sequence[int] | None,
+        weights: MPCWeights | None,
+        n_particles: int,
+        iterations: int,
+        seed: int | None,
+    ):
+        super().__init__(scenario)
+        self.horizon = check_int("horizon", horizon, 1, 100)
+        self.n_particles = check_int("n_particles", n_particles, 2, 10_000)
+        self.iterations = check_int("iterations", iterations, 0, 10_000)
+        if seed is not None:
+            check_int("seed", seed, 0)
+        if weights is not None and not isinstance(weights, MPCWeights):
+            raise ValueError(
+                f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}"
+            )
+        n = self.scenario.n_robots
+        groups = [(i,) for i in range(n)] if controlled == "each" else [tuple(range(n))]
+        try:
+            self.problem = NMPCProblem(
+                self.scenario, groups, horizon=self.horizon, move_blocking=move_blocking,
+                weights=weights,
+            )
+        except ValueError as exc:
+            raise ValueError(f"{type(self).__name__}: {exc}") from None
+        self.weights = self.problem.weights
+        self.seed = seed
+        rb = self.scenario.robot
+        self._limits = (rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the plans and reseed (``seed=None`` keeps the constructor's seed)."""
+        super().reset(seed)
+        s = self.seed if seed is None else check_int("seed", seed, 0)
+        self._rng = np.random.default_rng(s)
+        self._plan: np.ndarray | None = None
+
+    def _next_seed(self) -> int:
+        return int(self._rng.integers(0, 2**63 - 1))
+
+    def act(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Solve the NMPC problem(s) for the current step and return every robot's wheels."""
+        t0 = time.perf_counter()
+        world = read_world(observations, infos, self.scenario, self.layout)
+        prob = self.problem
+        prob.update(world)
+        prev = prob.hold() if self._plan is None else prob.shift(self._plan)
+        plans, rec = self._solve(prev)
+        status = rec.pop("status", "ok")
+        if not np.all(np.isfinite(plans)):
+            plans, status = self._fallback(prev), "fallback"
+        self._plan = plans
+        actions = safe_actions(plans[:, 0], *self._limits)
+        plans = plans.copy()
+        plans[:, 0] = actions
+        self.last_result = StepResult(
+            actions=actions.astype(np.float64),
+            solve_time=time.perf_counter() - t0,
+            plan=plans,
+            predicted=prob.predict(plans),
+            status=status,
+            **rec,
+        )
+        return self._actions_dict(actions)
+
+    def _fallback(self, prev: np.ndarray) -> np.ndarray:
+        """The least-violating of: the shifted previous plan, it at half speed, standstill."""
+        prob = self.problem
+        cands = np.stack([prev, 0.5 * prev, np.zeros_like(prev)])  # (3, n, N, 2)
+        cands = np.where(np.isfinite(cands), cands, 0.0)
+        n = self.scenario.n_robots
+        prob.fixed = prob.predict(cands[2])[..., :2]
+        # evaluate every robot's candidates as its own sub-problem against standing others
+        solo = NMPCProblem(
+            self.scenario, [(i,) for i in range(n)], horizon=self.horizon, weights=self.weights
+        )
+        solo.x0, solo.ref, solo.u_prev, solo.fixed = prob.x0, prob.ref, prob.u_prev, prob.fixed
+        X = cands.transpose(1, 0, 2, 3).reshape(n, 3, -1)
+        _, G = solo.evaluate(X)
+        best = np.argmin(G[..., 0], axis=1)
+        return cands[best, np.arange(n)]
+
+    def _solve(self, prev: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        raise NotImplementedError

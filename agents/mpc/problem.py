@@ -1,0 +1,347 @@
+"""The NMPC problem of the paper (eqs. (5) and (7)) as a batched, compiled objective.
+
+One :class:`NMPCProblem` holds ``B`` independent sub-problems that share the world: sub-problem
+``b`` chooses the wheel speeds of the robots ``controlled[b]`` over the horizon, while the other
+robots follow fixed predictions. The decentralized PSO-NMPC uses one sub-problem per robot
+(``controlled = ((0,), (1,), ...)``); the centralized WS-MOMPC and MOPSO-NMPC use one sub-problem
+that controls all robots (``controlled = ((0, 1, ...),)``).
+
+Decision vector of a sub-problem (length ``n_dims``): for each controlled robot, for each block
+of the horizon, the wheel speeds ``(v_r, v_l)`` held over that block (move blocking; with the
+default blocks of one step each this is the paper's full sequence ``u(k), ..., u(k + N - 1)``).
+
+Cost of robot ``i`` (one objective per controlled robot), with ``p_k`` its predicted position
+after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k`` its wheels:
+
+    J_i = sum_{k=1}^{N-1} q |p_k - r_k|^2 + q_N |p_N - r_N|^2            tracking, terminal F
+        + sum_{k=1}^{N} w_head (1 - cos(theta_k - psi_k))                  heading
+        + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
+        + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m|)^2          obstacle intrusion
+        + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
+        + w_side sum_k sum_j rhr(p_k, theta_k, p^j_k)                     right-hand rule
+
+with ``psi_k`` the leader's direction of motion, ``R_m`` the contact radius (obstacle radius + robot radius), ``u_{-1}`` the wheels applied
+in the last env step and ``p^j_k`` robot ``j``'s prediction (the candidate's own if ``j`` is
+controlled by the same sub-problem, else the fixed prediction). The hard limits -- obstacle
+contact radius plus the scenario's ``obstacle_margin`` and the robots' ``safety_distance`` --
+are returned separately as violations ``G`` [m summed over the horizon], for feasibility-first
+optimizers; single-objective solvers add ``hard * G``.
+
+Right-hand rule (the symmetry breaker at the head-on crossing). Two robots that meet head-on
+on the same path under symmetric costs stop facing each other at the soft distance and wait:
+every sideways move is as costly as its mirror image, and the passing manoeuvre is far from the
+warm start. ``rhr`` asks an oncoming robot ahead to be on the left with the soft distance as
+lateral clearance, like road traffic keeping right. In the frame of robot ``i``'s reference
+direction ``psi_i`` (not its heading, which it could turn to dodge the term), with ``lon``,
+``lat`` the position of ``j`` ahead and to the left, ``d`` their distance and
+``onc = -cos(psi_i - psi_j)`` how much ``j``'s leader comes the other way:
+
+    rhr = (1 - d / range) * onc * (lon / d) * ((d_prox - lat) / d_prox)^2
+          for onc > 0, lon > 0, lat < d_prox and d < range, else 0.
+
+Its slope at ``lat = 0`` makes both robots shift to their own right as soon as the encounter
+enters the horizon, so they pass left side to left side in parallel lanes; robots that follow
+or cross at right angles are not affected (``onc <= 0``), and the term vanishes once the other
+robot is beside or behind. Every controller uses the same rule, so it also serves the
+decentralized PSO-NMPC, which has no negotiation between robots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.base import WorldView
+from agents.mpc import _kernels as K
+from robotenv.dynamics import body_to_wheels
+from robotenv.leaders import LeaderParams, reference
+from robotenv.scenario import Scenario
+
+__all__ = ["MPCWeights", "NMPCProblem", "make_blocks"]
+
+
+@dataclass(frozen=True)
+class MPCWeights:
+    """Weights of the NMPC cost (see the module docstring for the formula)."""
+
+    tracking: float = 1.0
+    """q: squared tracking error at steps 1..N-1 [1/m^2]."""
+    terminal: float = 5.0
+    """q_N: squared tracking error at the last step, the terminal weight F [1/m^2]."""
+    effort: float = 0.002
+    """r: squared wheel speeds [s^2/m^2]."""
+    rate: float = 0.5
+    """r_d: squared change of the wheel speeds between steps [s^2/m^2]."""
+    obstacle: float = 400.0
+    """w_obs: squared intrusion into the obstacle zone [1/m^2]."""
+    obstacle_buffer: float = 0.03
+    """Extra clearance beyond the scenario's obstacle margin where w_obs starts [m]."""
+    proximity: float = 400.0
+    """w_prox: squared intrusion into the robot zone [1/m^2]."""
+    proximity_buffer: float = 0.05
+    """Extra distance beyond the scenario's safety distance where w_prox starts [m]."""
+    heading: float = 0.02
+    """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the leader's heading psi_k."""
+    right_hand: float = 1.0
+    """w_side: weight of the right-hand rule (0 disables it)."""
+    right_hand_range: float = 1.0
+    """Distance below which the right-hand rule acts [m]."""
+    hard: float = 2000.0
+    """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"MPCWeights.{f.name} must be a finite number, got {v!r}")
+            if v < 0:
+                raise ValueError(f"MPCWeights.{f.name} must be >= 0, got {v!r}")
+        if self.right_hand_range <= 0:
+            raise ValueError(
+                f"MPCWeights.right_hand_range must be > 0, got {self.right_hand_range!r}"
+            )
+
+
+def make_blocks(horizon: int, move_blocking: int | Sequence[int] | None) -> np.ndarray:
+    """Block index of every horizon step.
+
+    Args:
+        horizon: N >= 1.
+        move_blocking: ``None`` (every step free), an int ``m`` (blocks of ``m`` steps, the last
+            one shorter) or a sequence of block lengths summing to ``horizon``.
+
+    Returns:
+        ``(N,)`` int64, non-decreasing from 0.
+    """
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"horizon must be an int >= 1, got {horizon!r}")
+    if move_blocking is None:
+        return np.arange(horizon, dtype=np.int64)
+    if isinstance(move_blocking, (int, np.integer)) and not isinstance(move_blocking, bool):
+        m = int(move_blocking)
+        if not 1 <= m <= horizon:
+            raise ValueError(
+                f"move_blocking must be an int in [1, horizon={horizon}], got {move_blocking!r}"
+            )
+        return np.arange(horizon, dtype=np.int64) // m
+    try:
+        lengths = [int(x) for x in move_blocking]
+    except (TypeError, ValueError):
+        raise ValueError(
+            "move_blocking must be None, an int or a sequence of block lengths, got "
+            f"{move_blocking!r}"
+        ) from None
+    if not lengths or min(lengths) < 1 or sum(lengths) != horizon:
+        raise ValueError(
+            f"move_blocking lengths must be >= 1 and sum to horizon={horizon}, got {lengths}"
+        )
+    return np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
+
+
+class NMPCProblem:
+    """``B`` NMPC sub-problems evaluated together over batches of candidate plans.
+
+    Call :meth:`update` once per env step with the world, then :meth:`evaluate` on candidate
+    decision vectors ``X (B, P, n_dims)`` as often as the optimizer needs.
+
+    Args:
+        scenario: the world model (robots, leaders, obstacles, dt, safety distances).
+        controlled: robots chosen by each sub-problem, e.g. ``((0,), (1,))`` or ``((0, 1),)``;
+            every sub-problem controls the same number of robots.
+        horizon: prediction horizon N in steps of ``scenario.dt``.
+        move_blocking: see :func:`make_blocks`.
+        weights: cost weights (default :class:`MPCWeights`).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        controlled: Sequence[Sequence[int]],
+        *,
+        horizon: int = 10,
+        move_blocking: int | Sequence[int] | None = None,
+        weights: MPCWeights | None = None,
+    ):
+        n = scenario.n_robots
+        ctrl = [tuple(int(i) for i in c) for c in controlled]
+        if not ctrl or len({len(c) for c in ctrl}) != 1 or not ctrl[0]:
+            raise ValueError(
+                f"controlled must be a non-empty sequence of equally long robot tuples, got "
+                f"{controlled!r}"
+            )
+        for c in ctrl:
+            if len(set(c)) != len(c) or min(c) < 0 or max(c) >= n:
+                raise ValueError(
+                    f"controlled entries must be distinct robot indices in [0, {n - 1}], got {c}"
+                )
+        weights = MPCWeights() if weights is None else weights
+        if not isinstance(weights, MPCWeights):
+            raise ValueError(f"weights must be an MPCWeights, got {type(weights).__name__}")
+        self.scenario = scenario
+        self.weights = weights
+        self.ctrl = np.array(ctrl, dtype=np.int64)
+        self.blk = make_blocks(horizon, move_blocking)
+        self.horizon = horizon
+        self.n_blocks = int(self.blk[-1]) + 1
+        self.block_start = np.searchsorted(self.blk, np.arange(self.n_blocks)).astype(np.int64)
+        self.block_len = np.bincount(self.blk, minlength=self.n_blocks).astype(np.float64)
+        rb = scenario.robot
+        self.obst = np.array(
+            [[o.x, o.y, o.radius + rb.radius] for o in scenario.obstacles], dtype=np.float64
+        ).reshape(-1, 3)
+        self._leaders = LeaderParams(scenario.leaders)
+        self._times = scenario.dt * np.arange(1, horizon + 1, dtype=np.float64)
+        self.prm = self.packed()
+        # per-step state, set by update()
+        self.x0 = np.array(scenario.starts, dtype=np.float64)
+        self.ref = np.zeros((n, horizon, 4))
+        self.u_prev = np.zeros((n, 2))
+        self.fixed = np.zeros((n, horizon, 2))
+
+    # --- sizes ---------------------------------------------------------------------------------
+    @property
+    def n_batch(self) -> int:
+        """Number of sub-problems B."""
+        return int(self.ctrl.shape[0])
+
+    @property
+    def n_ctrl(self) -> int:
+        """Robots controlled per sub-problem C (= objectives per sub-problem)."""
+        return int(self.ctrl.shape[1])
+
+    @property
+    def n_dims(self) -> int:
+        """Length of one sub-problem's decision vector: C * n_blocks * 2."""
+        return self.n_ctrl * self.n_blocks * 2
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds of the decision vector (the wheel-speed limit, eq. (15))."""
+        return np.full(self.n_dims, -self.scenario.robot.max_wheel_speed)
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds of the decision vector."""
+        return np.full(self.n_dims, self.scenario.robot.max_wheel_speed)
+
+    def packed(self) -> np.ndarray:
+        """The parameters as the flat array the kernels read (indices ``_kernels.P_*``)."""
+        sc, w, rb = self.scenario, self.weights, self.scenario.robot
+        p = np.zeros(K.N_PRM)
+        p[K.P_WHEEL_BASE] = rb.wheel_base
+        p[K.P_DT] = sc.dt
+        p[K.P_VMAX] = rb.max_wheel_speed
+        p[K.P_OMAX] = rb.max_angular_rate
+        p[K.P_Q] = w.tracking
+        p[K.P_QN] = w.terminal
+        p[K.P_R] = w.effort
+        p[K.P_RD] = w.rate
+        p[K.P_W_OBS] = w.obstacle
+        p[K.P_R_OBS] = sc.obstacle_margin + w.obstacle_buffer
+        p[K.P_H_OBS] = sc.obstacle_margin
+        p[K.P_W_PROX] = w.proximity
+        p[K.P_D_PROX] = sc.safety_distance + w.proximity_buffer
+        p[K.P_D_HARD] = sc.safety_distance
+        p[K.P_W_SIDE] = w.right_hand
+        p[K.P_SIDE_RANGE] = max(w.right_hand_range, sc.safety_distance + w.proximity_buffer)
+        p[K.P_W_HARD] = w.hard
+        p[K.P_W_HEAD] = w.heading
+        return p
+
+    # --- per step ------------------------------------------------------------------------------
+    def update(
+        self,
+        world: WorldView,
+        u_prev: np.ndarray | None = None,
+        fixed: np.ndarray | None = None,
+    ) -> None:
+        """Set the current poses, the references over the horizon and the fixed predictions.
+
+        Args:
+            world: from :func:`agents.base.read_world`.
+            u_prev: ``(n, 2)`` wheels applied in the last step (default: from
+                ``world.velocity``).
+            fixed: ``(n, N, 2|3)`` predictions of robots a sub-problem does not control.
+        """
+        self.x0 = np.ascontiguousarray(world.pose, dtype=np.float64)
+        self._leaders.phase = np.asarray(world.phases, dtype=np.float64)
+        pos, _, heading = reference(self._leaders, (world.time + self._times)[:, None])
+        ref = np.empty((self.scenario.n_robots, self.horizon, 4))
+        ref[..., :2] = pos.transpose(1, 0, 2)
+        ref[..., 2] = np.cos(heading.T)
+        ref[..., 3] = np.sin(heading.T)
+        self.ref = ref
+        if u_prev is None:
+            u_prev = body_to_wheels(
+                world.velocity[:, 0], world.velocity[:, 1], self.scenario.robot.wheel_base
+            )
+        self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
+        if fixed is not None:
+            self.fixed = np.ascontiguousarray(np.asarray(fixed)[..., :2], dtype=np.float64)
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Objectives and hard violations of candidates.
+
+        Args:
+            X: ``(B, P, n_dims)`` decision vectors (not repaired here; see :meth:`repair`).
+
+        Returns:
+            ``F (B, P, C)`` per-robot costs and ``G (B, P, C)`` per-robot violations [m].
+        """
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        if X.ndim != 3 or X.shape[0] != self.n_batch or X.shape[2] != self.n_dims:
+            raise ValueError(
+                f"X must have shape (B={self.n_batch}, P, n_dims={self.n_dims}), got {X.shape}"
+            )
+        return K.evaluate(
+            X, self.ctrl, self.x0, self.ref, self.u_prev, self.fixed, self.obst, self.blk,
+            self.n_blocks, self.prm,
+        )
+
+    def scalarize(self, F: np.ndarray, G: np.ndarray, objw: np.ndarray) -> np.ndarray:
+        """``sum_c objw[b, c] (F + hard * G)``: ``(B, P)`` single objectives."""
+        return np.einsum("bpc,bc->bp", F + self.weights.hard * G, objw)
+
+    def repair(self, X: np.ndarray) -> np.ndarray:
+        """Project every wheel pair of ``X`` onto the limits (as :func:`dynamics.saturate`)."""
+        out = np.array(X, dtype=np.float64, copy=True)
+        rb = self.scenario.robot
+        K.repair(out, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        return out
+
+    # --- plans ---------------------------------------------------------------------------------
+    def expand(self, X: np.ndarray) -> np.ndarray:
+        """Decision vectors ``(..., n_dims)`` -> wheel plans ``(..., C, N, 2)``."""
+        X = np.asarray(X, dtype=np.float64)
+        blocks = X.reshape(X.shape[:-1] + (self.n_ctrl, self.n_blocks, 2))
+        return blocks[..., self.blk, :]
+
+    def to_blocks(self, plans: np.ndarray) -> np.ndarray:
+        """Wheel plans ``(..., C, N, 2)`` -> decision vectors (mean over each block)."""
+        plans = np.asarray(plans, dtype=np.float64)
+        sums = np.add.reduceat(plans, self.block_start, axis=-2)
+        blocks = sums / self.block_len[:, None]
+        return blocks.reshape(plans.shape[:-3] + (self.n_dims,))
+
+    @staticmethod
+    def shift(plans: np.ndarray) -> np.ndarray:
+        """Plans ``(..., N, 2)`` shifted by one step, the last step repeated (warm start)."""
+        plans = np.asarray(plans, dtype=np.float64)
+        return np.concatenate([plans[..., 1:, :], plans[..., -1:, :]], axis=-2)
+
+    def predict(self, plans: np.ndarray, robots: Sequence[int] | None = None) -> np.ndarray:
+        """Poses ``(n_r, N, 3)`` of ``robots`` (default all) under wheel plans ``(n_r, N, 2)``."""
+        idx = np.arange(self.scenario.n_robots) if robots is None else np.asarray(robots)
+        rb = self.scenario.robot
+        return K.rollout(
+            np.ascontiguousarray(self.x0[idx]), np.ascontiguousarray(plans, dtype=np.float64),
+            rb.wheel_base, self.scenario.dt,
+        )
+
+    def hold(self) -> np.ndarray:
+        """Plans ``(n, N, 2)`` that hold the last applied wheels (constant-velocity guess)."""
+        return np.repeat(self.u_prev[:, None, :], self.horizon, axis=1)
