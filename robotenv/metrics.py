@@ -1,0 +1,849 @@
+"""Closed-loop metrics of a recorded episode, each defined once, as pure functions.
+
+An :class:`Episode` holds everything recorded while a controller ran in the environment: the
+poses after reset and after every step, the leaders' reference points, the wheel speeds the
+controller requested and those the environment applied, rewards, controller times and, for
+MOPSO, Pareto fronts at a few steps. Every metric below is a function of an :class:`Episode`
+alone; :func:`episode_metrics` collects them into one flat record and :func:`aggregate` combines
+records over seeds.
+
+Conventions, stated once:
+
+* Samples. ``times[k] = k dt`` for ``k = 0..T``; ``poses[k]`` is the state at ``times[k]``
+  (``k = 0`` right after reset); ``wheels[k]`` is the action held over ``[t_k, t_{k+1})``.
+  Tracking metrics use the states the controller produced, ``k = 1..T``.
+* Settling time. Tracking "after settling" uses the samples with ``t_k >= t_settle``; by default
+  ``t_settle`` is :data:`DEFAULT_SETTLING_FRACTION` (10 %) of the recorded duration, so it
+  scales with the scenario (31.4 s of the 314 s ``paper`` lap, 3.1 s of ``paper-fast``).
+* Contacts follow the environment: robots touch when their centres are closer than two body
+  radii; a robot touches an obstacle when the air gap is negative. A *collision* is an event: a
+  maximal run of consecutive samples in contact, counted once per robot pair or per
+  (robot, obstacle). A *near miss* is a run below the safety distance (robots) or the obstacle
+  margin (obstacles) that never reaches contact.
+* Constraint violations are counted on the actions the controller *requested* (before the
+  environment's saturation), per (step, robot), against eqs. (15)-(16) with an absolute
+  tolerance :data:`CONSTRAINT_TOL` that absorbs the float32 rounding of actions.
+* Times are reported in milliseconds; distances in metres.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from robotenv.dynamics import wheels_to_body
+from robotenv.geometry import obstacle_clearance, pairwise_distances
+from robotenv.leaders import LeaderParams, reference
+from robotenv.scenario import Scenario
+
+__all__ = [
+    "CONSTRAINT_TOL",
+    "DEFAULT_CROSSING_FACTOR",
+    "DEFAULT_SETTLING_FRACTION",
+    "DEFAULT_STANDSTILL_SPEED",
+    "WORST",
+    "ConstraintReport",
+    "CrossingBehaviour",
+    "Episode",
+    "StepTimes",
+    "aggregate",
+    "closed_loop_cost",
+    "collisions",
+    "constraint_violations",
+    "crossing_behaviour",
+    "crossing_windows",
+    "episode_metrics",
+    "longest_standstill",
+    "max_tracking_error",
+    "mean_control_change",
+    "min_obstacle_clearance",
+    "min_robot_distance",
+    "near_misses",
+    "omega_total_variation",
+    "path_deviation",
+    "reference_speeds",
+    "resolve_settling_time",
+    "smoothness",
+    "speeds",
+    "step_times",
+    "tracking_errors",
+    "tracking_rmse",
+]
+
+DEFAULT_SETTLING_FRACTION = 0.10
+"""Default settling time as a fraction of the recorded episode duration."""
+DEFAULT_STANDSTILL_SPEED = 0.01
+"""Default speed [m/s] below which a robot counts as standing still."""
+DEFAULT_CROSSING_FACTOR = 3.0
+"""A crossing window lasts while the leaders are closer than this many safety distances."""
+CONSTRAINT_TOL = 1e-6
+"""Absolute tolerance [m/s, rad/s] on the limits before a requested action counts as violating."""
+
+_LEADER_FIELDS = ("w0", "phase", "ax", "ay", "ratio", "cx", "cy")
+
+
+# --- the record ----------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """Everything recorded in one closed-loop episode (``T`` steps, ``n`` robots)."""
+
+    agent: str
+    """Controller name (as given to :func:`agents.make`)."""
+    scenario: str
+    """Scenario name."""
+    seed: int
+    """Seed given to ``env.reset`` and ``controller.reset``."""
+    dt: float
+    """Sampling time [s]."""
+    wheel_base: float
+    """Wheel base b [m]."""
+    robot_radius: float
+    """Body radius [m]."""
+    max_wheel_speed: float
+    """Wheel-speed limit [m/s] (eq. 15)."""
+    max_angular_rate: float
+    """Angular-rate limit [rad/s] (eq. 16)."""
+    safety_distance: float
+    """Robot-robot safety distance, centre to centre [m]."""
+    obstacle_margin: float
+    """Clearance to keep from obstacles [m]."""
+    obstacles: np.ndarray
+    """``(m, 3)`` obstacle centre x, y and radius [m]."""
+    leaders: np.ndarray
+    """``(n, 7)`` leader parameters in use: w0, phase, ax, ay, ratio, cx, cy."""
+    times: np.ndarray
+    """``(T + 1,)`` sample times [s]."""
+    poses: np.ndarray
+    """``(T + 1, n, 3)`` robot poses (x, y, theta)."""
+    references: np.ndarray
+    """``(T + 1, n, 2)`` leader positions [m]."""
+    wheels: np.ndarray
+    """``(T, n, 2)`` applied (saturated) wheel speeds (v_r, v_l) [m/s]."""
+    requested: np.ndarray
+    """``(T, n, 2)`` wheel speeds the controller requested [m/s]."""
+    rewards: np.ndarray
+    """``(T, n)`` rewards returned by the environment."""
+    solve_times: np.ndarray
+    """``(T,)`` controller time per step [s] (``StepResult.solve_time``, else the wall time)."""
+    act_times: np.ndarray | None = None
+    """``(T,)`` wall time of ``controller.act`` measured by the evaluator [s]."""
+    status: tuple[str, ...] = ()
+    """Solver status per step (empty if not recorded)."""
+    front_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """``(K,)`` steps at which a Pareto front was recorded."""
+    fronts: tuple[np.ndarray, ...] = ()
+    """``K`` arrays ``(n_rep, n_obj)``: the repository's objective values at those steps."""
+    front_chosen: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """``(K,)`` index of the applied member in each front (-1 if unknown)."""
+    scenario_toml: str = ""
+    """The full scenario as TOML, so the episode can be re-simulated or redrawn."""
+
+    # --- derived -------------------------------------------------------------------------
+    @property
+    def n_robots(self) -> int:
+        """Number of robots."""
+        return int(self.poses.shape[1])
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps T."""
+        return int(self.wheels.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Recorded duration T dt [s]."""
+        return self.n_steps * self.dt
+
+    @property
+    def leader_params(self) -> LeaderParams:
+        """The leaders as :class:`~robotenv.leaders.LeaderParams` (with the phases in use)."""
+        lp = LeaderParams([])
+        lp.__setstate__({k: self.leaders[:, i].astype(float) for i, k in enumerate(_LEADER_FIELDS)})
+        return lp
+
+    def rebuild_scenario(self) -> Scenario:
+        """The scenario the episode ran in, read back from :attr:`scenario_toml`."""
+        import sys
+
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # pragma: no cover
+            import tomli as tomllib
+        if not self.scenario_toml:
+            raise ValueError("this episode was recorded without its scenario (scenario_toml)")
+        return Scenario.from_dict(tomllib.loads(self.scenario_toml), source="episode")
+
+    # --- construction from a trajectory --------------------------------------------------
+    @classmethod
+    def from_trajectory(
+        cls,
+        scenario: Scenario,
+        poses: np.ndarray,
+        wheels: np.ndarray,
+        *,
+        requested: np.ndarray | None = None,
+        references: np.ndarray | None = None,
+        rewards: np.ndarray | None = None,
+        solve_times: np.ndarray | None = None,
+        agent: str = "manual",
+        seed: int = 0,
+        phases: Sequence[float] | None = None,
+    ) -> Episode:
+        """Build an episode from poses and actions, with the scenario's limits and leaders.
+
+        Missing pieces default to: ``requested = wheels``, references from the leaders at
+        ``k dt``, zero rewards and zero solve times.
+        """
+        poses = np.asarray(poses, dtype=np.float64)
+        wheels = np.asarray(wheels, dtype=np.float64)
+        t_steps = wheels.shape[0]
+        if poses.shape != (t_steps + 1, scenario.n_robots, 3):
+            raise ValueError(
+                f"poses must have shape (T + 1, n, 3) = ({t_steps + 1}, {scenario.n_robots}, 3) "
+                f"for wheels of shape {wheels.shape}, got {poses.shape}"
+            )
+        leaders = np.array(
+            [[getattr(lead, k) for k in _LEADER_FIELDS] for lead in scenario.leaders], float
+        )
+        if phases is not None:
+            leaders[:, 1] = np.asarray(phases, dtype=np.float64)
+        times = scenario.dt * np.arange(t_steps + 1)
+        if references is None:
+            lp = LeaderParams(scenario.leaders)
+            lp.phase = leaders[:, 1].copy()
+            references, _, _ = reference(lp, times[:, None])
+        return cls(
+            agent=agent,
+            scenario=scenario.name,
+            seed=seed,
+            dt=scenario.dt,
+            wheel_base=scenario.robot.wheel_base,
+            robot_radius=scenario.robot.radius,
+            max_wheel_speed=scenario.robot.max_wheel_speed,
+            max_angular_rate=scenario.robot.max_angular_rate,
+            safety_distance=scenario.safety_distance,
+            obstacle_margin=scenario.obstacle_margin,
+            obstacles=np.array(
+                [[o.x, o.y, o.radius] for o in scenario.obstacles], float
+            ).reshape(-1, 3),
+            leaders=leaders,
+            times=times,
+            poses=poses,
+            references=np.asarray(references, dtype=np.float64),
+            wheels=wheels,
+            requested=wheels.copy() if requested is None else np.asarray(requested, float),
+            rewards=np.zeros(wheels.shape[:2]) if rewards is None else np.asarray(rewards, float),
+            solve_times=np.zeros(t_steps) if solve_times is None else np.asarray(solve_times),
+            scenario_toml=scenario.to_toml(),
+        )
+
+    # --- storage -------------------------------------------------------------------------
+    def to_npz_bytes(self) -> bytes:
+        """Serialise to the bytes of a compressed ``.npz`` (see :meth:`from_npz`)."""
+        arrays: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "fronts":
+                for k, front in enumerate(v):
+                    arrays[f"front_{k}"] = np.asarray(front, dtype=np.float64)
+            elif f.name == "status":
+                arrays["status"] = np.array(v, dtype=str)
+            elif v is None:
+                continue
+            else:
+                arrays[f.name] = np.asarray(v)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        return buf.getvalue()
+
+    @classmethod
+    def from_npz(cls, source: Any) -> Episode:
+        """Read an episode written by :meth:`to_npz_bytes` (a path or a file object)."""
+        with np.load(source, allow_pickle=False) as z:
+            kwargs: dict[str, Any] = {}
+            for f in fields(cls):
+                if f.name == "fronts":
+                    k = len(z["front_steps"]) if "front_steps" in z else 0
+                    kwargs["fronts"] = tuple(z[f"front_{i}"] for i in range(k))
+                elif f.name not in z:
+                    continue
+                elif f.name == "status":
+                    kwargs["status"] = tuple(str(s) for s in z["status"])
+                elif f.name in ("agent", "scenario", "scenario_toml"):
+                    kwargs[f.name] = str(z[f.name])
+                elif f.name == "seed":
+                    kwargs[f.name] = int(z[f.name])
+                elif z[f.name].ndim == 0:
+                    kwargs[f.name] = float(z[f.name])
+                else:
+                    kwargs[f.name] = z[f.name]
+        return cls(**kwargs)
+
+
+# --- tracking ------------------------------------------------------------------------------
+def tracking_errors(ep: Episode) -> np.ndarray:
+    """Distance from each robot to its leader at every sample, ``(T + 1, n)`` [m]."""
+    d = ep.references - ep.poses[..., :2]
+    return np.sqrt(np.sum(d * d, axis=-1))
+
+
+def resolve_settling_time(ep: Episode, settling_time: float | None = None) -> float:
+    """The settling time in use [s]: ``settling_time``, or 10 % of the recorded duration."""
+    if settling_time is None:
+        return DEFAULT_SETTLING_FRACTION * ep.duration
+    if not math.isfinite(settling_time) or settling_time < 0:
+        raise ValueError(f"settling_time must be a finite number >= 0, got {settling_time!r}")
+    return float(settling_time)
+
+
+def _after(ep: Episode, after: float) -> np.ndarray:
+    """Mask over samples ``k = 1..T`` with ``t_k >= after`` (within 1e-9 s)."""
+    mask = ep.times >= after - 1e-9
+    mask[0] = False
+    return mask
+
+
+def tracking_rmse(ep: Episode, after: float = 0.0) -> np.ndarray:
+    """Root-mean-square tracking error of each robot over the samples with ``t >= after``.
+
+    ``rmse_i = sqrt(mean_k |p_ref,i(t_k) - p_i(t_k)|^2)`` over ``k >= 1`` with
+    ``t_k >= after``; ``(n,)`` [m], NaN when no sample qualifies. ``after = 0`` is the whole
+    episode; pass :func:`resolve_settling_time` for the settled value.
+    """
+    e = tracking_errors(ep)[_after(ep, after)]
+    if not len(e):
+        return np.full(ep.n_robots, np.nan)
+    return np.sqrt(np.mean(e * e, axis=0))
+
+
+def max_tracking_error(ep: Episode, after: float = 0.0) -> np.ndarray:
+    """Largest tracking error of each robot over the samples with ``t >= after``, ``(n,)`` [m]."""
+    e = tracking_errors(ep)[_after(ep, after)]
+    if not len(e):
+        return np.full(ep.n_robots, np.nan)
+    return e.max(axis=0)
+
+
+# --- safety --------------------------------------------------------------------------------
+def _pair_distances(ep: Episode) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Centre distances ``(T + 1, n_pairs)`` for every robot pair ``i < j``."""
+    n = ep.n_robots
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    if not pairs:
+        return np.zeros((len(ep.times), 0)), pairs
+    dist = pairwise_distances(ep.poses[..., :2])
+    return np.stack([dist[:, i, j] for i, j in pairs], axis=1), pairs
+
+
+def _obstacle_clearances(ep: Episode) -> np.ndarray:
+    """Air gap of every robot to every obstacle ``(T + 1, n, m)`` [m]."""
+    if not len(ep.obstacles):
+        return np.zeros((len(ep.times), ep.n_robots, 0))
+    return obstacle_clearance(
+        ep.poses[..., :2], ep.obstacles[:, :2], ep.obstacles[:, 2], ep.robot_radius
+    )
+
+
+def min_robot_distance(ep: Episode) -> np.ndarray:
+    """Smallest centre distance from each robot to any other robot, ``(n,)`` [m] (inf alone)."""
+    if ep.n_robots < 2:
+        return np.full(ep.n_robots, np.inf)
+    return pairwise_distances(ep.poses[..., :2]).min(axis=(0, 2))
+
+
+def min_obstacle_clearance(ep: Episode) -> np.ndarray:
+    """Smallest air gap from each robot body to any obstacle, ``(n,)`` [m] (inf if none).
+
+    Negative values mean the robot overlapped an obstacle.
+    """
+    c = _obstacle_clearances(ep)
+    if c.shape[-1] == 0:
+        return np.full(ep.n_robots, np.inf)
+    return c.min(axis=(0, 2))
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs ``[start, stop)`` of True in a 1-D boolean array."""
+    m = np.concatenate(([False], np.asarray(mask, bool), [False]))
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _events(below: np.ndarray, contact: np.ndarray) -> tuple[int, int]:
+    """Contact events and near-miss events of one pair's time series."""
+    n_contact = len(_runs(contact))
+    n_near = sum(1 for a, b in _runs(below) if not contact[a:b].any())
+    return n_contact, n_near
+
+
+def collisions(ep: Episode) -> dict[str, int]:
+    """Number of contact events: ``{"robot": ..., "obstacle": ..., "total": ...}``.
+
+    A robot-robot event is a maximal run of samples with the pair's centre distance below two
+    body radii, counted once per pair; an obstacle event a run with negative air gap, counted
+    once per (robot, obstacle).
+    """
+    return _safety_events(ep)[0]
+
+
+def near_misses(ep: Episode) -> dict[str, int]:
+    """Number of near-miss events: ``{"robot": ..., "obstacle": ..., "total": ...}``.
+
+    A robot-robot near miss is a maximal run of samples with the pair's distance below
+    ``safety_distance`` that never reaches contact; an obstacle near miss a run with air gap
+    below ``obstacle_margin`` that never reaches contact.
+    """
+    return _safety_events(ep)[1]
+
+
+def _safety_events(ep: Episode) -> tuple[dict[str, int], dict[str, int]]:
+    pair_d, pairs = _pair_distances(ep)
+    rc = rn = 0
+    for p in range(len(pairs)):
+        c, m = _events(pair_d[:, p] < ep.safety_distance, pair_d[:, p] < 2 * ep.robot_radius)
+        rc, rn = rc + c, rn + m
+    clr = _obstacle_clearances(ep)
+    oc = on = 0
+    for i in range(clr.shape[1]):
+        for k in range(clr.shape[2]):
+            c, m = _events(clr[:, i, k] < ep.obstacle_margin, clr[:, i, k] < 0)
+            oc, on = oc + c, on + m
+    return (
+        {"robot": rc, "obstacle": oc, "total": rc + oc},
+        {"robot": rn, "obstacle": on, "total": rn + on},
+    )
+
+
+# --- constraints ---------------------------------------------------------------------------
+class ConstraintReport(NamedTuple):
+    """Violations of the control limits (15)-(16) by the requested actions."""
+
+    count: int
+    """(step, robot) pairs where a requested wheel speed or angular rate exceeds its limit."""
+    wheel_count: int
+    """Of those, pairs with a wheel speed over the limit."""
+    omega_count: int
+    """Of those, pairs with the angular rate over the limit."""
+    worst_wheel_excess: float
+    """Largest requested ``|v_wheel| - max_wheel_speed`` [m/s] (0 if none)."""
+    worst_omega_excess: float
+    """Largest requested ``|omega| - max_angular_rate`` [rad/s] (0 if none)."""
+    applied_count: int
+    """(step, robot) pairs where the *applied* action exceeds a limit (an env bug if > 0)."""
+
+
+def _excess(ep: Episode, wheels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    w_ex = np.maximum(np.abs(wheels) - ep.max_wheel_speed, 0.0).max(axis=-1)
+    _, omega = wheels_to_body(wheels, ep.wheel_base)
+    o_ex = np.maximum(np.abs(omega) - ep.max_angular_rate, 0.0)
+    return w_ex, o_ex
+
+
+def constraint_violations(ep: Episode, tol: float = CONSTRAINT_TOL) -> ConstraintReport:
+    """Count and size the requested actions outside ``|v_r|, |v_l| <= vmax``, ``|omega| <= wmax``.
+
+    The environment projects every request onto the feasible set, so the applied actions
+    satisfy the limits by construction; what a controller is judged on is what it asked for.
+    ``tol`` absorbs float32 rounding.
+    """
+    w_ex, o_ex = _excess(ep, ep.requested)
+    bad_w, bad_o = w_ex > tol, o_ex > tol
+    aw, ao = _excess(ep, ep.wheels)
+    return ConstraintReport(
+        count=int(np.sum(bad_w | bad_o)),
+        wheel_count=int(np.sum(bad_w)),
+        omega_count=int(np.sum(bad_o)),
+        worst_wheel_excess=float(w_ex.max(initial=0.0)),
+        worst_omega_excess=float(o_ex.max(initial=0.0)),
+        applied_count=int(np.sum((aw > tol) | (ao > tol))),
+    )
+
+
+# --- smoothness ----------------------------------------------------------------------------
+def mean_control_change(ep: Episode) -> np.ndarray:
+    """Mean ``|u_k - u_{k-1}|`` per robot, ``(n,)`` [m/s per step].
+
+    ``u_k`` are the applied wheel speeds (v_r, v_l) and ``|.|`` the Euclidean norm, over
+    ``k = 1..T-1`` (the start from rest is not counted); 0 for fewer than two steps.
+    """
+    if ep.n_steps < 2:
+        return np.zeros(ep.n_robots)
+    du = np.diff(ep.wheels, axis=0)
+    return np.sqrt(np.sum(du * du, axis=-1)).mean(axis=0)
+
+
+def smoothness(ep: Episode) -> float:
+    """The episode's control smoothness: :func:`mean_control_change` averaged over robots.
+
+    Lower is smoother (the paper's "more stable" movement).
+    """
+    return float(np.mean(mean_control_change(ep)))
+
+
+def omega_total_variation(ep: Episode) -> np.ndarray:
+    """Total variation of the applied angular rate, ``sum_k |omega_k - omega_{k-1}|``, ``(n,)``.
+
+    In rad/s, over ``k = 1..T-1``.
+    """
+    _, omega = wheels_to_body(ep.wheels, ep.wheel_base)
+    return np.abs(np.diff(omega, axis=0)).sum(axis=0)
+
+
+# --- timing --------------------------------------------------------------------------------
+class StepTimes(NamedTuple):
+    """Controller time per step and the real-time margin."""
+
+    mean: float
+    """Mean [ms]."""
+    median: float
+    """Median [ms]."""
+    p95: float
+    """95th percentile [ms]."""
+    max: float
+    """Maximum [ms]."""
+    margin: float
+    """Real-time margin ``1 - max / dt``: the fraction of the sampling time left in the worst
+    step (negative when a step overran)."""
+    deadline_misses: int
+    """Steps whose controller time exceeded ``dt``."""
+
+
+def step_times(ep: Episode | Sequence[Episode]) -> StepTimes:
+    """Statistics of the controller time per step, pooled over one or several episodes."""
+    eps = [ep] if isinstance(ep, Episode) else list(ep)
+    s = np.concatenate([np.asarray(e.solve_times, float) for e in eps])
+    dt = eps[0].dt
+    if not len(s):
+        return StepTimes(math.nan, math.nan, math.nan, math.nan, math.nan, 0)
+    ms = 1e3 * s
+    return StepTimes(
+        mean=float(ms.mean()),
+        median=float(np.median(ms)),
+        p95=float(np.percentile(ms, 95)),
+        max=float(ms.max()),
+        margin=float(1.0 - s.max() / dt),
+        deadline_misses=int(np.sum(s > dt)),
+    )
+
+
+# --- cost ----------------------------------------------------------------------------------
+def closed_loop_cost(ep: Episode) -> np.ndarray:
+    """Closed-loop cost of each robot: the negated sum of the env's rewards, ``(n,)``.
+
+    The reward is ``-(w_track |e|^2 + w_effort |u|^2 + w_prox prox + w_coll contact)`` per
+    step (see :class:`robotenv.env.RobotTrackingEnv`), so this is the accumulated weighted
+    tracking error, effort, intrusion into the safety distances and contact penalty.
+    """
+    return -np.sum(ep.rewards, axis=0)
+
+
+# --- motion and the crossing ---------------------------------------------------------------
+def speeds(ep: Episode) -> np.ndarray:
+    """Applied forward speed ``v = (v_r + v_l) / 2`` over each step, ``(T, n)`` [m/s]."""
+    v, _ = wheels_to_body(ep.wheels, ep.wheel_base)
+    return v
+
+
+def reference_speeds(ep: Episode) -> np.ndarray:
+    """Speed of each leader at every sample, ``(T + 1, n)`` [m/s]."""
+    _, vel, _ = reference(ep.leader_params, ep.times[:, None])
+    return np.hypot(vel[..., 0], vel[..., 1])
+
+
+def _window_steps(ep: Episode, window: tuple[float, float] | None) -> np.ndarray:
+    """Mask over steps ``k = 0..T-1`` whose start time lies in ``window`` (all if None)."""
+    t = ep.times[:-1]
+    if window is None:
+        return np.ones(len(t), bool)
+    return (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+
+
+def longest_standstill(
+    ep: Episode,
+    threshold: float = DEFAULT_STANDSTILL_SPEED,
+    window: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Longest time each robot stood still, ``(n,)`` [s].
+
+    Standing still is an applied forward speed ``|v| < threshold`` [m/s]; the duration is the
+    longest run of consecutive such steps times ``dt``. With ``window = (t0, t1)`` only steps
+    starting in that interval count (e.g. a window from :func:`crossing_windows`).
+    """
+    still = (np.abs(speeds(ep)) < threshold) & _window_steps(ep, window)[:, None]
+    out = np.zeros(ep.n_robots)
+    for i in range(ep.n_robots):
+        runs = _runs(still[:, i])
+        out[i] = max((b - a for a, b in runs), default=0) * ep.dt
+    return out
+
+
+def crossing_windows(
+    ep: Episode, factor: float = DEFAULT_CROSSING_FACTOR
+) -> list[tuple[float, float, float]]:
+    """Time windows in which leaders of different robots come close: ``[(t0, t_cross, t1)]``.
+
+    A window is a maximal interval in which the smallest distance between any two leaders is
+    below ``factor * safety_distance``; ``t_cross`` is the time of the smallest distance in it.
+    Windows are read off the recorded references, so an episode cut short before a crossing has
+    none. Empty for a single robot.
+    """
+    n = ep.n_robots
+    if n < 2:
+        return []
+    d = pairwise_distances(ep.references).min(axis=(1, 2))
+    out = []
+    for a, b in _runs(d < factor * ep.safety_distance):
+        k = a + int(np.argmin(d[a:b]))
+        out.append((float(ep.times[a]), float(ep.times[k]), float(ep.times[b - 1])))
+    return out
+
+
+def path_deviation(ep: Episode, spacing: float = 0.002) -> np.ndarray:
+    """Distance from each robot to its leader's *path* (the whole curve), ``(T + 1, n)`` [m].
+
+    Unlike the tracking error, a robot that waits on its path has zero path deviation: this
+    separates slowing down from swerving. The curve is sampled over one period of the x
+    component and the recorded time span, at about ``spacing`` metres.
+    """
+    lp = ep.leader_params
+    t_end = max(float(np.max(2 * np.pi / lp.w0)), float(ep.times[-1]))
+    _, vel, _ = reference(lp, np.linspace(0.0, t_end, 64)[:, None])
+    length = float(np.max(np.hypot(vel[..., 0], vel[..., 1]))) * t_end
+    m = int(min(max(length / spacing, 100), 20000))
+    curve, _, _ = reference(lp, np.linspace(0.0, t_end, m)[:, None])  # (m, n, 2)
+    out = np.empty((len(ep.times), ep.n_robots))
+    for i in range(ep.n_robots):
+        d = ep.poses[:, None, i, :2] - curve[None, :, i, :]
+        out[:, i] = np.sqrt(np.min(np.sum(d * d, axis=-1), axis=1))
+    return out
+
+
+class CrossingBehaviour(NamedTuple):
+    """How each robot behaved in one crossing window (arrays are ``(n,)``)."""
+
+    window: tuple[float, float, float]
+    """``(t0, t_cross, t1)`` [s]."""
+    min_speed_ratio: np.ndarray
+    """Smallest applied speed divided by the own leader's speed at the same time."""
+    mean_speed_ratio: np.ndarray
+    """Mean of that ratio over the window."""
+    max_path_deviation: np.ndarray
+    """Largest distance from the own leader's path [m] (swerving)."""
+    max_tracking_error: np.ndarray
+    """Largest distance from the own leader [m] (lag or swerve)."""
+    longest_standstill: np.ndarray
+    """Longest standstill [s] (see :func:`longest_standstill`)."""
+    min_robot_distance: float
+    """Smallest centre distance between any two robots in the window [m]."""
+
+
+def crossing_behaviour(
+    ep: Episode,
+    factor: float = DEFAULT_CROSSING_FACTOR,
+    standstill_speed: float = DEFAULT_STANDSTILL_SPEED,
+) -> list[CrossingBehaviour]:
+    """Per crossing window (:func:`crossing_windows`): speeds, deviations and distances."""
+    out = []
+    if ep.n_steps == 0:
+        return out
+    v = speeds(ep)
+    v_ref = reference_speeds(ep)[:-1]
+    dev = path_deviation(ep)
+    err = tracking_errors(ep)
+    dist = pairwise_distances(ep.poses[..., :2]).min(axis=2)
+    for w in crossing_windows(ep, factor):
+        steps = _window_steps(ep, (w[0], w[2]))
+        samples = (ep.times >= w[0] - 1e-9) & (ep.times <= w[2] + 1e-9)
+        if not steps.any():
+            continue
+        ratio = v[steps] / np.maximum(v_ref[steps], 1e-12)
+        out.append(
+            CrossingBehaviour(
+                window=w,
+                min_speed_ratio=ratio.min(axis=0),
+                mean_speed_ratio=ratio.mean(axis=0),
+                max_path_deviation=dev[samples].max(axis=0),
+                max_tracking_error=err[samples].max(axis=0),
+                longest_standstill=longest_standstill(ep, standstill_speed, (w[0], w[2])),
+                min_robot_distance=float(dist[samples].min()),
+            )
+        )
+    return out
+
+
+# --- one record per episode, and the aggregate ---------------------------------------------
+WORST: dict[str, str] = {
+    "rmse_m": "max",
+    "rmse_settled_m": "max",
+    "max_error_settled_m": "max",
+    "min_robot_distance_m": "min",
+    "min_obstacle_clearance_m": "min",
+    "collisions": "sum",
+    "robot_collisions": "sum",
+    "obstacle_collisions": "sum",
+    "near_misses": "sum",
+    "constraint_violations": "sum",
+    "applied_violations": "sum",
+    "worst_wheel_excess": "max",
+    "worst_omega_excess": "max",
+    "smoothness": "max",
+    "omega_tv": "max",
+    "cost": "max",
+    "step_ms_mean": "max",
+    "step_ms_median": "max",
+    "step_ms_p95": "max",
+    "step_ms_max": "max",
+    "realtime_margin": "min",
+    "deadline_misses": "sum",
+    "longest_standstill_s": "max",
+    "crossing_standstill_s": "max",
+    "crossing_min_speed_ratio": "min",
+    "crossing_max_path_deviation_m": "max",
+}
+"""How each scalar of :func:`episode_metrics` is combined over seeds into the headline value:
+``sum`` (counts), ``min`` (distances and margins: the worst case) or ``max`` (the worst case of
+errors and times). :func:`aggregate` also gives mean, std and worst of every one of them."""
+
+_PER_ROBOT = (
+    "rmse_m",
+    "rmse_settled_m",
+    "max_error_settled_m",
+    "min_robot_distance_m",
+    "min_obstacle_clearance_m",
+    "smoothness",
+    "omega_tv",
+    "cost",
+    "longest_standstill_s",
+)
+
+
+def episode_metrics(
+    ep: Episode,
+    settling_time: float | None = None,
+    standstill_speed: float = DEFAULT_STANDSTILL_SPEED,
+) -> dict[str, Any]:
+    """Every metric of one episode as a flat record of scalars, plus ``"robots"`` detail.
+
+    Scalars over robots: RMSE is the root mean square over all robots and samples, minima are
+    the smallest over robots, smoothness and ``omega_tv`` the mean over robots, cost the sum.
+    """
+    settle = resolve_settling_time(ep, settling_time)
+    rmse = tracking_rmse(ep)
+    rmse_s = tracking_rmse(ep, settle)
+    max_s = max_tracking_error(ep, settle)
+    d_min = min_robot_distance(ep)
+    c_min = min_obstacle_clearance(ep)
+    col = collisions(ep)
+    near = near_misses(ep)
+    cons = constraint_violations(ep)
+    mcc = mean_control_change(ep)
+    tv = omega_total_variation(ep)
+    st = step_times(ep)
+    cost = closed_loop_cost(ep)
+    still = longest_standstill(ep, standstill_speed)
+    cross = crossing_behaviour(ep, standstill_speed=standstill_speed)
+    rec: dict[str, Any] = {
+        "agent": ep.agent,
+        "scenario": ep.scenario,
+        "seed": ep.seed,
+        "steps": ep.n_steps,
+        "settling_time_s": settle,
+        "rmse_m": float(np.sqrt(np.mean(rmse**2))),
+        "rmse_settled_m": float(np.sqrt(np.mean(rmse_s**2))),
+        "max_error_settled_m": float(np.max(max_s)),
+        "min_robot_distance_m": float(np.min(d_min)),
+        "min_obstacle_clearance_m": float(np.min(c_min)),
+        "collisions": col["total"],
+        "robot_collisions": col["robot"],
+        "obstacle_collisions": col["obstacle"],
+        "near_misses": near["total"],
+        "constraint_violations": cons.count,
+        "applied_violations": cons.applied_count,
+        "worst_wheel_excess": cons.worst_wheel_excess,
+        "worst_omega_excess": cons.worst_omega_excess,
+        "smoothness": float(np.mean(mcc)),
+        "omega_tv": float(np.mean(tv)),
+        "cost": float(np.sum(cost)),
+        "step_ms_mean": st.mean,
+        "step_ms_median": st.median,
+        "step_ms_p95": st.p95,
+        "step_ms_max": st.max,
+        "realtime_margin": st.margin,
+        "deadline_misses": st.deadline_misses,
+        "longest_standstill_s": float(np.max(still)),
+        "crossings": len(cross),
+        "crossing_standstill_s": max(
+            (float(np.max(c.longest_standstill)) for c in cross), default=math.nan
+        ),
+        "crossing_min_speed_ratio": min(
+            (float(np.min(c.min_speed_ratio)) for c in cross), default=math.nan
+        ),
+        "crossing_max_path_deviation_m": max(
+            (float(np.max(c.max_path_deviation)) for c in cross), default=math.nan
+        ),
+    }
+    per = {
+        "rmse_m": rmse,
+        "rmse_settled_m": rmse_s,
+        "max_error_settled_m": max_s,
+        "min_robot_distance_m": d_min,
+        "min_obstacle_clearance_m": c_min,
+        "smoothness": mcc,
+        "omega_tv": tv,
+        "cost": cost,
+        "longest_standstill_s": still,
+    }
+    rec["robots"] = {
+        f"robot_{i}": {k: float(per[k][i]) for k in _PER_ROBOT} for i in range(ep.n_robots)
+    }
+    return rec
+
+
+def _combine(values: Sequence[float], how: str) -> float:
+    v = np.asarray(values, dtype=np.float64)
+    finite = v[~np.isnan(v)]
+    if not len(finite):
+        return math.nan
+    if how == "sum":
+        return float(finite.sum())
+    if how == "min":
+        return float(finite.min())
+    if how == "max":
+        return float(finite.max())
+    return float(finite.mean())
+
+
+def aggregate(records: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Combine :func:`episode_metrics` records of one agent over seeds.
+
+    Returns ``{"episodes": k, "stats": {metric: {"mean", "std", "worst"}}, "robots": {...}}``
+    where ``worst`` follows :data:`WORST` (sum for counts); the per-robot detail holds the mean
+    over seeds of each per-robot metric and its worst case. NaN values (undefined, e.g. no
+    crossing in the episode) are ignored.
+    """
+    recs = list(records)
+    stats: dict[str, dict[str, float]] = {}
+    for key, how in WORST.items():
+        vals = np.array([r[key] for r in recs if key in r], dtype=np.float64)
+        if not len(vals):
+            continue
+        finite = vals[~np.isnan(vals)]
+        stats[key] = {
+            "mean": float(finite.mean()) if len(finite) else math.nan,
+            "std": float(finite.std()) if len(finite) else math.nan,
+            "worst": _combine(vals, how),
+        }
+    robots: dict[str, dict[str, Any]] = {}
+    for name in recs[0]["robots"] if recs else []:
+        robots[name] = {}
+        for key in _PER_ROBOT:
+            vals = [r["robots"][name][key] for r in recs]
+            how = WORST.get(key, "max")
+            robots[name][key] = _combine(vals, "mean")
+            robots[name][f"{key}_worst"] = _combine(vals, "max" if how == "sum" else how)
+    return {"episodes": len(recs), "stats": stats, "robots": robots}
