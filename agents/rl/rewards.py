@@ -4,16 +4,19 @@ Why the env's reward is not trained on directly: it is always negative,
 ``-(|e|^2 + 0.01 |u|^2 + prox + 10 coll)``, and with ``collision_mode="terminate"`` a collision
 ends the episode. Early in training, when the tracking error is large, crashing at once
 (-10) costs less than living out a lap of errors (about -1 per step for 314 steps), so a
-policy learns to crash. :class:`ShapedReward` keeps the same terms but adds a bonus for every
-step alive and a terminal penalty for contact, so that staying alive is always worth more than
-ending the episode, and adds a linear error term, whose slope at zero error keeps pulling the
-robot onto its leader where the quadratic one has gone flat:
+policy learns to crash. :class:`ShapedReward` keeps the same terms but caps the error at
+``error_cap`` and adds a bonus for every step alive, larger than the largest step cost, so that
+every step survived is worth more than ending the episode; a contact costs ``collision`` once.
+It also adds a linear error term, whose slope at zero error keeps pulling the robot onto its
+leader where the quadratic one has gone flat:
 
-``r = alive_bonus - tracking * |e|^2 - tracking_abs * |e| - effort * |u|^2 - proximity * prox
-- collision * coll``
+``r = alive_bonus - tracking * min(|e|, cap)^2 - tracking_abs * min(|e|, cap)
+- effort * |u|^2 - proximity * prox - collision * coll``
 
 with ``e``, ``u``, ``prox`` and ``coll`` the environment's quantities (the same as in
-``infos[agent]["reward_terms"]``, unweighted). The task's reward is kept in
+``infos[agent]["reward_terms"]``, unweighted). With the defaults the step reward before the
+contact penalty stays above ``2.5 - 1 - 1 - 0.01 * 0.98 - prox > 0.3`` (``prox`` below 0.15 in
+the presets). The task's reward is kept in
 ``infos[agent]["env_reward"]``, so monitoring can report both.
 """
 
@@ -32,8 +35,10 @@ __all__ = ["ShapedReward", "ShapedRewardWrapper"]
 class ShapedReward:
     """Weights of the training reward (see the module docstring for the formula)."""
 
-    alive_bonus: float = 1.0
-    """Reward for every step survived; makes surviving always better than ending the episode."""
+    alive_bonus: float = 2.5
+    """Reward for every step survived; above the largest step cost, so surviving always pays."""
+    error_cap: float = 1.0
+    """Distance to the leader beyond which the tracking terms stop growing [m]."""
     tracking: float = 1.0
     """Weight of the squared distance to the own leader [1/m^2] (the env's is 1)."""
     tracking_abs: float = 1.0
@@ -52,7 +57,7 @@ class ShapedReward:
 
     def __call__(self, info: dict[str, Any], weights: Any) -> float:
         """Training reward of one agent from its env ``info`` and the scenario's weights."""
-        e = info["tracking_error"]
+        e = min(info["tracking_error"], self.error_cap)
         terms = info["reward_terms"]
         wheels = info["wheels"]
         effort = float(wheels[0] * wheels[0] + wheels[1] * wheels[1])
