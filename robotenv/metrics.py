@@ -833,11 +833,12 @@ def aggregate(records: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
         if not len(vals):
             continue
         finite = vals[~np.isnan(vals)]
-        stats[key] = {
-            "mean": float(finite.mean()) if len(finite) else math.nan,
-            "std": float(finite.std()) if len(finite) else math.nan,
-            "worst": _combine(vals, how),
-        }
+        with np.errstate(invalid="ignore"):  # inf - inf in the std of unbounded distances
+            stats[key] = {
+                "mean": float(finite.mean()) if len(finite) else math.nan,
+                "std": float(finite.std()) if len(finite) else math.nan,
+                "worst": _combine(vals, how),
+            }
     robots: dict[str, dict[str, Any]] = {}
     for name in recs[0]["robots"] if recs else []:
         robots[name] = {}

@@ -1,0 +1,258 @@
+"""Metrics on hand-made trajectories with known answers."""
+
+import io
+import math
+
+import numpy as np
+import pytest
+
+from robotenv import metrics
+from robotenv.metrics import Episode
+from robotenv.scenario import Lissajous, Obstacle, Scenario, get_scenario
+
+DT = 0.1
+
+
+def one_robot(**kw) -> Scenario:
+    return Scenario(name="one", leaders=(Lissajous(w0=0.2),), starts=((0.0, 0.0, 0.0),),
+                    dt=DT, max_steps=10, **kw)
+
+
+def two_robots(**kw) -> Scenario:
+    return Scenario(
+        name="two", leaders=(Lissajous(w0=0.2), Lissajous(w0=0.2, phase=math.pi)),
+        starts=((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)), dt=DT, max_steps=10, **kw,
+    )
+
+
+def episode(sc, poses, wheels=None, **kw) -> Episode:
+    poses = np.asarray(poses, float)
+    if wheels is None:
+        wheels = np.zeros((poses.shape[0] - 1, poses.shape[1], 2))
+    return Episode.from_trajectory(sc, poses, wheels, **kw)
+
+
+def still_poses(t_steps, xy):
+    """Robots standing at fixed points: (T + 1, n, 3)."""
+    xy = np.asarray(xy, float)
+    p = np.zeros((t_steps + 1, len(xy), 3))
+    p[..., :2] = xy
+    return p
+
+
+# --- tracking ------------------------------------------------------------------------------
+def test_constant_offset_gives_that_rmse_and_max():
+    sc = one_robot()
+    ep = episode(sc, still_poses(10, [(3.0, 4.0)]), references=np.zeros((11, 1, 2)))
+    np.testing.assert_allclose(metrics.tracking_rmse(ep), [5.0])
+    np.testing.assert_allclose(metrics.max_tracking_error(ep, after=0.5), [5.0])
+
+
+def test_settled_rmse_ignores_the_transient():
+    sc = one_robot()
+    poses = still_poses(10, [(0.0, 0.0)])
+    refs = np.zeros((11, 1, 2))
+    refs[:5, 0, 0] = 1.0  # error 1 m at t = 0.0 .. 0.4, then 0
+    ep = episode(sc, poses, references=refs)
+    # whole episode: samples k = 1..10, four of which have error 1
+    np.testing.assert_allclose(metrics.tracking_rmse(ep), [math.sqrt(4 / 10)])
+    np.testing.assert_allclose(metrics.tracking_rmse(ep, after=0.5), [0.0])
+    np.testing.assert_allclose(metrics.max_tracking_error(ep, after=0.4), [1.0])
+    # default settling: 10 % of 1 s = 0.1 s
+    assert metrics.resolve_settling_time(ep) == pytest.approx(0.1)
+    assert metrics.resolve_settling_time(ep, 2.0) == 2.0
+    with pytest.raises(ValueError, match="settling_time"):
+        metrics.resolve_settling_time(ep, -1.0)
+    # nothing after the end: NaN, not an error
+    assert np.isnan(metrics.tracking_rmse(ep, after=5.0)).all()
+
+
+def test_perfect_tracking_has_zero_error():
+    sc = get_scenario("paper-fast").replace(max_steps=50)
+    from robotenv.leaders import reference
+
+    refs, _, heading = reference(sc.leaders, (DT * np.arange(51))[:, None])
+    poses = np.concatenate([refs, heading[..., None]], axis=-1)
+    ep = episode(sc, poses)
+    np.testing.assert_allclose(metrics.tracking_errors(ep), 0.0, atol=1e-12)
+    np.testing.assert_allclose(metrics.path_deviation(ep), 0.0, atol=1e-3)
+
+
+# --- safety --------------------------------------------------------------------------------
+def test_robot_collisions_and_near_misses_are_counted_as_events():
+    sc = two_robots()  # radius 0.08 (contact below 0.16 m), safety distance 0.30 m
+    gaps = [1.0, 0.2, 0.1, 0.1, 0.2, 1.0, 0.25, 1.0, 0.1, 1.0, 1.0]
+    poses = np.zeros((11, 2, 3))
+    poses[:, 1, 0] = gaps
+    ep = episode(sc, poses)
+    # contact runs: k = 2..3 and k = 8; the run 1..4 below 0.3 touched, so it is no near miss
+    assert metrics.collisions(ep) == {"robot": 2, "obstacle": 0, "total": 2}
+    assert metrics.near_misses(ep) == {"robot": 1, "obstacle": 0, "total": 1}
+    np.testing.assert_allclose(metrics.min_robot_distance(ep), [0.1, 0.1])
+    assert np.isinf(metrics.min_obstacle_clearance(ep)).all()
+
+
+def test_obstacle_contacts_and_clearance():
+    sc = one_robot(obstacles=(Obstacle(5.0, 0.0, 0.5),), obstacle_margin=0.05)
+    # air gap = x_obstacle - x - 0.5 - 0.08
+    gap = np.array([1.0, 0.03, -0.02, 0.03, 1.0, 0.04, 1.0, -0.1, -0.1, 1.0, 1.0])
+    poses = still_poses(10, [(0.0, 0.0)])
+    poses[:, 0, 0] = 5.0 - 0.58 - gap
+    ep = episode(sc, poses)
+    np.testing.assert_allclose(metrics.min_obstacle_clearance(ep), [-0.1])
+    # contacts: k = 2 and k = 7..8; near misses (gap < 0.05 without contact): k = 5 only
+    assert metrics.collisions(ep) == {"robot": 0, "obstacle": 2, "total": 2}
+    assert metrics.near_misses(ep) == {"robot": 0, "obstacle": 1, "total": 1}
+
+
+def test_collisions_agree_with_env_flags():
+    from robotenv.evaluate import run_episode
+
+    ep = run_episode("tracker", "paper-fast", seed=0, steps=100)
+    cols = metrics.collisions(ep)
+    assert cols["robot"] == 1  # the tracker meets the other robot at the first crossing
+    d_min = metrics.min_robot_distance(ep)
+    assert d_min.min() < 2 * ep.robot_radius
+
+
+# --- constraints ---------------------------------------------------------------------------
+def test_constraint_violations_count_requested_actions():
+    sc = one_robot()  # b = 0.15, vmax = 0.7, wmax = 5
+    req = np.zeros((10, 1, 2))
+    req[2, 0] = (0.8, 0.8)  # wheel excess 0.1
+    req[5, 0] = (0.5, -0.5)  # omega = 6.667, excess 1.667
+    req[7, 0] = (0.7 + 1e-8, 0.7)  # float noise below the tolerance
+    applied = np.clip(req, -0.7, 0.7)
+    ep = episode(sc, still_poses(10, [(0, 0)]), applied, requested=req)
+    rep = metrics.constraint_violations(ep)
+    assert rep.count == 2 and rep.wheel_count == 1 and rep.omega_count == 1
+    assert rep.worst_wheel_excess == pytest.approx(0.1)
+    assert rep.worst_omega_excess == pytest.approx(1.0 / 0.15 - 5.0)
+    assert rep.applied_count == 1  # the clipped (0.5, -0.5) still turns too fast
+    assert metrics.constraint_violations(ep, tol=0.0).count == 3
+
+
+# --- smoothness ----------------------------------------------------------------------------
+def test_smoothness_and_omega_total_variation():
+    sc = one_robot()
+    w = np.zeros((10, 1, 2))
+    w[::2, 0] = (0.3, 0.0)  # omega = +2
+    w[1::2, 0] = (0.0, 0.3)  # omega = -2
+    ep = episode(sc, still_poses(10, [(0, 0)]), w)
+    np.testing.assert_allclose(metrics.mean_control_change(ep), [math.hypot(0.3, 0.3)])
+    assert metrics.smoothness(ep) == pytest.approx(math.hypot(0.3, 0.3))
+    np.testing.assert_allclose(metrics.omega_total_variation(ep), [9 * 4.0])
+    const = episode(sc, still_poses(10, [(0, 0)]), np.full((10, 1, 2), 0.2))
+    assert metrics.smoothness(const) == 0.0
+    assert metrics.omega_total_variation(const)[0] == 0.0
+
+
+# --- timing and cost -----------------------------------------------------------------------
+def test_step_time_statistics():
+    sc = one_robot()
+    times = 1e-3 * np.arange(1, 11)  # 1 .. 10 ms
+    ep = episode(sc, still_poses(10, [(0, 0)]), solve_times=times)
+    st = metrics.step_times(ep)
+    assert st.mean == pytest.approx(5.5)
+    assert st.median == pytest.approx(5.5)
+    assert st.p95 == pytest.approx(np.percentile(np.arange(1, 11), 95))
+    assert st.max == pytest.approx(10.0)
+    assert st.margin == pytest.approx(0.9)
+    assert st.deadline_misses == 0
+    slow = episode(sc, still_poses(10, [(0, 0)]), solve_times=np.full(10, 0.2))
+    assert metrics.step_times(slow).deadline_misses == 10
+    assert metrics.step_times(slow).margin == pytest.approx(-1.0)
+    # pooled over episodes
+    assert metrics.step_times([ep, slow]).max == pytest.approx(200.0)
+
+
+def test_closed_loop_cost_is_negated_reward_sum():
+    sc = two_robots()
+    rewards = -np.ones((10, 2))
+    rewards[:, 1] *= 2
+    ep = episode(sc, still_poses(10, [(0, 0), (1, 0)]), rewards=rewards)
+    np.testing.assert_allclose(metrics.closed_loop_cost(ep), [10.0, 20.0])
+
+
+# --- standstill and crossings --------------------------------------------------------------
+def test_longest_standstill():
+    sc = one_robot()
+    v = np.array([0.1, 0.0, 0.0, 0.0, 0.1, 0.005, 0.0, 0.1, 0.0, 0.1])
+    w = np.repeat(v[:, None, None], 2, axis=2)
+    ep = episode(sc, still_poses(10, [(0, 0)]), w)
+    np.testing.assert_allclose(metrics.longest_standstill(ep), [0.3])
+    np.testing.assert_allclose(metrics.longest_standstill(ep, threshold=0.001), [0.3])
+    np.testing.assert_allclose(metrics.longest_standstill(ep, window=(0.45, 0.9)), [0.2])
+    np.testing.assert_allclose(metrics.longest_standstill(ep, threshold=0.2), [1.0])
+
+
+def test_crossing_windows_on_paper_fast():
+    sc = get_scenario("paper-fast")
+    from robotenv.leaders import reference
+
+    t = DT * np.arange(sc.max_steps + 1)
+    refs, _, heading = reference(sc.leaders, t[:, None])
+    ep = episode(sc, np.concatenate([refs, heading[..., None]], -1))
+    wins = metrics.crossing_windows(ep)
+    # the leaders meet at the origin at t = pi / (2 w0) and 3 pi / (2 w0)
+    assert [round(w[1], 1) for w in wins] == [round(math.pi / 0.4, 1), round(3 * math.pi / 0.4, 1)]
+    for w in wins:
+        assert w[0] < w[1] < w[2]
+    beh = metrics.crossing_behaviour(ep)
+    assert len(beh) == 2
+    for b in beh:
+        assert b.min_robot_distance < 0.05  # perfect trackers collide at the crossing
+        np.testing.assert_allclose(b.max_path_deviation, 0.0, atol=1e-3)
+    assert metrics.crossing_windows(episode(one_robot(), still_poses(10, [(0, 0)]))) == []
+
+
+def test_path_deviation_is_distance_to_curve():
+    sc = one_robot()
+    # the figure-8 reaches x = 1 at (1, 0), vertically, with curvature radius 4 m
+    ep = episode(sc, still_poses(10, [(1.1, 0.0)]))
+    np.testing.assert_allclose(metrics.path_deviation(ep), 0.1, atol=1e-3)
+
+
+# --- records -------------------------------------------------------------------------------
+def test_episode_metrics_and_aggregate():
+    sc = two_robots()
+    e1 = episode(sc, still_poses(10, [(0, 0), (1, 0)]), references=np.zeros((11, 2, 2)),
+                 seed=0, solve_times=np.full(10, 0.001))
+    p2 = still_poses(10, [(0, 0), (1, 0)])
+    p2[4, 1, 0] = 0.1
+    e2 = episode(sc, p2, references=np.zeros((11, 2, 2)), seed=1,
+                 solve_times=np.full(10, 0.003))
+    r1, r2 = metrics.episode_metrics(e1), metrics.episode_metrics(e2)
+    assert r1["collisions"] == 0 and r2["collisions"] == 1
+    assert r1["min_robot_distance_m"] == pytest.approx(1.0)
+    assert r2["min_robot_distance_m"] == pytest.approx(0.1)
+    # robot 0 has error 0, robot 1 error 1 m: the overall RMSE is sqrt(1/2)
+    assert r1["rmse_m"] == pytest.approx(math.sqrt(0.5))
+    assert r1["robots"]["robot_1"]["rmse_m"] == pytest.approx(1.0)
+    agg = metrics.aggregate([r1, r2])
+    assert agg["episodes"] == 2
+    assert agg["stats"]["collisions"]["worst"] == 1
+    assert agg["stats"]["min_robot_distance_m"]["worst"] == pytest.approx(0.1)
+    assert agg["stats"]["min_robot_distance_m"]["mean"] == pytest.approx(0.55)
+    assert agg["stats"]["step_ms_median"]["worst"] == pytest.approx(3.0)
+    assert agg["robots"]["robot_1"]["min_robot_distance_m_worst"] == pytest.approx(0.1)
+
+
+def test_npz_round_trip():
+    sc = two_robots()
+    ep = episode(sc, still_poses(10, [(0, 0), (1, 0)]), agent="x", seed=7)
+    ep = Episode(**{**ep.__dict__, "fronts": (np.ones((3, 2)), np.zeros((4, 2))),
+                    "front_steps": np.array([2, 5]), "front_chosen": np.array([1, -1]),
+                    "status": ("ok",) * 10})
+    back = Episode.from_npz(io.BytesIO(ep.to_npz_bytes()))
+    assert back.agent == "x" and back.seed == 7 and back.scenario == "two"
+    assert back.dt == DT and back.status == ep.status
+    for name in ("poses", "references", "wheels", "requested", "obstacles", "leaders"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(ep, name))
+    assert len(back.fronts) == 2 and back.fronts[1].shape == (4, 2)
+    assert back.rebuild_scenario() == sc
+
+
+def test_from_trajectory_checks_shapes():
+    with pytest.raises(ValueError, match="poses must have shape"):
+        Episode.from_trajectory(one_robot(), np.zeros((5, 1, 3)), np.zeros((5, 1, 2)))
