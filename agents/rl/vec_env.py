@@ -15,7 +15,8 @@ Two routes build it (:func:`make_vec_env`):
 * ``"supersuit"``: SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, with
   a PettingZoo wrapper (:class:`SuperSuitBridge`) that supplies what SuperSuit 3.11 drops: its
   SB3 wrapper reports truncations as plain ``dones`` (no ``TimeLimit.truncated``), resets
-  without options, and fails on ``seed()`` (``ConcatVecEnv`` has none). Kept for comparison.
+  without options, fails on ``seed()`` (``ConcatVecEnv`` has none) and returns ``dones`` as
+  uint8. Kept for comparison; it steps at about half the speed of the first route.
 
 The episode metrics, flat keys in the info of the step that ends an episode (one value per
 robot), are listed in :data:`EPISODE_METRICS`.
@@ -56,6 +57,16 @@ a contact, smallest distance to another robot and smallest obstacle clearance se
 in the env's own reward, length in steps."""
 
 ROUTES = ("robotenv", "supersuit")
+RESET_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
+"""The env's reset options (the env only warns about others; training fails on them)."""
+
+
+def _check_reset_options(options: dict[str, float] | None) -> dict[str, float]:
+    opts = dict(options or {})
+    unknown = sorted(set(opts) - set(RESET_OPTIONS))
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {RESET_OPTIONS}")
+    return opts
 
 _base_vec_env = require("stable_baselines3.common.vec_env.base_vec_env")
 VecEnv = _base_vec_env.VecEnv
@@ -173,11 +184,11 @@ class ParallelVecEnv(VecEnv):
             )
             for _ in range(n_envs)
         ]
-        self.reset_options = dict(reset_options or {})
+        self.reset_options = _check_reset_options(reset_options)
         self.agents = list(self.envs[0].possible_agents)
         self.n_agents = len(self.agents)
         self.n_copies = n_envs
-        # fail on a misspelt option now rather than at the first reset
+        # fail on a bad option value now rather than at the first reset
         self.envs[0].reset(options=self.reset_options)
         first = self.agents[0]
         super().__init__(
@@ -198,7 +209,7 @@ class ParallelVecEnv(VecEnv):
             self._obs[base + i] = obs[a]
 
     def _reset_copy(self, k: int, seed: int | None, options: dict | None) -> None:
-        opts = {**self.reset_options, **(options or {})}
+        opts = {**self.reset_options, **_check_reset_options(options)}
         obs, infos = self.envs[k].reset(seed=seed, options=opts)
         self._write_obs(k, obs)
         self._stats[k].clear()
@@ -318,7 +329,7 @@ class SuperSuitBridge(_bridge_base()):
         settle_time: float | None = None,
     ):
         super().__init__(env)
-        self.reset_options = dict(reset_options or {})
+        self.reset_options = _check_reset_options(reset_options)
         self._seed = seed
         sc = env.unwrapped.scenario
         self._agents = list(env.possible_agents)
@@ -375,6 +386,10 @@ def _make_supersuit(
         def seed(self, seed: int | None = None) -> list[None]:
             # ConcatVecEnv has no seed(); the bridges seed their first reset instead
             return [None] * self.num_envs
+
+        def step_wait(self):
+            obs, rewards, dones, infos = super().step_wait()
+            return obs, rewards, dones.astype(bool), infos  # SuperSuit's are uint8
 
     out = _SB3Wrapper(venv)
     out.scenario = scenario

@@ -1,0 +1,210 @@
+"""A short training run that saves, reloads and evaluates through ``agents.make``."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+import agents  # noqa: E402
+import robotenv  # noqa: E402
+from agents.rl.evaluation import rollout, summarize  # noqa: E402
+from agents.rl.train import TrainConfig, plot_learning_curve, train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPTS = ROOT / "scripts"
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("models")
+    config = TrainConfig(
+        algo="ppo",
+        scenario="paper-fast",
+        timesteps=4096,
+        n_envs=2,
+        eval_freq=2048,
+        n_eval_episodes=2,
+        checkpoint_freq=2048,
+        out=str(out),
+        progress_bar=False,
+        hyperparams={"n_steps": 256, "batch_size": 256, "n_epochs": 2},
+    )
+    return config, train(config)
+
+
+def test_outputs_beside_the_model(ppo_run):
+    config, res = ppo_run
+    assert res.model_path.name == "ppo_paper-fast_s0.zip" and res.model_path.is_file()
+    assert res.vecnormalize_path.name == "ppo_paper-fast_s0.vecnormalize.pkl"
+    assert res.vecnormalize_path.is_file()
+    meta = json.loads(res.model_path.with_suffix(".json").read_text())
+    assert meta["config"]["algo"] == "ppo" and meta["config"]["seed"] == 0
+    assert meta["config"]["algo_kwargs"]["n_steps"] == 256
+    assert meta["versions"]["stable-baselines3"] and meta["versions"]["torch"]
+    assert meta["scenario"]["name"] == "paper-fast"
+    assert res.timesteps >= config.timesteps and res.steps_per_second > 0
+    run = res.run_dir
+    assert (run / "progress.csv").is_file() and (run / "monitor.csv").is_file()
+    assert list(run.glob("events.out.tfevents.*")), "no TensorBoard file"
+    assert (run / "learning_curve.png").stat().st_size > 0
+    assert res.best_model_path and res.best_model_path.is_file()
+    assert (run / "best" / "best_model.vecnormalize.pkl").is_file()
+    assert len(list((run / "checkpoints").glob("*.zip"))) == 2
+    header = (run / "progress.csv").read_text().splitlines()[0].split(",")
+    for key in ("rollout/ep_rew_mean", "eval/mean_reward", "eval/steady_rmse"):
+        assert key in header
+    assert any(k.startswith("rollout/tracking_rmse") for k in header)
+
+
+def test_saved_model_is_a_controller(ppo_run):
+    _, res = ppo_run
+    ctrl = agents.make("ppo", "paper-fast", model=str(res.model_path), seed=0)
+    assert ctrl.vecnormalize_path == res.vecnormalize_path
+    env = robotenv.parallel_env(scenario="paper-fast", max_cycles=30)
+    obs, infos = env.reset(seed=0)
+    ctrl.reset(seed=0)
+    while env.agents:
+        actions = ctrl.act(obs, infos)
+        assert set(actions) == set(env.possible_agents)
+        for a in actions.values():
+            assert a.shape == (2,) and a.dtype == np.float32 and np.all(np.abs(a) <= 0.7)
+        again = ctrl.act(obs, infos)  # deterministic
+        for k in actions:
+            np.testing.assert_array_equal(actions[k], again[k])
+        assert ctrl.last_result.solve_time > 0
+        assert ctrl.last_result.actions.shape == (2, 2)
+        obs, _, _, _, infos = env.step(actions)
+
+
+def test_model_path_without_suffix_and_best_model(ppo_run):
+    _, res = ppo_run
+    ctrl = agents.make("ppo", "paper-fast", model=str(res.model_path.with_suffix("")))
+    assert ctrl.model_path == res.model_path
+    best = agents.make("ppo", "paper-fast", model=str(res.best_model_path))
+    assert best.vecnormalize_path is not None
+
+
+def test_quick_rollout_metrics(ppo_run):
+    _, res = ppo_run
+    ctrl = agents.make("ppo", "paper-fast", model=str(res.model_path))
+    eps = rollout(ctrl, "paper-fast", [0, 1], reset_options={"start_noise": 0.05})
+    s = summarize(eps)
+    assert s["episodes"] == 2 and 0 <= s["collision_rate"] <= 1
+    assert all(1 <= e.steps <= 314 for e in eps)
+
+
+def test_missing_or_mismatched_model_fails_clearly(ppo_run, tmp_path):
+    _, res = ppo_run
+    with pytest.raises(ValueError, match="needs model="):
+        agents.make("ppo", "paper-fast")
+    with pytest.raises(FileNotFoundError, match="train_rl.py"):
+        agents.make("ppo", "paper-fast", model=str(tmp_path / "nothing.zip"))
+    with pytest.raises(ValueError, match="observations of shape"):
+        agents.make("ppo", "single", model=str(res.model_path))
+    with pytest.raises((TypeError, ValueError), match="determinstic"):
+        agents.make("ppo", "paper-fast", model=str(res.model_path), determinstic=False)
+
+
+def test_learning_curve_needs_logged_rows(tmp_path):
+    csv = tmp_path / "progress.csv"
+    csv.write_text("time/total_timesteps,rollout/ep_rew_mean\n")
+    with pytest.raises(ValueError, match="no logged row"):
+        plot_learning_curve(csv, tmp_path / "x.png")
+    csv.write_text("time/total_timesteps,rollout/ep_rew_mean\n100,1.0\n200,2.0\n")
+    assert plot_learning_curve(csv, tmp_path / "x.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"algo": "dqn"}, "algo"),
+        ({"timesteps": 0}, "timesteps"),
+        ({"scenario": "nowhere"}, "unknown scenario"),
+        ({"phase_noise": -1.0}, "phase_noise"),
+        ({"reward": "sparse"}, "reward"),
+    ],
+)
+def test_bad_config(changes, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**changes)
+
+
+def test_sac_trains_and_loads(tmp_path):
+    config = TrainConfig(
+        algo="sac",
+        scenario="paper-fast",
+        timesteps=400,
+        n_envs=1,
+        eval_freq=0,
+        checkpoint_freq=0,
+        out=str(tmp_path),
+        progress_bar=False,
+        hyperparams={"learning_starts": 200, "batch_size": 64, "buffer_size": 1000},
+    )
+    res = train(config)
+    ctrl = agents.make("sac", "paper-fast", model=str(res.model_path))
+    env = robotenv.parallel_env(scenario="paper-fast")
+    obs, infos = env.reset(seed=0)
+    actions = ctrl.act(obs, infos)
+    assert all(np.all(np.abs(a) <= 0.7) for a in actions.values())
+
+
+def _run(args, **kw):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    return subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, cwd=ROOT, env=env, **kw
+    )
+
+
+def test_train_script_prints_throughput(tmp_path):
+    r = _run(
+        [
+            str(SCRIPTS / "train_rl.py"),
+            "--timesteps",
+            "1024",
+            "--n-envs",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--eval-freq",
+            "0",
+            "--checkpoint-freq",
+            "0",
+            "--no-progress-bar",
+            "--hp",
+            "n_steps=512",
+            "--hp",
+            "n_epochs=1",
+            "--eval-episodes",
+            "1",
+        ],
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "training throughput:" in r.stdout and "env steps/s" in r.stdout
+    assert "steady-state RMSE" in r.stdout
+    assert (tmp_path / "ppo_paper-fast_s0.zip").is_file()
+
+
+def test_evaluate_script_runs_the_saved_model(ppo_run, tmp_path):
+    script = SCRIPTS / "evaluate.py"
+    if not script.is_file():
+        pytest.skip("scripts/evaluate.py does not exist yet")
+    help_text = _run([str(script), "--help"], timeout=120).stdout
+    if "--agent" not in help_text or "--model" not in help_text:
+        pytest.skip("scripts/evaluate.py has no --agent/--model options yet")
+    _, res = ppo_run
+    args = [str(script), "--agent", "ppo", "--model", str(res.model_path), "--seeds", "0"]
+    if "--scenario" in help_text:
+        args += ["--scenario", "paper-fast"]
+    if "--out" in help_text:
+        args += ["--out", str(tmp_path / "eval")]
+    r = _run(args, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
