@@ -21,6 +21,7 @@ import numpy as np
 
 from agents.base import Controller, StepResult
 from agents.rl._deps import require
+from robotenv.dynamics import saturate
 from robotenv.scenario import Scenario
 
 __all__ = ["PPOPolicy", "RLPolicy", "SACPolicy", "TD3Policy", "model_paths"]
@@ -48,6 +49,11 @@ class RLPolicy(Controller):
         vecnormalize: path of the ``VecNormalize`` statistics; default ``<model>.vecnormalize.pkl``
             if it exists. ``False`` to ignore them.
         deterministic: act with the policy's mean action (default) or sample.
+        project: project the policy's action onto the wheel-speed and angular-rate limits
+            with the env's own :func:`robotenv.dynamics.saturate`, so that the controller
+            requests only feasible actions (as the MPC agents do). The closed loop is the same
+            either way, since the env applies that projection; the raw action is kept in
+            ``last_result.extra["raw_actions"]``.
         device: torch device.
         n_threads: torch CPU threads to use (``None`` leaves torch's setting alone).
     """
@@ -63,6 +69,7 @@ class RLPolicy(Controller):
         seed: int | None = None,
         vecnormalize: str | Path | bool | None = None,
         deterministic: bool = True,
+        project: bool = True,
         device: str = "cpu",
         n_threads: int | None = 1,
     ):
@@ -116,6 +123,7 @@ class RLPolicy(Controller):
             json.loads(json_path.read_text()) if json_path.is_file() else {}
         )
         self.deterministic = deterministic
+        self.project = project
 
     def reset(self, seed: int | None = None) -> None:  # noqa: D102
         super().reset(seed)
@@ -134,9 +142,16 @@ class RLPolicy(Controller):
         if self._normalizer is not None:
             obs = self._normalizer.normalize_obs(obs).astype(np.float32)
         actions, _ = self.model.predict(obs, deterministic=self.deterministic)
-        actions = np.asarray(actions, dtype=np.float64).reshape(len(self.agents), 2)
+        raw = np.asarray(actions, dtype=np.float64).reshape(len(self.agents), 2)
+        actions = raw
+        if self.project:
+            rb = self.scenario.robot
+            actions = saturate(raw, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate).wheels
         self.last_result = StepResult(
-            actions=actions, solve_time=time.perf_counter() - t0, status="ok"
+            actions=actions,
+            solve_time=time.perf_counter() - t0,
+            status="ok",
+            extra={"raw_actions": raw},
         )
         return self._actions_dict(actions)
 

@@ -68,6 +68,7 @@ def _check_reset_options(options: dict[str, float] | None) -> dict[str, float]:
         raise ValueError(f"unknown reset option(s) {unknown}; allowed: {RESET_OPTIONS}")
     return opts
 
+
 _base_vec_env = require("stable_baselines3.common.vec_env.base_vec_env")
 VecEnv = _base_vec_env.VecEnv
 

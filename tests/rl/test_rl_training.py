@@ -80,6 +80,7 @@ def test_saved_model_is_a_controller(ppo_run):
             np.testing.assert_array_equal(actions[k], again[k])
         assert ctrl.last_result.solve_time > 0
         assert ctrl.last_result.actions.shape == (2, 2)
+        assert ctrl.last_result.extra["raw_actions"].shape == (2, 2)
         obs, _, _, _, infos = env.step(actions)
 
 
@@ -202,9 +203,19 @@ def test_evaluate_script_runs_the_saved_model(ppo_run, tmp_path):
         pytest.skip("scripts/evaluate.py has no --agent/--model options yet")
     _, res = ppo_run
     args = [str(script), "--agent", "ppo", "--model", str(res.model_path), "--seeds", "0"]
-    if "--scenario" in help_text:
-        args += ["--scenario", "paper-fast"]
-    if "--out" in help_text:
-        args += ["--out", str(tmp_path / "eval")]
+    for flag, extra in (
+        ("--scenario", ["paper-fast"]),
+        ("--out", [str(tmp_path / "eval")]),
+        ("--no-figures", []),
+        ("--json", []),
+    ):
+        if flag in help_text:
+            args += [flag, *extra]
     r = _run(args, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
+    if "--json" in help_text:
+        summary = json.loads(r.stdout)
+        ppo = summary["agents"]["ppo"]
+        assert ppo["episodes"] == 1 and ppo["rmse_settled_m"] > 0
+        # the controller requests only feasible actions (projected like the env does)
+        assert ppo["constraint_violations"] == 0
