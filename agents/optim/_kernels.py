@@ -2,8 +2,13 @@
 
 Everything here is ``@njit(cache=True)`` and takes its random numbers as arguments, so the caller's
 ``numpy.random.Generator`` is the only source of randomness. Random numbers arrive as raw 64-bit
-words (``BitGenerator.random_raw``); each word gives two uniforms in ``[0, 1)`` with 32 bits of
-resolution, which halves the generator cost of the float64 path and is plenty for PSO coefficients.
+words (``BitGenerator.random_raw``), the cheapest way to get bits out of a numpy generator:
+
+- the PSO coefficients ``r1, r2`` of two consecutive (particle, dimension) elements come from one
+  word, 16 bits each (resolution 2**-16, ample for a random step factor), so a swarm of
+  ``n`` elements costs ``ceil(n / 2)`` words, a quarter of ``Generator.random``'s doubles;
+- other uniforms (coin flips, roulette, mutation) use 32 bits, two per word
+  (:func:`raw_to_uniform`).
 
 Conventions: a constraint violation ``g <= 0`` means feasible; ``NaN`` objective values rank as
 ``+inf`` (never preferred); objective rows are compared with feasibility-first dominance.
@@ -15,29 +20,35 @@ import numpy as np
 from numba import njit
 
 _HI = np.uint64(32)
-_MASK = np.uint64(0xFFFFFFFF)
+_MASK32 = np.uint64(0xFFFFFFFF)
+_MASK16 = np.uint64(0xFFFF)
+_S16 = np.uint64(16)
 _INV32 = 2.0**-32
+_INV16 = 2.0**-16
 
 
 @njit(cache=True, inline="always")
-def _u_hi(r: np.uint64) -> float:
-    return float(r >> _HI) * _INV32
+def _r16(raw, e):
+    """The ``(r1, r2)`` pair of element ``e``: 16-bit halves of one half of ``raw[e // 2]``."""
+    word = raw[e >> 1] >> (np.uint64(e & 1) * _HI)
+    return float(word & _MASK16) * _INV16, float((word >> _S16) & _MASK16) * _INV16
 
 
-@njit(cache=True, inline="always")
-def _u_lo(r: np.uint64) -> float:
-    return float(r & _MASK) * _INV32
+def n_raw_pairs(n_elements: int) -> int:
+    """Raw words needed for the ``(r1, r2)`` pairs of ``n_elements`` elements."""
+    return (n_elements + 1) // 2
 
 
 @njit(cache=True)
-def raw_to_uniform(raw, out):  # noqa: D103 - documented in the module docstring
+def raw_to_uniform(raw, out):
+    """Fill ``out`` with 32-bit uniforms in [0, 1): two per word of ``raw`` (needs len/2 words)."""
     n = out.shape[0]
     half = (n + 1) // 2
     for k in range(half):
         r = raw[k]
-        out[k] = _u_hi(r)
+        out[k] = float(r >> _HI) * _INV32
         if half + k < n:
-            out[half + k] = _u_lo(r)
+            out[half + k] = float(r & _MASK32) * _INV32
 
 
 # --------------------------------------------------------------------------------------------
@@ -63,8 +74,8 @@ def pso_step(
     """Update personal/global bests from ``F(X)`` (``update``), then move the swarm (``move``).
 
     Shapes: ``X, V, PX`` (B, P, D); ``F, G, PF, PG`` (B, P); ``GX`` (B, D); ``GF, GG`` (B,);
-    ``raw`` (>= B*P*D,) uint64; ``vmax, lower, upper`` (B, D). A component clipped to the box
-    gets velocity ``-bounce * v``.
+    ``raw`` (>= ceil(B*P*D / 2),) uint64; ``vmax, lower, upper`` (B, D). A component clipped to
+    the box gets velocity ``-bounce * v``.
     Returns the number of batch members whose global best improved by more than
     ``tol * (1 + |f_old|)`` (a change of feasibility always counts).
     """
@@ -101,18 +112,14 @@ def pso_step(
                 elif f_old - bf > tol * (1.0 + abs(f_old)):
                     n_improved += 1
     if move:
-        k = 0
+        e = 0
         for b in range(B):
             for p in range(P):
                 for d in range(D):
-                    r = raw[k]
-                    k += 1
+                    r1, r2 = _r16(raw, e)
+                    e += 1
                     x = X[b, p, d]
-                    v = (
-                        w * V[b, p, d]
-                        + c1 * _u_hi(r) * (PX[b, p, d] - x)
-                        + c2 * _u_lo(r) * (GX[b, d] - x)
-                    )
+                    v = w * V[b, p, d] + c1 * r1 * (PX[b, p, d] - x) + c2 * r2 * (GX[b, d] - x)
                     vm = vmax[b, d]
                     if v > vm:
                         v = vm
@@ -201,76 +208,107 @@ def nondominated_mask(F, G):
 
 
 @njit(cache=True)
-def archive_insert(RX, RF, RG, n, X, F, G):
-    """Insert the rows of ``(X, F, G)`` into the repository ``(RX, RF, RG)[:n]``; return new n.
+def archive_insert(RX, RFt, RG, n, X, F, G, code):
+    """Insert the rows of ``(X, F, G)`` into the repository; return the new member count.
 
-    A candidate enters if no member dominates or equals it; members it dominates leave.
-    Candidates are inserted one after another, so mutually dominated candidates are filtered too.
-    The repository arrays need room for ``n + len(X)`` rows. Member order is preserved.
+    The repository holds ``n`` members: positions ``RX[:n]`` (n, D), objectives transposed
+    ``RFt[:, :n]`` (M, n) so the dominance scan over members vectorises, violations ``RG[:n]``
+    (stored clipped at 0). A candidate enters if no member dominates or equals it; members it
+    dominates leave. Candidates are inserted one after another, so mutually dominated candidates
+    are filtered too; candidates with NaN objectives or violation are skipped. The arrays need
+    room for ``n + len(X)`` members; ``code`` is int8 scratch of that length. Order is kept.
+
+    Feasibility-first dominance makes a non-dominated set either all feasible or all infeasible
+    with one common violation, so the violation decides first and Pareto dominance only runs
+    between candidates and members of equal violation.
     """
     P = X.shape[0]
     D = X.shape[1]
     M = F.shape[1]
     for i in range(P):
-        bad = False
+        gi = G[i]
+        bad = gi != gi
         for m in range(M):
             if F[i, m] != F[i, m]:
                 bad = True
-        if bad or G[i] != G[i]:
+        if bad:
             continue
-        rejected = False
+        if gi < 0.0:
+            gi = 0.0
+        if n > 0:
+            if gi > RG[0]:
+                continue
+            if gi < RG[0]:
+                n = 0
+        # code bit 0: candidate better in some objective; bit 1: member better in some.
+        # Branch-free loops over the members so that they vectorise.
+        a = F[i, 0]
+        row = RFt[0]
         for j in range(n):
-            if _cdom(RF, j, RG[j], F, i, G[i]) or _same(RF, j, RG[j], F, i, G[i]):
-                rejected = True
-                break
-        if rejected:
+            code[j] = (a < row[j]) | ((a > row[j]) << 1)
+        for m in range(1, M):
+            a = F[i, m]
+            row = RFt[m]
+            for j in range(n):
+                code[j] |= (a < row[j]) | ((a > row[j]) << 1)
+        n_not_better = 0  # members that dominate or equal the candidate (code 0 or 2)
+        n_dominated = 0  # members the candidate dominates (code 1)
+        for j in range(n):
+            c = code[j]
+            n_not_better += 1 - (c & 1)
+            n_dominated += c == 1
+        if n_not_better:
             continue
-        k = 0
-        for j in range(n):
-            if not _cdom(F, i, G[i], RF, j, RG[j]):
-                if k != j:
-                    for d in range(D):
-                        RX[k, d] = RX[j, d]
-                    for m in range(M):
-                        RF[k, m] = RF[j, m]
-                    RG[k] = RG[j]
-                k += 1
-        n = k
+        if n_dominated:
+            k = 0
+            for j in range(n):
+                if code[j] != 1:
+                    if k != j:
+                        for d in range(D):
+                            RX[k, d] = RX[j, d]
+                        for m in range(M):
+                            RFt[m, k] = RFt[m, j]
+                        RG[k] = RG[j]
+                    k += 1
+            n = k
         for d in range(D):
             RX[n, d] = X[i, d]
         for m in range(M):
-            RF[n, m] = F[i, m]
-        RG[n] = G[i]
+            RFt[m, n] = F[i, m]
+        RG[n] = gi
         n += 1
     return n
 
 
 @njit(cache=True)
-def grid_update(RF, n, lo, hi, inflation):
+def grid_update(RFt, n, lo, hi, inflation):
     """Rebuild the grid bounds ``lo, hi`` (M,) in place if a member lies outside; return rebuilt.
 
-    A rebuilt grid spans the members' range widened by ``inflation`` times that range on both
-    sides. An empty grid (``lo > hi``) is always rebuilt.
+    ``RFt`` is (M, >= n), objectives transposed. A rebuilt grid spans the members' range widened
+    by ``inflation`` times that range on both sides. An empty grid (``lo > hi``) is always
+    rebuilt.
     """
-    M = RF.shape[1]
+    M = RFt.shape[0]
     outside = False
     for m in range(M):
         if lo[m] > hi[m]:
             outside = True
     if not outside:
-        for j in range(n):
-            for m in range(M):
-                if RF[j, m] < lo[m] or RF[j, m] > hi[m]:
+        for m in range(M):
+            row = RFt[m]
+            for j in range(n):
+                if row[j] < lo[m] or row[j] > hi[m]:
                     outside = True
                     break
             if outside:
                 break
     if outside and n > 0:
         for m in range(M):
-            mn = RF[0, m]
-            mx = RF[0, m]
+            row = RFt[m]
+            mn = row[0]
+            mx = row[0]
             for j in range(1, n):
-                v = RF[j, m]
+                v = row[j]
                 if v < mn:
                     mn = v
                 if v > mx:
@@ -282,24 +320,25 @@ def grid_update(RF, n, lo, hi, inflation):
 
 
 @njit(cache=True)
-def grid_ids(RF, n, lo, hi, n_div, out):
-    """Flat hypercube index of each of the first ``n`` rows of ``RF`` into ``out`` (int64)."""
-    M = RF.shape[1]
+def grid_ids(RFt, n, lo, hi, n_div, out):
+    """Flat hypercube index ``sum_m cell_m * n_div**m`` of the first ``n`` columns of ``RFt``."""
+    M = RFt.shape[0]
     for j in range(n):
-        idx = 0
-        mult = 1
-        for m in range(M):
-            width = hi[m] - lo[m]
-            c = 0
-            if width > 0.0:
-                c = int((RF[j, m] - lo[m]) / width * n_div)
+        out[j] = 0
+    mult = 1
+    for m in range(M):
+        width = hi[m] - lo[m]
+        row = RFt[m]
+        if width > 0.0:
+            scale = n_div / width
+            for j in range(n):
+                c = int((row[j] - lo[m]) * scale)
                 if c < 0:
                     c = 0
                 elif c >= n_div:
                     c = n_div - 1
-            idx += c * mult
-            mult *= n_div
-        out[j] = idx
+                out[j] += c * mult
+        mult *= n_div
 
 
 @njit(cache=True)
@@ -310,7 +349,7 @@ def cube_groups(ids, n, order, starts, counts):
     """
     if n == 0:
         return 0
-    o = np.argsort(ids[:n], kind="mergesort")
+    o = np.argsort(ids[:n])
     n_cubes = 0
     prev = ids[o[0]] - 1
     for k in range(n):
@@ -349,59 +388,95 @@ def roulette(order, starts, counts, n_cubes, u_cube, u_member, out):
 
 
 @njit(cache=True)
-def truncate_marks(ids, n, n_remove, u, order, starts, counts, removed):
-    """Mark ``n_remove`` members for removal, each from a currently most crowded cube.
+def truncate_marks(order, starts, counts, n_cubes, n, n_remove, u, removed):
+    """Mark ``n_remove`` of ``n`` members for removal, each from a currently most crowded cube.
 
-    Ties between equally crowded cubes and the member inside the cube are chosen with one
-    uniform per removal (``u``). ``removed`` (bool, >= n) is set in place.
+    Takes the groups of :func:`cube_groups` and updates them: a removed member is swapped past
+    its cube's shrinking count. Ties between equally crowded cubes and the member inside the cube
+    are chosen with one uniform per removal (``u``): member ``floor(u * n_tied * max_count)`` of
+    the tied cubes' members. ``removed`` (bool, >= n) is set in place. O(n + n_remove): cubes are
+    kept sorted by count (descending); a removal moves its cube to the end of its count block.
     """
-    n_cubes = cube_groups(ids, n, order, starts, counts)
     for j in range(n):
         removed[j] = False
+    if n_cubes == 0 or n_remove <= 0:
+        return
+    maxc = 0
+    for c in range(n_cubes):
+        if counts[c] > maxc:
+            maxc = counts[c]
+    # ge[v] = number of cubes with count >= v; srt lists cubes by count, descending.
+    ge = np.zeros(maxc + 2, np.int64)
+    for c in range(n_cubes):
+        ge[counts[c]] += 1
+    for v in range(maxc - 1, -1, -1):
+        ge[v] += ge[v + 1]
+    fill = np.empty(maxc + 2, np.int64)
+    for v in range(maxc + 1):
+        fill[v] = ge[v + 1]
+    srt = np.empty(n_cubes, np.int64)
+    for c in range(n_cubes):
+        v = counts[c]
+        srt[fill[v]] = c
+        fill[v] += 1
     for r in range(n_remove):
-        maxc = 0
-        n_tied = 0
-        for c in range(n_cubes):
-            if counts[c] > maxc:
-                maxc = counts[c]
-                n_tied = 1
-            elif counts[c] == maxc:
-                n_tied += 1
+        while maxc > 0 and ge[maxc] == 0:
+            maxc -= 1
         if maxc == 0:
             break
+        n_tied = ge[maxc]
         k = int(u[r] * n_tied * maxc)
         if k >= n_tied * maxc:
             k = n_tied * maxc - 1
         t = k // maxc
         pos = k - t * maxc
-        seen = 0
-        for c in range(n_cubes):
-            if counts[c] == maxc:
-                if seen == t:
-                    s = starts[c]
-                    last = s + counts[c] - 1
-                    j = order[s + pos]
-                    order[s + pos] = order[last]
-                    order[last] = j
-                    counts[c] -= 1
-                    removed[j] = True
-                    break
-                seen += 1
+        c = srt[t]
+        s = starts[c]
+        last = s + counts[c] - 1
+        j = order[s + pos]
+        order[s + pos] = order[last]
+        order[last] = j
+        counts[c] -= 1
+        removed[j] = True
+        # Cube c drops from the block of count maxc to the block of maxc - 1.
+        q = ge[maxc] - 1
+        srt[t] = srt[q]
+        srt[q] = c
+        ge[maxc] -= 1
 
 
 @njit(cache=True)
-def compact(RX, RF, RG, ids, n, removed):
-    """Drop the rows marked ``removed`` (order preserved); return the new count."""
+def compact(RX, RFt, RG, ids, n, removed, order, starts, counts, n_cubes, newidx):
+    """Drop the members marked ``removed`` (order kept) and remap the cube groups to match.
+
+    Returns ``(n_members, n_cubes)``; cubes left empty are dropped from the groups.
+    """
     k = 0
     for j in range(n):
         if not removed[j]:
+            newidx[j] = k
             if k != j:
                 RX[k, :] = RX[j, :]
-                RF[k, :] = RF[j, :]
+                RFt[:, k] = RFt[:, j]
                 RG[k] = RG[j]
                 ids[k] = ids[j]
             k += 1
-    return k
+    # Survivors of cube c are order[starts[c] : starts[c] + counts[c]]; w <= starts[c] always,
+    # so the groups can be packed in place.
+    c2 = 0
+    w = 0
+    for c in range(n_cubes):
+        cnt = counts[c]
+        if cnt == 0:
+            continue
+        s = starts[c]
+        for q in range(cnt):
+            order[w + q] = newidx[order[s + q]]
+        starts[c2] = w
+        counts[c2] = cnt
+        w += cnt
+        c2 += 1
+    return k, c2
 
 
 @njit(cache=True)
@@ -432,44 +507,38 @@ def mutate(X, prob, lower, upper, u_flip, u_dim, u_val):
 @njit(cache=True)
 def mopso_step(
     X, V, F, G, PX, PF, PG,
-    RX, RF, RG, rids, n_rep, lo, hi, n_div, inflation, cap,
-    raw, U, order, starts, counts, removed, leaders,
+    RX, RFt, RG, rids, n_rep, lo, hi, n_div, inflation, cap,
+    raw, U, order, starts, counts, removed, code, newidx, leaders,
     w, c1, c2, vmax, lower, upper, mut_prob, move, bounce,
 ):  # fmt: skip
     """One MOPSO iteration after ``F, G = evaluate(X)``; returns the new repository size.
 
     Repository update (insert, grid, truncation), personal-best update, then, if ``move``,
-    leader selection, velocity/position update with clip-and-reflect, and mutation.
-    ``U`` is scratch for ``2 * len(raw)`` uniforms; needs ``2*P*D + 7*P`` of them.
+    leader selection, velocity/position update with clip-to-box, and mutation. ``raw`` holds
+    ``ceil(P*D/2)`` words for the velocity coefficients followed by ``ceil(7*P/2)`` words for
+    the other uniforms (decoded into the scratch ``U`` of length 7*P).
     """
     P, D = X.shape
-    raw_to_uniform(raw, U)
-    o = 0
-    u_coin = U[o : o + P]
-    o += P
-    u_trunc = U[o : o + P]
-    o += P
-    u_cube = U[o : o + P]
-    o += P
-    u_mem = U[o : o + P]
-    o += P
-    u_flip = U[o : o + P]
-    o += P
-    u_dim = U[o : o + P]
-    o += P
-    u_val = U[o : o + P]
-    o += P
-    u_r1 = U[o : o + P * D]
-    o += P * D
-    u_r2 = U[o : o + P * D]
+    n_vel = (P * D + 1) // 2
+    raw_to_uniform(raw[n_vel:], U)
+    u_coin = U[0:P]
+    u_trunc = U[P : 2 * P]
+    u_cube = U[2 * P : 3 * P]
+    u_mem = U[3 * P : 4 * P]
+    u_flip = U[4 * P : 5 * P]
+    u_dim = U[5 * P : 6 * P]
+    u_val = U[6 * P : 7 * P]
 
     # Repository: insert, adapt the grid, truncate the most crowded cubes.
-    n = archive_insert(RX, RF, RG, n_rep, X, F, G)
-    grid_update(RF, n, lo, hi, inflation)
-    grid_ids(RF, n, lo, hi, n_div, rids)
+    n = archive_insert(RX, RFt, RG, n_rep, X, F, G, code)
+    grid_update(RFt, n, lo, hi, inflation)
+    grid_ids(RFt, n, lo, hi, n_div, rids)
+    n_cubes = cube_groups(rids, n, order, starts, counts)
     if n > cap:
-        truncate_marks(rids, n, n - cap, u_trunc, order, starts, counts, removed)
-        n = compact(RX, RF, RG, rids, n, removed)
+        truncate_marks(order, starts, counts, n_cubes, n, n - cap, u_trunc, removed)
+        n, n_cubes = compact(
+            RX, RFt, RG, rids, n, removed, order, starts, counts, n_cubes, newidx
+        )
 
     # Personal best: replace if dominated, keep if dominating, coin flip otherwise.
     for i in range(P):
@@ -481,19 +550,15 @@ def mopso_step(
             PG[i] = G[i]
 
     if move and n > 0:
-        n_cubes = cube_groups(rids, n, order, starts, counts)
         roulette(order, starts, counts, n_cubes, u_cube, u_mem, leaders)
-        k = 0
+        e = 0
         for i in range(P):
             h = leaders[i]
             for d in range(D):
+                r1, r2 = _r16(raw, e)
+                e += 1
                 x = X[i, d]
-                v = (
-                    w * V[i, d]
-                    + c1 * u_r1[k] * (PX[i, d] - x)
-                    + c2 * u_r2[k] * (RX[h, d] - x)
-                )
-                k += 1
+                v = w * V[i, d] + c1 * r1 * (PX[i, d] - x) + c2 * r2 * (RX[h, d] - x)
                 vm = vmax[d]
                 if v > vm:
                     v = vm

@@ -85,17 +85,17 @@ class MOPSOOptions:
     """Grid divisions per objective, >= 1."""
     w: float = 0.4
     """Inertia weight, in [0, 2]."""
-    c1: float = 1.0
-    """Cognitive coefficient, in [0, 10]."""
-    c2: float = 1.0
-    """Social coefficient, in [0, 10]."""
+    c1: float = 1.25
+    """Cognitive coefficient, in [0, 10] (the paper uses 1; see :meth:`paper`)."""
+    c2: float = 1.25
+    """Social coefficient, in [0, 10] (the paper uses 1)."""
     p_mut: float = 0.5
     """Mutation rate: mutation acts while ``gen < max_iter * p_mut``, in [0, 1]."""
     v_max: float | None = None
     """Optional velocity clamp as a fraction of the box width, in (0, 1]; None: no clamp."""
-    bound_velocity: str = "reflect"
-    """Velocity of a component clipped to the box: "reflect" (reversed, as in the paper),
-    "absorb" (zeroed) or "clip" (kept, as pyswarms' "nearest" and pymoo)."""
+    bound_velocity: str = "clip"
+    """Velocity of a component clipped to the box: "clip" (kept, as pyswarms' "nearest" and
+    pymoo), "absorb" (zeroed) or "reflect" (reversed, as in the paper)."""
     grid_inflation: float = 0.0
     """Rebuilt grids span the repository's range widened by this fraction on each side, >= 0."""
     warm_fraction: float = 0.5
@@ -154,11 +154,11 @@ def grid_indices(
     Each objective range is split into ``n_div`` equal cells (values on or past an edge go to
     the edge cell); the flat index is ``sum_m cell_m * n_div ** m``.
     """
-    F = np.ascontiguousarray(F, dtype=np.float64)
-    out = np.empty(F.shape[0], dtype=np.int64)
-    _kernels.grid_ids(
-        F, F.shape[0], np.asarray(lower, np.float64), np.asarray(upper, np.float64), n_div, out
-    )
+    Ft = np.ascontiguousarray(np.asarray(F, dtype=np.float64).T)
+    out = np.empty(Ft.shape[1], dtype=np.int64)
+    lo = np.ascontiguousarray(lower, dtype=np.float64)
+    hi = np.ascontiguousarray(upper, dtype=np.float64)
+    _kernels.grid_ids(Ft, Ft.shape[1], lo, hi, int(n_div), out)
     return out
 
 
@@ -202,13 +202,12 @@ def truncate_crowded(
     Each removal takes a uniformly random member of a currently most crowded hypercube (ties
     between cubes broken uniformly). Returns the kept indices in increasing order.
     """
-    order, starts, counts, _ = _groups(cube_ids)
-    ids = np.ascontiguousarray(cube_ids, dtype=np.int64)
-    n = ids.shape[0]
+    order, starts, counts, n_cubes = _groups(cube_ids)
+    n = order.shape[0]
     n_remove = max(n - int(n_keep), 0)
     u = as_generator(rng).random(max(n_remove, 1))
     removed = np.zeros(n, np.bool_)
-    _kernels.truncate_marks(ids, n, n_remove, u, order, starts, counts, removed)
+    _kernels.truncate_marks(order, starts, counts, n_cubes, n, n_remove, u, removed)
     return np.flatnonzero(~removed)
 
 
@@ -222,18 +221,20 @@ class _Workspace:
         self.PF = np.empty((P, M))
         self.PG = np.empty(P)
         self.RX = np.empty((R, D))
-        self.RF = np.empty((R, M))
+        self.RFt = np.empty((M, R))  # objectives transposed: the dominance scan vectorises
         self.RG = np.empty(R)
         self.rids = np.empty(R, np.int64)
         self.order = np.empty(R, np.int64)
         self.starts = np.empty(R, np.int64)
         self.counts = np.empty(R, np.int64)
         self.removed = np.empty(R, np.bool_)
+        self.code = np.empty(R, np.int8)
         self.leaders = np.empty(P, np.int64)
         self.lo = np.empty(M)
         self.hi = np.empty(M)
-        self.n_raw = P * D + 4 * P
-        self.U = np.empty(2 * self.n_raw)
+        self.newidx = np.empty(R, np.int64)
+        self.n_raw = _kernels.n_raw_pairs(P * D) + (7 * P + 1) // 2
+        self.U = np.empty(7 * P)
         self.zeros = np.zeros(P)
 
 
@@ -340,8 +341,9 @@ class MOPSO:
             raw = draw(n_raw)
             n_rep = step(
                 X, V, F, G, ws.PX, ws.PF, ws.PG,
-                ws.RX, ws.RF, ws.RG, ws.rids, n_rep, ws.lo, ws.hi, o.n_div, infl, cap,
-                raw, ws.U, ws.order, ws.starts, ws.counts, ws.removed, ws.leaders,
+                ws.RX, ws.RFt, ws.RG, ws.rids, n_rep, ws.lo, ws.hi, o.n_div, infl, cap,
+                raw, ws.U, ws.order, ws.starts, ws.counts, ws.removed, ws.code, ws.newidx,
+                ws.leaders,
                 w, c1, c2, vmax, lower, upper,
                 mutation_probability(t, o.max_iter, o.p_mut), move, bounce,
             )  # fmt: skip
@@ -350,7 +352,7 @@ class MOPSO:
         n_iter = o.max_iter
         return MOPSOResult(
             ws.RX[:n_rep].copy(),
-            ws.RF[:n_rep].copy(),
+            ws.RFt[:, :n_rep].T.copy(),
             ws.RG[:n_rep].copy() if constrained else None,
             n_iter,
             P * (n_iter + 1),

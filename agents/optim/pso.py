@@ -420,8 +420,9 @@ class PSO:
             repair: ``repair(X) -> X`` applied to every candidate before evaluation, in place
                 or returning the repaired array (same shape as given to ``evaluate``). It must
                 keep candidates inside the box.
-            n_batch: Number of independent problems solved in lockstep (None: unbatched);
-                defaults to ``problem.n_batch`` if the problem has that attribute.
+            n_batch: Number of independent problems solved in lockstep (None: unbatched).
+                If None: ``problem.n_batch`` if the problem has it, else ``len(problem.lower)``
+                if the bounds are 2-D (n_batch, n_dims), else unbatched.
 
         Returns:
             A :class:`PSOResult`.
@@ -429,6 +430,8 @@ class PSO:
         o = self.options
         if n_batch is None:
             n_batch = getattr(problem, "n_batch", None)
+        if n_batch is None and np.ndim(problem.lower) == 2:
+            n_batch = int(np.shape(problem.lower)[0])
         if n_batch is not None and (not isinstance(n_batch, (int, np.integer)) or n_batch < 1):
             raise ValueError(f"n_batch must be None or an int >= 1, got {n_batch!r}")
         n_obj = getattr(problem, "n_objectives", 1)
@@ -461,7 +464,7 @@ class PSO:
 
         Xv = X if batched else X[0]
         fshape = (B, P)
-        n_raw = B * P * D
+        n_raw = _kernels.n_raw_pairs(B * P * D)
         c1, c2, tol = float(o.c1), float(o.c2), float(o.stall_tol)
         bounce = BOUND_VELOCITY[o.bound_velocity]
         hist = ws.hist
