@@ -13,7 +13,7 @@ Algorithm (faithful to the paper):
     3. Each iteration: every particle picks a leader by roulette wheel over the occupied
        hypercubes with fitness ``10 / members`` and then a uniformly random member of that cube;
        ``v = w v + c1 r1 (pbest - x) + c2 r2 (leader - x)``; ``x += v``; a component that leaves
-       the box is set to the bound and its velocity reversed.
+       the box is set to the bound (its velocity reversed in the paper, see below).
     4. Mutation while ``gen < max_iter * p_mut``: each particle, with probability
        ``p = (1 - gen / (max_iter * p_mut)) ** 1.5``, redraws one random dimension uniformly in
        ``x -/+ p * (upper - lower)`` clipped to the box.
@@ -22,6 +22,13 @@ Algorithm (faithful to the paper):
        its size, members are removed one at a time from the currently most crowded hypercube.
     6. Personal best: replaced when dominated by the new position, kept when it dominates it,
        coin flip otherwise.
+
+Defaults: the paper's mechanisms and ``w = 0.4``, 30 divisions, ``p_mut = 0.5``, but
+``c1 = c2 = 1.25`` and ``bound_velocity = "clip"`` (velocity kept at a bound) instead of the
+paper's ``c1 = c2 = 1`` and reversed velocity. With the paper's values the swarm converges
+slowly when optima lie on the bounds (ZDT: about 0.4-0.5 of the true front's hypervolume after
+10,000 evaluations against 0.97 for these defaults and for NSGA-II); on a ZDT1 variant with an
+interior optimum both reach 0.95-0.96. ``MOPSOOptions.paper()`` gives the paper's settings.
 
 Dominance is feasibility-first (:mod:`agents.optim.pareto`): a feasible solution dominates an
 infeasible one, less violation wins among infeasible ones, Pareto dominance among equals.
@@ -102,6 +109,13 @@ class MOPSOOptions:
     """With ``init``: fraction of the swarm placed at and around the seeds, in [0, 1]."""
     warm_spread: float = 0.1
     """With ``init``: gaussian spread around the seeds relative to the box width, > 0."""
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> MOPSOOptions:
+        """The settings of Coello et al. (2004): ``c1 = c2 = 1``, velocity reversed at bounds."""
+        values: dict[str, Any] = {"c1": 1.0, "c2": 1.0, "bound_velocity": "reflect"}
+        values.update(overrides)
+        return cls(**values)
 
     def __post_init__(self) -> None:
         for name, lo in (("n_particles", 2), ("max_iter", 0), ("repository_size", 1), ("n_div", 1)):
