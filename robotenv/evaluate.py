@@ -76,6 +76,7 @@ OUTPUTS = (
     "summary.md",
     "episodes.csv",
     "paper.md",
+    "paper.json",
     "manifest.json",
     "trajectories",
     "figures",
@@ -828,6 +829,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                  ("heading-noise", "half-width of the start heading offset [rad]"),
                  ("phase-noise", "half-width of the leader phase offset [rad]")):
         p.add_argument(f"--{k}", type=float, default=0.0, help=f"env.reset option: {h}")
+    p.add_argument("--paper", action="store_true",
+                   help="reproduce the paper instead (robotenv.paper; its own options: "
+                   "--out --seeds --steps --workers --agents --gif --quiet)")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     p.add_argument("--json", action="store_true",
                    help="print the summary as JSON on stdout (and nothing else there)")
@@ -952,8 +956,13 @@ def _target(name: str) -> str:
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """The command line (see the module docstring); returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--paper" in argv:
+        from robotenv.paper import main as paper_main
+
+        return paper_main([a for a in argv if a != "--paper"], prog=prog)
     parser = build_parser(prog)
-    args = parser.parse_args(None if argv is None else list(argv))
+    args = parser.parse_args(argv)
     plan = _plan(args, parser)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     for name, why in plan.skipped.items():

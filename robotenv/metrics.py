@@ -45,6 +45,7 @@ __all__ = [
     "CONSTRAINT_TOL",
     "DEFAULT_CROSSING_FACTOR",
     "DEFAULT_SETTLING_FRACTION",
+    "DEFAULT_SPEED_SMOOTHING",
     "DEFAULT_STANDSTILL_SPEED",
     "WORST",
     "ConstraintReport",
@@ -81,6 +82,8 @@ DEFAULT_STANDSTILL_SPEED = 0.01
 """Default speed [m/s] below which a robot counts as standing still."""
 DEFAULT_CROSSING_FACTOR = 3.0
 """A crossing window lasts while the leaders are closer than this many safety distances."""
+DEFAULT_SPEED_SMOOTHING = 1.0
+"""Averaging time [s] of the speed ratio in :func:`crossing_behaviour`."""
 CONSTRAINT_TOL = 1e-6
 """Absolute tolerance [m/s, rad/s] on the limits before a requested action counts as violating."""
 
@@ -585,20 +588,26 @@ def longest_standstill(
 def crossing_windows(
     ep: Episode, factor: float = DEFAULT_CROSSING_FACTOR
 ) -> list[tuple[float, float, float]]:
-    """Time windows in which leaders of different robots come close: ``[(t0, t_cross, t1)]``.
+    """Time windows in which robots of different leaders meet: ``[(t0, t_cross, t1)]``.
 
-    A window is a maximal interval in which the smallest distance between any two leaders is
-    below ``factor * safety_distance``; ``t_cross`` is the time of the smallest distance in it.
-    Windows are read off the recorded references, so an episode cut short before a crossing has
-    none. Empty for a single robot.
+    A window is a maximal interval in which the smallest distance between any two leaders, or
+    between any two robots, is below ``factor * safety_distance``, and which contains a time
+    when the leaders are that close (so a robot lagging behind its leader is still inside the
+    window when it meets the other, and robots that merely start close are not a crossing).
+    ``t_cross`` is the time of the leaders' closest approach in the window. Windows are read off
+    the recorded episode, so an episode cut short before a crossing has none. Empty for a
+    single robot.
     """
-    n = ep.n_robots
-    if n < 2:
+    if ep.n_robots < 2:
         return []
-    d = pairwise_distances(ep.references).min(axis=(1, 2))
+    limit = factor * ep.safety_distance
+    d_ref = pairwise_distances(ep.references).min(axis=(1, 2))
+    d_rob = pairwise_distances(ep.poses[..., :2]).min(axis=(1, 2))
     out = []
-    for a, b in _runs(d < factor * ep.safety_distance):
-        k = a + int(np.argmin(d[a:b]))
+    for a, b in _runs((d_ref < limit) | (d_rob < limit)):
+        if not (d_ref[a:b] < limit).any():
+            continue
+        k = a + int(np.argmin(d_ref[a:b]))
         out.append((float(ep.times[a]), float(ep.times[k]), float(ep.times[b - 1])))
     return out
 
@@ -629,9 +638,11 @@ class CrossingBehaviour(NamedTuple):
     window: tuple[float, float, float]
     """``(t0, t_cross, t1)`` [s]."""
     min_speed_ratio: np.ndarray
-    """Smallest applied speed divided by the own leader's speed at the same time."""
+    """Smallest ratio of the robot's speed to its own leader's, both averaged over
+    :data:`DEFAULT_SPEED_SMOOTHING` seconds (so that step-to-step jitter is not a slowdown);
+    negative when the robot backs up."""
     mean_speed_ratio: np.ndarray
-    """Mean of that ratio over the window."""
+    """Mean of the unsmoothed ratio over the window."""
     max_path_deviation: np.ndarray
     """Largest distance from the own leader's path [m] (swerving)."""
     max_tracking_error: np.ndarray
@@ -642,12 +653,30 @@ class CrossingBehaviour(NamedTuple):
     """Smallest centre distance between any two robots in the window [m]."""
 
 
+def _moving_mean(x: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving mean along axis 0 over ``width`` samples (shorter at the ends)."""
+    if width <= 1 or len(x) == 0:
+        return x
+    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
+    k = np.arange(len(x))
+    lo = np.clip(k - width // 2, 0, len(x))
+    hi = np.clip(k - width // 2 + width, 0, len(x))
+    return (c[hi] - c[lo]) / (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+
+
 def crossing_behaviour(
     ep: Episode,
     factor: float = DEFAULT_CROSSING_FACTOR,
     standstill_speed: float = DEFAULT_STANDSTILL_SPEED,
+    smoothing: float | None = None,
 ) -> list[CrossingBehaviour]:
-    """Per crossing window (:func:`crossing_windows`): speeds, deviations and distances."""
+    """Per crossing window (:func:`crossing_windows`): speeds, deviations and distances.
+
+    ``smoothing`` is the averaging time of the speed ratio [s] (default
+    :data:`DEFAULT_SPEED_SMOOTHING`).
+    """
+    smoothing = DEFAULT_SPEED_SMOOTHING if smoothing is None else smoothing
+    width = max(1, int(round(smoothing / ep.dt)))
     out = []
     if ep.n_steps == 0:
         return out
@@ -662,10 +691,13 @@ def crossing_behaviour(
         if not steps.any():
             continue
         ratio = v[steps] / np.maximum(v_ref[steps], 1e-12)
+        smooth = _moving_mean(v[steps], width) / np.maximum(
+            _moving_mean(v_ref[steps], width), 1e-12
+        )
         out.append(
             CrossingBehaviour(
                 window=w,
-                min_speed_ratio=ratio.min(axis=0),
+                min_speed_ratio=smooth.min(axis=0),
                 mean_speed_ratio=ratio.mean(axis=0),
                 max_path_deviation=dev[samples].max(axis=0),
                 max_tracking_error=err[samples].max(axis=0),

@@ -256,3 +256,30 @@ def test_npz_round_trip():
 def test_from_trajectory_checks_shapes():
     with pytest.raises(ValueError, match="poses must have shape"):
         Episode.from_trajectory(one_robot(), np.zeros((5, 1, 3)), np.zeros((5, 1, 2)))
+
+
+def test_crossing_behaviour_sees_who_slows():
+    sc = get_scenario("paper-fast")
+    from robotenv.leaders import reference
+
+    t = DT * np.arange(sc.max_steps + 1)
+    refs, vel, heading = reference(sc.leaders, t[:, None])
+    v = np.hypot(vel[:-1, :, 0], vel[:-1, :, 1])  # each robot at its leader's speed
+    t_c = math.pi / 0.4
+    # robot 0 stops for 1.4 s around the first crossing (the window lasts about +-1 s here:
+    # the leaders close in at 0.9 m/s and the window starts at 3 safety distances = 0.9 m)
+    stop = np.abs(t[:-1] - t_c) < 0.7
+    v[stop, 0] = 0.0
+    wheels = np.repeat(v[..., None], 2, axis=-1)
+    ep = episode(sc, np.concatenate([refs, heading[..., None]], -1), wheels)
+    first = metrics.crossing_behaviour(ep)[0]
+    assert first.min_speed_ratio[0] == pytest.approx(0.0, abs=1e-9)
+    assert first.min_speed_ratio[1] == pytest.approx(1.0, abs=1e-6)
+    assert first.longest_standstill[0] == pytest.approx(1.4, abs=0.1 + 1e-9)
+    assert first.longest_standstill[1] == 0.0
+    # one-step jitter is smoothed away: a single zero step is not a slowdown
+    v2 = np.hypot(vel[:-1, :, 0], vel[:-1, :, 1])
+    v2[round(t_c / DT), 1] = 0.0
+    ep2 = episode(sc, np.concatenate([refs, heading[..., None]], -1),
+                  np.repeat(v2[..., None], 2, axis=-1))
+    assert metrics.crossing_behaviour(ep2)[0].min_speed_ratio[1] > 0.85
