@@ -14,15 +14,17 @@ readable, documented API is :mod:`agents.mpc.problem`. Three layers:
    operations so the result is bit-identical.
 3. :func:`evaluate` -- objectives ``F`` and hard-constraint violations ``G`` for a batch of
    candidate plans of ``B`` sub-problems (the generic optimizers call this through
-   :meth:`agents.mpc.problem.NMPCProblem.evaluate`), and :func:`pso_solve`, the same global-best
-   PSO as :mod:`agents.optim.pso` fused with that evaluation in one compiled loop.
+   :meth:`agents.mpc.problem.NMPCProblem.evaluate`), and the fused solvers :func:`pso_fused`
+   and :func:`mopso_fused`: the iterations of :mod:`agents.optim` 's PSO and MOPSO with that
+   evaluation in one compiled loop.
 
-Why a fused PSO: a solve of PSO-NMPC must take well under 0.2 ms per robot. The generic optimizer
-calls back into Python once per iteration (array allocations, argument checks, the objective's
-own dispatch), which costs a few tens of microseconds per iteration -- already the whole budget
-at ten iterations. Fusing the iterations, the rollout and the cost into one compiled function
-removes that overhead; the tests check that it reaches the same solution quality as the generic
-optimizer driving :meth:`NMPCProblem.evaluate` on the same problems.
+Why fused solvers: a solve of PSO-NMPC must take well under 0.2 ms per robot. The generic
+optimizers call back into Python once per iteration (the random draw, the step kernel, the
+repair hook, the objective's own dispatch), a few microseconds each, which at ten iterations
+is a large share of the budget. The fused loops call the optimizers' *own* compiled step kernels
+(``agents.optim._kernels.pso_step`` / ``mopso_step``) -- the same algorithm, not a copy -- with
+the swarm initialised by the optimizers' own Python code and the random words they would draw,
+so the tests can require the same result as the generic optimizer to the last bit.
 
 Layout conventions (all float64 unless noted):
 
@@ -42,6 +44,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from agents.optim import _kernels as opt
 
 # Fast-math flags that are safe here: no NaN/inf assumptions ("nnan", "ninf" are left out so a
 # non-finite value still propagates and is caught by the fallback), only reassociation,
@@ -69,49 +73,6 @@ P_W_HARD = 16  # penalty per metre of hard violation (PSO scalarization)
 P_W_HEAD = 17  # heading alignment weight
 N_PRM = 18
 
-# PSO parameter indices
-S_W_START = 0
-S_W_END = 1
-S_C1 = 2
-S_C2 = 3
-S_VCLAMP = 4  # velocity clamp as a fraction of the box width
-S_SIGMA = 5  # warm-start spread as a fraction of the box half-width
-S_UNIFORM = 6  # fraction of particles drawn uniformly over the box
-N_SPRM = 7
-
-
-# --- random numbers --------------------------------------------------------------------------
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-_S30 = np.uint64(30)
-_S27 = np.uint64(27)
-_S31 = np.uint64(31)
-_S11 = np.uint64(11)
-
-
-@njit(cache=True)
-def _next_u64(state):
-    """SplitMix64: advance the one-word state ``state[0]`` and return 64 random bits."""
-    state[0] = state[0] + _GOLDEN
-    z = state[0]
-    z = (z ^ (z >> _S30)) * _MIX1
-    z = (z ^ (z >> _S27)) * _MIX2
-    return z ^ (z >> _S31)
-
-
-@njit(cache=True)
-def uniform(state):
-    """A double uniform in [0, 1) from the 53 high bits of SplitMix64."""
-    return float(_next_u64(state) >> _S11) * (1.0 / 9007199254740992.0)
-
-
-@njit(cache=True)
-def normal(state):
-    """A standard normal variate (Box-Muller, one of the pair)."""
-    u1 = uniform(state)
-    u2 = uniform(state)
-    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
 # --- dynamics twin -----------------------------------------------------------------------------
@@ -204,13 +165,19 @@ def repair(X, wheel_base, vmax, omax):
 
 
 # --- cost --------------------------------------------------------------------------------------
-@njit(cache=True, fastmath=FASTMATH)
-def _eval_one(xv, b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, F, G):
-    """Objectives ``F[c]`` and hard violations ``G[c]`` of one candidate ``xv (D,)``.
+# The loops over candidates live inside these functions: a numba call with a dozen array
+# arguments costs ~150 ns (argument explosion and reference counting), more than a whole
+# rollout, so it is paid once per swarm and not once per candidate.
 
-    ``pos (C, N, 2)`` is scratch for the candidate's positions; ``cs0 (n, 2)`` holds the
-    cos/sin of the current headings.
+
+@njit(cache=True, fastmath=FASTMATH)
+def _eval_swarm(X, b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, F, G):
+    """Objectives ``F[p, c]`` and hard violations ``G[p, c]`` of candidates ``X (P, D)``.
+
+    ``X`` are decision vectors of sub-problem ``b``; ``pos (P, C, N, 2)`` is scratch for the
+    candidates' positions and ``cs0 (n, 2)`` holds the cos/sin of the current headings.
     """
+    P = X.shape[0]
     C = ctrl.shape[1]
     N = blk.shape[0]
     n = x0.shape[0]
@@ -225,74 +192,75 @@ def _eval_one(xv, b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, po
     r_obs = prm[P_R_OBS]
     h_obs = prm[P_H_OBS]
     w_head = prm[P_W_HEAD]
-    for c in range(C):
-        i = ctrl[b, c]
-        base = c * nblk * 2
-        x = x0[i, 0]
-        y = x0[i, 1]
-        cc = cs0[i, 0]
-        ss = cs0[i, 1]
-        track = 0.0
-        eff = 0.0
-        rate = 0.0
-        obs = 0.0
-        hard = 0.0
-        head = 0.0
-        pr = u_prev[i, 0]
-        pl = u_prev[i, 1]
-        cur = -1
-        vr = 0.0
-        vl = 0.0
-        chord = 0.0
-        ch = 1.0
-        sh = 0.0
-        c2 = 1.0
-        s2 = 0.0
-        for k in range(N):
-            bk = blk[k]
-            if bk != cur:
-                cur = bk
-                vr = xv[base + 2 * bk]
-                vl = xv[base + 2 * bk + 1]
-                v = 0.5 * (vr + vl)
-                om = (vr - vl) / wb
-                h = 0.5 * om * dt
-                sh, ch, sinc = sincos_half(h)
-                chord = v * dt * sinc
-                c2 = 1.0 - 2.0 * sh * sh
-                s2 = 2.0 * sh * ch
-            dr = vr - pr
-            dl = vl - pl
-            rate += dr * dr + dl * dl
-            eff += vr * vr + vl * vl
-            pr = vr
-            pl = vl
-            x += chord * (cc * ch - ss * sh)
-            y += chord * (ss * ch + cc * sh)
-            cc, ss = cc * c2 - ss * s2, ss * c2 + cc * s2
-            pos[c, k, 0] = x
-            pos[c, k, 1] = y
-            ex = x - ref[i, k, 0]
-            ey = y - ref[i, k, 1]
-            if k == N - 1:
-                track += qn * (ex * ex + ey * ey)
-            else:
-                track += q * (ex * ex + ey * ey)
-            head += 1.0 - (cc * ref[i, k, 2] + ss * ref[i, k, 3])
-            for m in range(M):
-                dx = x - obst[m, 0]
-                dy = y - obst[m, 1]
-                d2 = dx * dx + dy * dy
-                rs = obst[m, 2] + r_obs
-                if d2 < rs * rs:
-                    d = math.sqrt(d2)
-                    e = rs - d
-                    obs += e * e
-                    rh = obst[m, 2] + h_obs
-                    if d < rh:
-                        hard += rh - d
-        F[c] = track + w_head * head + r_u * eff + r_du * rate + w_obs * obs
-        G[c] = hard
+    for p in range(P):
+        for c in range(C):
+            i = ctrl[b, c]
+            base = c * nblk * 2
+            x = x0[i, 0]
+            y = x0[i, 1]
+            cc = cs0[i, 0]
+            ss = cs0[i, 1]
+            track = 0.0
+            eff = 0.0
+            rate = 0.0
+            obs = 0.0
+            hard = 0.0
+            head = 0.0
+            pr = u_prev[i, 0]
+            pl = u_prev[i, 1]
+            cur = -1
+            vr = 0.0
+            vl = 0.0
+            chord = 0.0
+            ch = 1.0
+            sh = 0.0
+            c2 = 1.0
+            s2 = 0.0
+            for k in range(N):
+                bk = blk[k]
+                if bk != cur:
+                    cur = bk
+                    vr = X[p, base + 2 * bk]
+                    vl = X[p, base + 2 * bk + 1]
+                    v = 0.5 * (vr + vl)
+                    om = (vr - vl) / wb
+                    h = 0.5 * om * dt
+                    sh, ch, sinc = sincos_half(h)
+                    chord = v * dt * sinc
+                    c2 = 1.0 - 2.0 * sh * sh
+                    s2 = 2.0 * sh * ch
+                dr = vr - pr
+                dl = vl - pl
+                rate += dr * dr + dl * dl
+                eff += vr * vr + vl * vl
+                pr = vr
+                pl = vl
+                x += chord * (cc * ch - ss * sh)
+                y += chord * (ss * ch + cc * sh)
+                cc, ss = cc * c2 - ss * s2, ss * c2 + cc * s2
+                pos[p, c, k, 0] = x
+                pos[p, c, k, 1] = y
+                ex = x - ref[i, k, 0]
+                ey = y - ref[i, k, 1]
+                if k == N - 1:
+                    track += qn * (ex * ex + ey * ey)
+                else:
+                    track += q * (ex * ex + ey * ey)
+                head += 1.0 - (cc * ref[i, k, 2] + ss * ref[i, k, 3])
+                for m in range(M):
+                    dx = x - obst[m, 0]
+                    dy = y - obst[m, 1]
+                    d2 = dx * dx + dy * dy
+                    rs = obst[m, 2] + r_obs
+                    if d2 < rs * rs:
+                        d = math.sqrt(d2)
+                        e = rs - d
+                        obs += e * e
+                        rh = obst[m, 2] + h_obs
+                        if d < rh:
+                            hard += rh - d
+            F[p, c] = track + w_head * head + r_u * eff + r_du * rate + w_obs * obs
+            G[p, c] = hard
     if n > 1:
         _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G)
 
@@ -300,19 +268,18 @@ def _eval_one(xv, b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, po
 @njit(cache=True, fastmath=FASTMATH)
 def _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G):
     """Add robot-robot proximity, right-hand rule and hard distance terms to ``F`` and ``G``."""
+    P = pos.shape[0]
     C = ctrl.shape[1]
-    N = pos.shape[1]
+    N = pos.shape[2]
     n = fixed.shape[0]
     w_prox = prm[P_W_PROX]
     d_prox = prm[P_D_PROX]
     d_hard = prm[P_D_HARD]
     w_side = prm[P_W_SIDE]
     side_range = prm[P_SIDE_RANGE]
+    r2 = side_range * side_range
     for c in range(C):
         i = ctrl[b, c]
-        prox = 0.0
-        side = 0.0
-        hard = 0.0
         for j in range(n):
             if j == i:
                 continue
@@ -320,40 +287,45 @@ def _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G):
             for c2 in range(C):
                 if ctrl[b, c2] == j:
                     cj = c2
-            for k in range(N):
-                if cj >= 0:
-                    jx = pos[cj, k, 0]
-                    jy = pos[cj, k, 1]
-                else:
-                    jx = fixed[j, k, 0]
-                    jy = fixed[j, k, 1]
-                dx = jx - pos[c, k, 0]
-                dy = jy - pos[c, k, 1]
-                d2 = dx * dx + dy * dy
-                if d2 < side_range * side_range:
-                    d = math.sqrt(d2)
-                    if d < d_prox:
-                        e = d_prox - d
-                        prox += e * e
-                        if d < d_hard:
-                            hard += d_hard - d
-                    # right-hand rule (keep right of an oncoming robot), in the frame of the
-                    # own reference direction -- not the own heading, which the robot could
-                    # turn to dodge the term. A robot ahead whose leader comes the other way
-                    # should be at least d_prox to the left (lat >= d_prox); the preference
-                    # fades with distance and vanishes once it is beside or behind.
-                    if w_side > 0.0:
-                        cc = ref[i, k, 2]
-                        ss = ref[i, k, 3]
-                        onc = -(cc * ref[j, k, 2] + ss * ref[j, k, 3])
-                        lon = cc * dx + ss * dy
-                        lat = -ss * dx + cc * dy
-                        if onc > 0.0 and lon > 0.0 and lat < d_prox:
-                            e = (d_prox - lat) / d_prox
-                            fade = 1.0 - d / side_range
-                            side += fade * onc * (lon / (d + 1e-9)) * e * e
-        F[c] += w_prox * prox + w_side * side
-        G[c] += hard
+            for p in range(P):
+                prox = 0.0
+                side = 0.0
+                hard = 0.0
+                for k in range(N):
+                    if cj >= 0:
+                        jx = pos[p, cj, k, 0]
+                        jy = pos[p, cj, k, 1]
+                    else:
+                        jx = fixed[j, k, 0]
+                        jy = fixed[j, k, 1]
+                    dx = jx - pos[p, c, k, 0]
+                    dy = jy - pos[p, c, k, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 < r2:
+                        d = math.sqrt(d2)
+                        if d < d_prox:
+                            e = d_prox - d
+                            prox += e * e
+                            if d < d_hard:
+                                hard += d_hard - d
+                        # right-hand rule (keep right of an oncoming robot), in the frame of
+                        # the own reference direction -- not the own heading, which the robot
+                        # could turn to dodge the term. A robot ahead whose leader comes the
+                        # other way should be at least d_prox to the left (lat >= d_prox); the
+                        # preference fades with distance and vanishes once it is beside or
+                        # behind.
+                        if w_side > 0.0:
+                            cc = ref[i, k, 2]
+                            ss = ref[i, k, 3]
+                            onc = -(cc * ref[j, k, 2] + ss * ref[j, k, 3])
+                            lon = cc * dx + ss * dy
+                            lat = -ss * dx + cc * dy
+                            if onc > 0.0 and lon > 0.0 and lat < d_prox:
+                                e = (d_prox - lat) / d_prox
+                                fade = 1.0 - d / side_range
+                                side += fade * onc * (lon / (d + 1e-9)) * e * e
+                F[p, c] += w_prox * prox + w_side * side
+                G[p, c] += hard
 
 
 @njit(cache=True)
@@ -374,172 +346,104 @@ def evaluate(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm):
     N = blk.shape[0]
     F = np.empty((B, P, C))
     G = np.empty((B, P, C))
-    pos = np.empty((C, N, 2))
+    pos = np.empty((P, C, N, 2))
     cs0 = _cos_sin(x0)
     for b in range(B):
-        for p in range(P):
-            _eval_one(
-                X[b, p], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos,
-                F[b, p], G[b, p],
-            )
+        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, F[b],
+                    G[b])
     return F, G
 
 
-@njit(cache=True, fastmath=FASTMATH)
-def _scalar(Fc, Gc, w, w_hard):
-    tot = 0.0
-    for c in range(Fc.shape[0]):
-        tot += w[c] * (Fc[c] + w_hard * Gc[c])
-    return tot
+@njit(cache=True)
+def _scalarize(Fb, Gb, w, w_hard, out):
+    """``out[p] = sum_c w[c] (Fb[p, c] + w_hard Gb[p, c])``."""
+    for p in range(Fb.shape[0]):
+        tot = 0.0
+        for c in range(Fb.shape[1]):
+            tot += w[c] * (Fb[p, c] + w_hard * Gb[p, c])
+        out[p] = tot
 
 
-# --- fused PSO -----------------------------------------------------------------------------------
-@njit(cache=True, fastmath=FASTMATH)
-def pso_solve(
-    ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw, warm, n_particles, iters, sprm,
-    seed, out_X, out_F, out_G,
-):
-    """Global-best PSO over the B sub-problems at once, fused with the NMPC evaluation.
-
-    The algorithm is :class:`agents.optim.pso` 's: inertia decreasing linearly from
-    ``sprm[S_W_START]`` to ``sprm[S_W_END]``, cognitive/social ``c1``, ``c2`` with fresh uniform
-    numbers per dimension, velocity clamp, positions clipped to the box with the velocity
-    reflected, then the repair hook (projection onto the wheel/omega limits). Particle 0 starts at
-    the warm plan, particle 1 at standstill (the safe fallback is always a candidate), a fraction
-    uniformly over the box and the rest around the warm plan.
-
-    Objective of sub-problem ``b``: ``sum_c objw[b, c] * (F_c + w_hard * G_c)``.
-
-    Returns:
-        The number of candidate evaluations; the best plan, its objectives and violations are
-        written to ``out_X (B, D)``, ``out_F (B, C)``, ``out_G (B, C)``.
-    """
-    B = ctrl.shape[0]
+@njit(cache=True)
+def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw):
+    """``F (B, P)``: the scalarised objective of :func:`pso_fused` (no repair)."""
+    B, P = X.shape[0], X.shape[1]
     C = ctrl.shape[1]
-    D = warm.shape[1]
     N = blk.shape[0]
-    P = n_particles
-    wb = prm[P_WHEEL_BASE]
-    vmax = prm[P_VMAX]
-    omax = prm[P_OMAX]
-    w_hard = prm[P_W_HARD]
-    lo = -vmax
-    hi = vmax
-    width = hi - lo
-    vcl = sprm[S_VCLAMP] * width
-    sigma = sprm[S_SIGMA] * vmax
-    n_uni = int(sprm[S_UNIFORM] * P + 0.5)
-    c1 = sprm[S_C1]
-    c2 = sprm[S_C2]
-    state = np.empty(1, dtype=np.uint64)
-    state[0] = np.uint64(seed)
-    X = np.empty((B, P, D))
-    V = np.zeros((B, P, D))
-    PB = np.empty((B, P, D))
-    PBf = np.empty((B, P))
-    GB = np.empty((B, D))
-    GBf = np.empty(B)
-    GBF = np.empty((B, C))
-    GBG = np.empty((B, C))
-    NBf = np.empty(B)
-    NBp = np.empty(B, dtype=np.int64)
-    NBF = np.empty((B, C))
-    NBG = np.empty((B, C))
-    Fc = np.empty(C)
-    Gc = np.empty(C)
-    pos = np.empty((C, N, 2))
+    Fc = np.empty((P, C))
+    Gc = np.empty((P, C))
+    pos = np.empty((P, C, N, 2))
+    F = np.empty((B, P))
     cs0 = _cos_sin(x0)
-    n_eval = 0
-    # initial swarm
     for b in range(B):
-        GBf[b] = np.inf
+        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc,
+                    Gc)
+        _scalarize(Fc, Gc, objw[b], prm[P_W_HARD], F[b])
+    return F
+
+
+# --- fused solvers ---------------------------------------------------------------------------------
+@njit(cache=True)
+def init_swarm(X, V, lower, upper, seeds, n_warm, U1, Z, U2, spread, vmax):
+    """``agents.optim.pso.initial_swarm`` and ``PSO.minimize`` 's velocities, compiled.
+
+    Consumes the same draws in the same order -- ``U1 = rng.random((B, P, D))``,
+    ``Z = rng.standard_normal((B, n_warm - S, D))`` and ``U2 = rng.random((B, P, D))`` -- and
+    performs the same floating-point operations, so ``X`` and ``V`` are bit-identical.
+    ``vmax (B, D)`` may be empty to leave ``V`` at zero (MOPSO starts at rest).
+    """
+    B, P, D = X.shape
+    S = seeds.shape[1]
+    for b in range(B):
         for p in range(P):
             for d in range(D):
-                if p == 0:
-                    val = warm[b, d]
-                elif p == 1:
-                    val = 0.0
-                elif p < 2 + n_uni:
-                    val = lo + width * uniform(state)
+                w = upper[b, d] - lower[b, d]
+                if p < S:
+                    x = seeds[b, p, d]
+                    x = min(max(x, lower[b, d]), upper[b, d])
+                elif p < n_warm:
+                    x = X[b, (p - S) % S, d] + Z[b, p - S, d] * (spread * w)
+                    x = min(max(x, lower[b, d]), upper[b, d])
                 else:
-                    val = warm[b, d] + sigma * normal(state)
-                X[b, p, d] = min(max(val, lo), hi)
-            for m in range(0, D, 2):
-                a, e = repair_pair(X[b, p, m], X[b, p, m + 1], wb, vmax, omax)
-                X[b, p, m] = a
-                X[b, p, m + 1] = e
-            _eval_one(X[b, p], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm,
-                      pos, Fc, Gc)
-            n_eval += 1
-            f = _scalar(Fc, Gc, objw[b], w_hard)
-            PBf[b, p] = f
-            for d in range(D):
-                PB[b, p, d] = X[b, p, d]
-            if f < GBf[b]:
-                GBf[b] = f
-                for d in range(D):
-                    GB[b, d] = X[b, p, d]
-                for cc in range(C):
-                    GBF[b, cc] = Fc[cc]
-                    GBG[b, cc] = Gc[cc]
-    for it in range(iters):
-        if iters > 1:
-            w = sprm[S_W_START] + (sprm[S_W_END] - sprm[S_W_START]) * it / (iters - 1)
-        else:
-            w = sprm[S_W_START]
+                    x = lower[b, d] + U1[b, p, d] * w
+                X[b, p, d] = x
+                if p < n_warm or vmax.shape[0] == 0:
+                    V[b, p, d] = 0.0
+                else:
+                    V[b, p, d] = (2.0 * U2[b, p, d] - 1.0) * vmax[b, d]
+
+
+@njit(cache=True)
+def pso_fused(
+    X, V, PX, PF, PG, GX, GF, GG, F, G, raw, inertia, c1, c2, vmax, lower, upper, bounce,
+    ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw,
+):
+    """:class:`agents.optim.PSO` 's iterations with the NMPC evaluation, in one compiled call.
+
+    The swarm state (``X, V, PX, PF, PG, GX, GF, GG`` as in ``agents.optim.pso``) arrives
+    initialised exactly as ``PSO.minimize`` initialises it; ``raw (T, n_raw)`` holds the random
+    words ``PSO.minimize`` would draw at each of its ``T = len(inertia)`` iterations. Each
+    iteration is the optimizer's own kernel ``agents.optim._kernels.pso_step`` followed by the
+    repair and the scalarised NMPC objective (penalty form, so ``G`` stays zero), which makes
+    the result identical to ``PSO.minimize`` on :class:`agents.mpc.swarm.ScalarNMPC`.
+    """
+    B, P = X.shape[0], X.shape[1]
+    C = ctrl.shape[1]
+    N = blk.shape[0]
+    pos = np.empty((P, C, N, 2))
+    Fc = np.empty((P, C))
+    Gc = np.empty((P, C))
+    cs0 = _cos_sin(x0)
+    wb, vm, om, wh = prm[P_WHEEL_BASE], prm[P_VMAX], prm[P_OMAX], prm[P_W_HARD]
+    T = inertia.shape[0]
+    for t in range(T + 1):
+        if t > 0:
+            opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[t - 1], inertia[t - 1], c1, c2,
+                         vmax, lower, upper, 0.0, bounce, True, True)
+        repair(X, wb, vm, om)
         for b in range(B):
-            NBf[b] = GBf[b]
-            NBp[b] = -1
-            for p in range(P):
-                for d in range(D):
-                    vel = (
-                        w * V[b, p, d]
-                        + c1 * uniform(state) * (PB[b, p, d] - X[b, p, d])
-                        + c2 * uniform(state) * (GB[b, d] - X[b, p, d])
-                    )
-                    if vel > vcl:
-                        vel = vcl
-                    elif vel < -vcl:
-                        vel = -vcl
-                    xn = X[b, p, d] + vel
-                    if xn > hi:
-                        xn = hi
-                        vel = -vel
-                    elif xn < lo:
-                        xn = lo
-                        vel = -vel
-                    V[b, p, d] = vel
-                    X[b, p, d] = xn
-                for m in range(0, D, 2):
-                    a, e = repair_pair(X[b, p, m], X[b, p, m + 1], wb, vmax, omax)
-                    X[b, p, m] = a
-                    X[b, p, m + 1] = e
-                _eval_one(X[b, p], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm,
-                          pos, Fc, Gc)
-                n_eval += 1
-                f = _scalar(Fc, Gc, objw[b], w_hard)
-                if f < PBf[b, p]:
-                    PBf[b, p] = f
-                    for d in range(D):
-                        PB[b, p, d] = X[b, p, d]
-                    # synchronous global best: committed after the whole swarm has moved
-                    if f < NBf[b]:
-                        NBf[b] = f
-                        NBp[b] = p
-                        for cc in range(C):
-                            NBF[b, cc] = Fc[cc]
-                            NBG[b, cc] = Gc[cc]
-            if NBp[b] >= 0:
-                GBf[b] = NBf[b]
-                for d in range(D):
-                    GB[b, d] = PB[b, NBp[b], d]
-                for cc in range(C):
-                    GBF[b, cc] = NBF[b, cc]
-                    GBG[b, cc] = NBG[b, cc]
-    for b in range(B):
-        for d in range(D):
-            out_X[b, d] = GB[b, d]
-        for cc in range(C):
-            out_F[b, cc] = GBF[b, cc]
-            out_G[b, cc] = GBG[b, cc]
-    return n_eval
+            _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos,
+                        Fc, Gc)
+            _scalarize(Fc, Gc, objw[b], wh, F[b])
+    opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[0], 0.0, c1, c2, vmax, lower, upper,
+                 0.0, bounce, True, False)

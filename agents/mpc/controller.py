@@ -15,9 +15,10 @@ import numpy as np
 
 from agents.base import Controller, StepResult, read_world
 from agents.mpc.problem import MPCWeights, NMPCProblem
+from agents.optim.pso import PSOOptions
 from robotenv.scenario import Scenario
 
-__all__ = ["MPCController", "check_float", "check_int", "safe_actions"]
+__all__ = ["MPCController", "check_float", "check_int", "pso_options", "safe_actions"]
 
 
 def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
@@ -42,6 +43,35 @@ def check_float(
         left = "(" if open_lo else "["
         raise ValueError(f"{name} must be in {left}{lo}, {hi}], got {value!r}")
     return v
+
+
+def _check_inertia(inertia: Any) -> float | tuple[float, float]:
+    if isinstance(inertia, (tuple, list)):
+        if len(inertia) != 2:
+            raise ValueError(f"inertia must be a number or a (start, end) pair, got {inertia!r}")
+        return (
+            check_float("inertia[0]", inertia[0], 0.0, 2.0),
+            check_float("inertia[1]", inertia[1], 0.0, 2.0),
+        )
+    return check_float("inertia", inertia, 0.0, 2.0)
+
+
+def pso_options(
+    *, n_particles: int, iterations: int, inertia: Any, c1: Any, c2: Any, velocity_clamp: Any,
+    warm_fraction: Any, warm_spread: Any,
+) -> PSOOptions:
+    """The :class:`agents.optim.PSOOptions` of a PSO-based controller, checked by option name."""
+    return PSOOptions(
+        n_particles=n_particles,
+        max_iter=iterations,
+        w=_check_inertia(inertia),
+        c1=check_float("c1", c1, 0.0, 10.0),
+        c2=check_float("c2", c2, 0.0, 10.0),
+        v_max=check_float("velocity_clamp", velocity_clamp, 0.0, 1.0, open_lo=True),
+        bound_velocity="reflect",
+        warm_fraction=check_float("warm_fraction", warm_fraction, 0.0, 1.0),
+        warm_spread=check_float("warm_spread", warm_spread, 0.0, 10.0, open_lo=True),
+    )
 
 
 def safe_actions(wheels: np.ndarray, wheel_base: float, vmax: float, omax: float) -> np.ndarray:

@@ -8,10 +8,8 @@ assumed to keep its observed velocity. Nothing else is exchanged: there is no ne
 each robot's problem treats the others' predictions as fixed. The right-hand rule of
 :mod:`agents.mpc.problem` lets the robots pass each other head-on without deadlock.
 
-All robots' problems are solved in one batched call (they are independent given the
-broadcasts), by the fused compiled PSO of :func:`agents.mpc._kernels.pso_solve` (default) or by
-the generic :class:`agents.optim.pso` driving :meth:`NMPCProblem.evaluate`
-(``backend="generic"``).
+The robots' problems are independent given the broadcasts, so all of them are solved in one
+batched PSO call (:class:`agents.mpc.swarm.SwarmPSO`).
 """
 
 from __future__ import annotations
@@ -21,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.mpc.controller import MPCController
+from agents.mpc.controller import MPCController, pso_options
 from agents.mpc.problem import MPCWeights
-from agents.mpc.swarm import SwarmOptions, solve_pso
+from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
 __all__ = ["PSONMPC"]
@@ -35,17 +33,19 @@ class PSONMPC(MPCController):
     Args:
         scenario: preset name, TOML path or Scenario.
         horizon: prediction horizon N [steps].
-        move_blocking: ``None``, block length or block lengths (see ``make_blocks``).
+        move_blocking: ``None`` (every step free), a block length, or block lengths summing to
+            ``horizon``.
         n_particles: swarm size per robot.
         iterations: PSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
-        inertia: PSO inertia, linearly from ``inertia[0]`` to ``inertia[1]`` over the iterations.
+        inertia: PSO inertia, a constant or ``(start, end)`` decreasing linearly.
         c1: cognitive coefficient.
         c2: social coefficient.
         velocity_clamp: PSO velocity limit as a fraction of the box width.
-        warm_spread: std of the swarm around the shifted plan, fraction of the wheel limit.
-        uniform_fraction: fraction of the swarm drawn uniformly over the box each step.
-        backend: ``"fused"`` (compiled PSO + problem) or ``"generic"`` (agents.optim.pso).
+        warm_fraction: fraction of the swarm started at and around the shifted plan and
+            standstill (the rest uniform over the box).
+        warm_spread: std of that cloud as a fraction of the box width.
+        backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.PSO`` object).
         seed: seed of the controller's random generator.
     """
 
@@ -60,33 +60,33 @@ class PSONMPC(MPCController):
         n_particles: int = 16,
         iterations: int = 10,
         weights: MPCWeights | None = None,
-        inertia: tuple[float, float] = (0.7, 0.4),
+        inertia: float | tuple[float, float] = (0.7, 0.4),
         c1: float = 1.5,
         c2: float = 1.5,
         velocity_clamp: float = 0.25,
-        warm_spread: float = 0.15,
-        uniform_fraction: float = 0.1,
+        warm_fraction: float = 0.8,
+        warm_spread: float = 0.1,
         backend: str = "fused",
         seed: int | None = None,
     ):
-        self.swarm = SwarmOptions(
-            inertia=inertia, c1=c1, c2=c2, velocity_clamp=velocity_clamp,
-            warm_spread=warm_spread, uniform_fraction=uniform_fraction, backend=backend,
-        )
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
         )
+        opts = pso_options(
+            n_particles=self.n_particles, iterations=self.iterations, inertia=inertia, c1=c1,
+            c2=c2, velocity_clamp=velocity_clamp, warm_fraction=warm_fraction,
+            warm_spread=warm_spread,
+        )
+        self.solver = SwarmPSO(self.problem, opts, backend=backend)
         self._objw = np.ones((self.scenario.n_robots, 1))
 
     def _solve(self, prev: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         prob = self.problem
         # the broadcasts: every robot's shifted plan rolled out from its observed pose
         prob.fixed = prob.predict(prev)[..., :2]
-        sol = solve_pso(
-            prob, prob.to_blocks(prev[:, None]), self._objw, n_particles=self.n_particles,
-            iterations=self.iterations, options=self.swarm, seed=self._next_seed(),
-        )
+        seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
+        sol = self.solver.solve(seeds, self._objw, self._rng)
         plans = prob.expand(sol.X)[:, 0]
         rec = {
             "objectives": sol.F[:, 0].copy(),

@@ -1,81 +1,26 @@
-"""PSO options and the one call that solves every sub-problem of an :class:`NMPCProblem`.
+"""agents.optim's PSO and MOPSO applied to an :class:`NMPCProblem`, generic or fused.
 
-:func:`solve_pso` runs either the fused compiled PSO (:func:`agents.mpc._kernels.pso_solve`) or
-the generic :mod:`agents.optim.pso` over :meth:`NMPCProblem.evaluate`; both start from the same
-swarm (the warm plan, standstill, a uniform fraction and a cloud around the warm plan).
+Both solvers accept ``backend="generic"`` -- the optimizer object of :mod:`agents.optim` calling
+the problem's vectorised ``evaluate`` once per iteration -- or ``backend="fused"`` (default): the
+same swarm initialisation and random words, then the iterations in one compiled call
+(:func:`agents.mpc._kernels.pso_fused` / :func:`~agents.mpc._kernels.mopso_fused`) that runs the
+optimizer's own step kernel. The tests check that both backends return the same result.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from agents.mpc import _kernels as K
 from agents.mpc.problem import NMPCProblem
+from agents.optim import _kernels as _optk
+from agents.optim.pso import BOUND_VELOCITY, PSO, PSOOptions, raw_drawer
 
-__all__ = ["BACKENDS", "PSOSolution", "SwarmOptions", "solve_pso"]
+__all__ = ["BACKENDS", "PSOSolution", "ScalarNMPC", "SwarmPSO"]
 
 BACKENDS = ("fused", "generic")
-
-
-@dataclass(frozen=True)
-class SwarmOptions:
-    """PSO settings shared by the PSO-based controllers."""
-
-    inertia: tuple[float, float] = (0.7, 0.4)
-    """Inertia weight, linearly from the first to the second value over the iterations."""
-    c1: float = 1.5
-    """Cognitive coefficient (pull to the personal best)."""
-    c2: float = 1.5
-    """Social coefficient (pull to the global best)."""
-    velocity_clamp: float = 0.25
-    """Velocity limit as a fraction of the box width."""
-    warm_spread: float = 0.15
-    """Std of the initial cloud around the warm plan, as a fraction of the wheel limit."""
-    uniform_fraction: float = 0.1
-    """Fraction of the swarm drawn uniformly over the box at every step."""
-    backend: str = "fused"
-    """``"fused"`` (compiled PSO + problem) or ``"generic"`` (agents.optim.pso)."""
-
-    def __post_init__(self) -> None:
-        try:
-            w = tuple(float(x) for x in self.inertia)
-        except (TypeError, ValueError):
-            w = ()
-        if len(w) != 2 or not all(math.isfinite(x) and 0.0 <= x <= 1.5 for x in w):
-            raise ValueError(
-                f"inertia must be a pair (start, end) of numbers in [0, 1.5], got "
-                f"{self.inertia!r}"
-            )
-        object.__setattr__(self, "inertia", w)
-        for name, lo, hi in (
-            ("c1", 0.0, 4.0),
-            ("c2", 0.0, 4.0),
-            ("velocity_clamp", 1e-9, 1.0),
-            ("warm_spread", 0.0, 2.0),
-            ("uniform_fraction", 0.0, 1.0),
-        ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
-                math.isfinite(v) and lo <= v <= hi
-            ):
-                raise ValueError(f"{name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-
-    def packed(self) -> np.ndarray:
-        """The settings as the flat array of the kernel (indices ``_kernels.S_*``)."""
-        s = np.zeros(K.N_SPRM)
-        s[K.S_W_START], s[K.S_W_END] = self.inertia
-        s[K.S_C1] = self.c1
-        s[K.S_C2] = self.c2
-        s[K.S_VCLAMP] = self.velocity_clamp
-        s[K.S_SIGMA] = self.warm_spread
-        s[K.S_UNIFORM] = self.uniform_fraction
-        return s
 
 
 class PSOSolution(NamedTuple):
@@ -83,6 +28,8 @@ class PSOSolution(NamedTuple):
 
     X: np.ndarray
     """``(B, n_dims)`` best decision vectors (repaired)."""
+    f: np.ndarray
+    """``(B,)`` their scalarised objective."""
     F: np.ndarray
     """``(B, C)`` their per-robot objectives."""
     G: np.ndarray
@@ -93,74 +40,124 @@ class PSOSolution(NamedTuple):
     """Iterations per sub-problem."""
 
 
-def solve_pso(
-    problem: NMPCProblem,
-    warm: np.ndarray,
-    objw: np.ndarray,
-    *,
-    n_particles: int,
-    iterations: int,
-    options: SwarmOptions,
-    seed: int,
-) -> PSOSolution:
-    """Minimise ``sum_c objw[b, c] (F_c + hard G_c)`` of every sub-problem ``b`` with PSO.
+class ScalarNMPC:
+    """The :mod:`agents.optim` problem protocol for ``sum_c objw[b, c] (F_c + hard G_c)``.
+
+    Batched: ``evaluate(X (B, P, n_dims)) -> F (B, P)``; the hard limits enter as a penalty.
+    """
+
+    n_objectives = 1
+
+    def __init__(self, problem: NMPCProblem, objw: np.ndarray):
+        self.problem = problem
+        self.objw = np.ascontiguousarray(objw, dtype=np.float64)
+        self.n_dims = problem.n_dims
+        self.n_batch = problem.n_batch
+        self.lower = np.broadcast_to(problem.lower, (self.n_batch, self.n_dims))
+        self.upper = np.broadcast_to(problem.upper, (self.n_batch, self.n_dims))
+
+    def evaluate(self, X: np.ndarray) -> np.ndarray:
+        """Scalarised objectives ``(B, P)`` of candidates ``(B, P, n_dims)``."""
+        p = self.problem
+        return K.evaluate_scalar(
+            np.ascontiguousarray(X, dtype=np.float64), p.ctrl, p.x0, p.ref, p.u_prev, p.fixed,
+            p.obst, p.blk, p.n_blocks, p.prm, self.objw,
+        )
+
+    def repair(self, X: np.ndarray) -> np.ndarray:
+        """In-place projection onto the wheel and angular-rate limits."""
+        rb = self.problem.scenario.robot
+        K.repair(X, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        return X
+
+
+class SwarmPSO:
+    """One PSO over all sub-problems of ``problem`` per call (decentralized or centralized).
 
     Args:
-        problem: updated for the current step.
-        warm: ``(B, n_dims)`` warm-start decision vectors (the shifted previous plans).
-        objw: ``(B, C)`` weights of the per-robot objectives.
-        n_particles: swarm size per sub-problem.
-        iterations: PSO iterations.
-        options: PSO settings.
-        seed: seed of this solve's random numbers.
+        problem: the NMPC problem; its state is read at every :meth:`solve`.
+        options: :class:`agents.optim.PSOOptions` (swarm size, iterations, coefficients, warm
+            start); ``stall_iters`` must be None with the fused backend.
+        backend: ``"fused"`` or ``"generic"``.
     """
-    B, D, C = problem.n_batch, problem.n_dims, problem.n_ctrl
-    if options.backend == "generic":
-        return _solve_generic(problem, warm, objw, n_particles, iterations, options, seed)
-    out_X = np.empty((B, D))
-    out_F = np.empty((B, C))
-    out_G = np.empty((B, C))
-    n_eval = K.pso_solve(
-        problem.ctrl, problem.x0, problem.ref, problem.u_prev, problem.fixed, problem.obst,
-        problem.blk, problem.n_blocks, problem.prm, np.ascontiguousarray(objw, dtype=np.float64),
-        np.ascontiguousarray(warm, dtype=np.float64), n_particles, iterations, options.packed(),
-        seed, out_X, out_F, out_G,
-    )
-    return PSOSolution(out_X, out_F, out_G, int(n_eval), iterations)
+
+    def __init__(self, problem: NMPCProblem, options: PSOOptions, backend: str = "fused"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "fused" and options.stall_iters is not None:
+            raise ValueError("stall_iters is not supported by the fused backend; use 'generic'")
+        self.problem = problem
+        self.options = options
+        self.backend = backend
+        self._generic = PSO(options)
+        B, D, P = problem.n_batch, problem.n_dims, options.n_particles
+        self._lo = np.ascontiguousarray(np.broadcast_to(problem.lower, (B, D)), dtype=np.float64)
+        self._hi = np.ascontiguousarray(np.broadcast_to(problem.upper, (B, D)), dtype=np.float64)
+        self._vmax = options.v_max * (self._hi - self._lo)
+        self._inertia = options.inertia_schedule()
+        self._bounce = BOUND_VELOCITY[options.bound_velocity]
+        self._ws = {
+            name: np.empty(shape)
+            for name, shape in (
+                ("X", (B, P, D)), ("V", (B, P, D)), ("PX", (B, P, D)), ("PF", (B, P)),
+                ("PG", (B, P)), ("GX", (B, D)), ("GF", (B,)), ("GG", (B,)), ("F", (B, P)),
+            )
+        }  # fmt: skip
+        self._ws["G"] = np.zeros((B, P))
+
+    def solve(
+        self, seeds: np.ndarray, objw: np.ndarray, rng: np.random.Generator
+    ) -> PSOSolution:
+        """Minimise every sub-problem's scalarised objective.
+
+        Args:
+            seeds: ``(B, S, n_dims)`` warm-start solutions (e.g. the shifted plan, standstill).
+            objw: ``(B, C)`` weights of the per-robot objectives.
+            rng: the random generator (the only source of randomness).
+        """
+        sp = ScalarNMPC(self.problem, objw)
+        o = self.options
+        if self.backend == "generic":
+            res = self._generic.minimize(sp, rng=rng, init=seeds, repair=sp.repair)
+            X, f, n_iter, n_evals = res.x, np.asarray(res.f), res.n_iter, res.n_evals
+        else:
+            X, f = self._fused(sp, seeds, rng)
+            n_iter, n_evals = o.max_iter, o.n_particles * (o.max_iter + 1)
+        X = np.array(X, dtype=np.float64)
+        F, G = self.problem.evaluate(X[:, None, :])
+        B = self.problem.n_batch
+        return PSOSolution(X, f, F[:, 0], G[:, 0], int(n_evals) * B, int(n_iter))
+
+    def _fused(self, sp: ScalarNMPC, seeds: np.ndarray, rng: np.random.Generator):
+        """``PSO.minimize`` 's initialisation and iterations, compiled, on the same draws."""
+        o, ws, p = self.options, self._ws, self.problem
+        B, D, P = p.n_batch, p.n_dims, o.n_particles
+        seeds = np.ascontiguousarray(seeds, dtype=np.float64)
+        if seeds.shape[0] != B or seeds.shape[2] != D or not 1 <= seeds.shape[1] <= P:
+            raise ValueError(f"seeds must have shape ({B}, 1..{P}, {D}), got {seeds.shape}")
+        S = seeds.shape[1]
+        n_warm = min(P, max(S, int(round(o.warm_fraction * P))))
+        # the draws of agents.optim.pso.initial_swarm and PSO.minimize, in their order
+        U1 = rng.random((B, P, D))
+        Z = rng.standard_normal((B, n_warm - S, D)) if n_warm > S else _EMPTY3
+        U2 = rng.random((B, P, D))
+        T = o.max_iter
+        n_raw = _optk.n_raw_pairs(B * P * D)
+        raw = raw_drawer(rng)(T * n_raw).reshape(T, n_raw) if T else _NO_RAW
+        K.init_swarm(ws["X"], ws["V"], self._lo, self._hi, seeds, n_warm, U1, Z, U2,
+                     float(o.warm_spread), self._vmax)
+        for name in ("PF", "PG", "GF", "GG"):
+            ws[name].fill(np.inf)
+        ws["PX"][...] = ws["X"]
+        ws["GX"][...] = ws["X"][:, 0]
+        K.pso_fused(
+            ws["X"], ws["V"], ws["PX"], ws["PF"], ws["PG"], ws["GX"], ws["GF"], ws["GG"],
+            ws["F"], ws["G"], raw, self._inertia, float(o.c1), float(o.c2), self._vmax,
+            self._lo, self._hi, self._bounce, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.obst,
+            p.blk, p.n_blocks, p.prm, sp.objw,
+        )  # fmt: skip
+        return ws["GX"].copy(), ws["GF"].copy()
 
 
-def initial_swarm(
-    problem: NMPCProblem, warm: np.ndarray, n_particles: int, options: SwarmOptions,
-    rng: np.random.Generator,
-) -> np.ndarray:
-    """The starting swarm ``(B, P, n_dims)``: warm plan, standstill, uniform, cloud (repaired)."""
-    B, D = warm.shape
-    vmax = problem.scenario.robot.max_wheel_speed
-    n_uni = int(options.uniform_fraction * n_particles + 0.5)
-    X = warm[:, None, :] + options.warm_spread * vmax * rng.standard_normal((B, n_particles, D))
-    X[:, 0] = warm
-    X[:, 1] = 0.0
-    k = min(2 + n_uni, n_particles)
-    X[:, 2:k] = rng.uniform(-vmax, vmax, (B, k - 2, D))
-    return problem.repair(np.clip(X, -vmax, vmax))
-
-
-def _solve_generic(problem, warm, objw, n_particles, iterations, options, seed) -> PSOSolution:
-    from agents.optim import pso as gpso  # the generic optimizer (its own issue)
-
-    rng = np.random.default_rng(seed)
-    X0 = initial_swarm(problem, warm, n_particles, options, rng)
-    hard = problem.weights.hard
-
-    def f(X):
-        F, G = problem.evaluate(X)
-        return np.einsum("bpc,bc->bp", F + hard * G, objw)
-
-    res = gpso.minimize(
-        f, problem.lower, problem.upper, n_particles=n_particles, iterations=iterations,
-        init=X0, repair=problem.repair, inertia=options.inertia, c1=options.c1, c2=options.c2,
-        velocity_clamp=options.velocity_clamp, rng=rng,
-    )
-    X = np.asarray(res.x, dtype=np.float64).reshape(problem.n_batch, problem.n_dims)
-    F, G = problem.evaluate(X[:, None, :])
-    return PSOSolution(X, F[:, 0], G[:, 0], int(res.evaluations), int(res.iterations))
+_EMPTY3 = np.zeros((1, 0, 1))
+_NO_RAW = np.zeros((1, 1), dtype=np.uint64)
