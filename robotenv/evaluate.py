@@ -911,21 +911,21 @@ def _plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> _Plan:
         try:
             cls, target = _agent_class(name)
         except Exception as exc:  # noqa: BLE001 - any import failure is reported by name
-            msg = f"module of {name!r} ({_target(name)}) cannot be imported: " \
-                  f"{type(exc).__name__}: {exc}"
+            msg = (f"its module ({_target(name)}) cannot be imported: "
+                   f"{type(exc).__name__}: {exc}")
             if use_all and name not in explicit:
                 skipped[name] = msg
                 continue
-            parser.error(f"agent {msg}")
+            parser.error(f"agent {name!r} cannot be loaded: {msg}")
         missing = [o for o in _required_options(cls) if o not in opts]
         if name in RL_AGENTS and "model" not in opts:
             missing = sorted(set(missing) | {"model"})
         if missing:
-            msg = f"needs {', '.join('--' + m for m in missing)} (e.g. --model {name}=PATH)"
             if use_all and name not in explicit:
-                skipped[name] = msg
+                skipped[name] = f"needs {', '.join(missing)} (give --model {name}=PATH)"
                 continue
-            parser.error(f"agent {name!r} {msg}")
+            parser.error(f"agent {name!r} needs {', '.join('--' + m for m in missing)} "
+                         "(--model PATH: a saved policy)")
         try:
             inspect.signature(cls).bind(sc, **opts)
         except TypeError as exc:

@@ -581,7 +581,7 @@ def longest_standstill(
     out = np.zeros(ep.n_robots)
     for i in range(ep.n_robots):
         runs = _runs(still[:, i])
-        out[i] = max((b - a for a, b in runs), default=0) * ep.dt
+        out[i] = round(max((b - a for a, b in runs), default=0) * ep.dt, 9)
     return out
 
 
