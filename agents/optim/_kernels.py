@@ -505,6 +505,22 @@ def mutate(X, prob, lower, upper, u_flip, u_dim, u_val):
 
 
 @njit(cache=True)
+def update_pbest(PX, PF, PG, X, F, G, u_coin):
+    """Coello's personal-best rule, in place.
+
+    Replaced if dominated by the new position, kept if it dominates the new position, replaced
+    when ``u_coin < 0.5`` otherwise (neither dominates).
+    """
+    for i in range(X.shape[0]):
+        if _cdom(PF, i, PG[i], F, i, G[i]):
+            continue
+        if _cdom(F, i, G[i], PF, i, PG[i]) or u_coin[i] < 0.5:
+            PX[i, :] = X[i, :]
+            PF[i, :] = F[i, :]
+            PG[i] = G[i]
+
+
+@njit(cache=True)
 def mopso_step(
     X, V, F, G, PX, PF, PG,
     RX, RFt, RG, rids, n_rep, lo, hi, n_div, inflation, cap,
@@ -540,14 +556,7 @@ def mopso_step(
             RX, RFt, RG, rids, n, removed, order, starts, counts, n_cubes, newidx
         )
 
-    # Personal best: replace if dominated, keep if dominating, coin flip otherwise.
-    for i in range(P):
-        if _cdom(PF, i, PG[i], F, i, G[i]):
-            continue
-        if _cdom(F, i, G[i], PF, i, PG[i]) or u_coin[i] < 0.5:
-            PX[i, :] = X[i, :]
-            PF[i, :] = F[i, :]
-            PG[i] = G[i]
+    update_pbest(PX, PF, PG, X, F, G, u_coin)
 
     if move and n > 0:
         roulette(order, starts, counts, n_cubes, u_cube, u_mem, leaders)
