@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import agents
+import agents.reference.tracker
 from robotenv import evaluate, metrics
 from robotenv.evaluate import EpisodeTask, main, parse_seeds, run_episode, run_sweep
 from robotenv.metrics import Episode
@@ -277,3 +278,29 @@ def test_script_and_module_entry_points(tmp_path):
     res = subprocess.run([sys.executable, "-m", "robotenv.evaluate", "--help"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert res.returncode == 0 and "--agent" in res.stdout
+
+
+class FrontTracker(agents.reference.tracker.KanayamaTracker):
+    """The tracker, pretending to be a multi-objective controller with a Pareto front."""
+
+    def act(self, observations, infos=None):
+        import dataclasses
+
+        actions = super().act(observations, infos)
+        t = np.linspace(0.0, 1.0, 7)
+        front = np.column_stack([t, (1 - t) ** 2])
+        self.last_result = dataclasses.replace(self.last_result, front_F=front, chosen=3)
+        return actions
+
+
+def test_pareto_fronts_are_recorded_and_drawn(monkeypatch, tmp_path):
+    monkeypatch.setitem(agents._REGISTRY, "fronts", f"{__name__}:FrontTracker")
+    out = tmp_path / "fronts"
+    assert main(["--agent", "fronts", "--scenario", "paper-fast", "--steps", "100",
+                 "--out", str(out), "--quiet"]) == 0
+    ep = Episode.from_npz(out / "trajectories" / "fronts_seed0.npz")
+    # 5 evenly spaced steps over the first crossing window (t = 7.85 s) and the crossing step
+    assert 5 <= len(ep.fronts) <= 6
+    assert all(abs(k * ep.dt - np.pi / 0.4) < 1.5 for k in ep.front_steps)
+    assert list(ep.front_chosen) == [3] * len(ep.fronts)
+    assert (out / "figures" / "fronts_pareto.png").read_bytes()[:4] == b"\x89PNG"
