@@ -80,7 +80,7 @@ DEFAULT_SETTLING_FRACTION = 0.10
 """Default settling time as a fraction of the recorded episode duration."""
 DEFAULT_STANDSTILL_SPEED = 0.01
 """Default speed [m/s] below which a robot counts as standing still."""
-DEFAULT_CROSSING_FACTOR = 3.0
+DEFAULT_CROSSING_FACTOR = 4.0
 """A crossing window lasts while the leaders are closer than this many safety distances."""
 DEFAULT_SPEED_SMOOTHING = 1.0
 """Averaging time [s] of the speed ratio in :func:`crossing_behaviour`."""

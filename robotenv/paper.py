@@ -63,7 +63,7 @@ THRESHOLDS = {
 """Thresholds of the checks: settled tracking RMSE that counts as "good tracking" [m]; speed
 ratio (robot / own leader) below which a robot "slows" at a crossing; distance from the own
 path beyond which a robot "deviates" [m]."""
-DEFAULT_SEEDS = "0-2"
+DEFAULT_SEEDS = "0-4"
 DEFAULT_AGENTS = (*PAPER_AGENTS, "tracker")
 
 
@@ -334,7 +334,7 @@ def paper_markdown(
 def reproduce(
     out: str | Path = "results/paper",
     *,
-    seeds: Sequence[int] = (0, 1, 2),
+    seeds: Sequence[int] = (0, 1, 2, 3, 4),
     steps: int | None = None,
     workers: int = 2,
     agents_: Sequence[str] = DEFAULT_AGENTS,

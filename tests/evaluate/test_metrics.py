@@ -266,8 +266,8 @@ def test_crossing_behaviour_sees_who_slows():
     refs, vel, heading = reference(sc.leaders, t[:, None])
     v = np.hypot(vel[:-1, :, 0], vel[:-1, :, 1])  # each robot at its leader's speed
     t_c = math.pi / 0.4
-    # robot 0 stops for 1.4 s around the first crossing (the window lasts about +-1 s here:
-    # the leaders close in at 0.9 m/s and the window starts at 3 safety distances = 0.9 m)
+    # robot 0 stops for 1.4 s around the first crossing (the window lasts about +-1.3 s here:
+    # the leaders close in at 0.9 m/s and the window starts at 4 safety distances = 1.2 m)
     stop = np.abs(t[:-1] - t_c) < 0.7
     v[stop, 0] = 0.0
     wheels = np.repeat(v[..., None], 2, axis=-1)
