@@ -4,9 +4,9 @@ Everything here is ``@njit(cache=True)`` and takes its random numbers as argumen
 ``numpy.random.Generator`` is the only source of randomness. Random numbers arrive as raw 64-bit
 words (``BitGenerator.random_raw``), the cheapest way to get bits out of a numpy generator:
 
-- the PSO coefficients ``r1, r2`` of two consecutive (particle, dimension) elements come from one
-  word, 16 bits each (resolution 2**-16, ample for a random step factor), so a swarm of
-  ``n`` elements costs ``ceil(n / 2)`` words, a quarter of ``Generator.random``'s doubles;
+- the PSO coefficients ``r1, r2`` take 16 bits each (resolution 2**-16, ample for a random step
+  factor), four per word (:func:`raw_to_u16`), so a swarm of ``n`` (particle, dimension)
+  elements costs ``ceil(n / 2)`` words where ``Generator.random`` would make ``2 n`` doubles;
 - other uniforms (coin flips, roulette, mutation) use 32 bits, two per word
   (:func:`raw_to_uniform`).
 
@@ -27,16 +27,25 @@ _INV32 = 2.0**-32
 _INV16 = 2.0**-16
 
 
-@njit(cache=True, inline="always")
-def _r16(raw, e):
-    """The ``(r1, r2)`` pair of element ``e``: 16-bit halves of one half of ``raw[e // 2]``."""
-    word = raw[e >> 1] >> (np.uint64(e & 1) * _HI)
-    return float(word & _MASK16) * _INV16, float((word >> _S16) & _MASK16) * _INV16
-
-
 def n_raw_pairs(n_elements: int) -> int:
-    """Raw words needed for the ``(r1, r2)`` pairs of ``n_elements`` elements."""
-    return (n_elements + 1) // 2
+    """Raw words needed for the ``(r1, r2)`` pairs of ``n_elements`` elements (4 per word)."""
+    return (2 * n_elements + 3) // 4
+
+
+@njit(cache=True)
+def raw_to_u16(raw, out):
+    """Fill ``out`` with 16-bit uniforms in [0, 1): four per word of ``raw``.
+
+    Quarter ``q`` of ``out`` takes bits ``16 q .. 16 q + 15`` of the words, so each pass is a
+    contiguous, vectorisable loop.
+    """
+    m = out.shape[0]
+    nw = (m + 3) // 4
+    for q in range(4):
+        base = q * nw
+        shift = np.uint64(16 * q)
+        for k in range(min(nw, m - base)):
+            out[base + k] = float((raw[k] >> shift) & _MASK16) * _INV16
 
 
 @njit(cache=True)
@@ -66,16 +75,35 @@ def _better(f, g, f0, g0):
     return f0 != f0 and f == f
 
 
+@njit(cache=True, inline="always")
+def _move_row(x, v, p, g, r1, r2, w, c1, c2, vmax, lower, upper, bounce):
+    """Velocity and position update of one particle (1-D rows), branch-free so it vectorises.
+
+    ``v = clamp(w v + c1 r1 (p - x) + c2 r2 (g - x), -vmax, vmax)``, ``x += v``, then clip to
+    ``[lower, upper]``; a clipped component's velocity becomes ``-bounce * v`` (1 reflects,
+    0 absorbs, -1 keeps it).
+    """
+    for d in range(x.shape[0]):
+        xd = x[d]
+        vd = w * v[d] + c1 * r1[d] * (p[d] - xd) + c2 * r2[d] * (g[d] - xd)
+        vd = min(max(vd, -vmax[d]), vmax[d])
+        xn = xd + vd
+        hit = (xn < lower[d]) | (xn > upper[d])
+        x[d] = min(max(xn, lower[d]), upper[d])
+        v[d] = -bounce * vd if hit else vd
+
+
 @njit(cache=True)
 def pso_step(
-    X, V, F, G, PX, PF, PG, GX, GF, GG, raw, w, c1, c2, vmax, lower, upper, tol, bounce, update,
-    move,
+    X, V, F, G, PX, PF, PG, GX, GF, GG, raw, R, w, c1, c2, vmax, lower, upper, tol, bounce,
+    update, move,
 ):
     """Update personal/global bests from ``F(X)`` (``update``), then move the swarm (``move``).
 
     Shapes: ``X, V, PX`` (B, P, D); ``F, G, PF, PG`` (B, P); ``GX`` (B, D); ``GF, GG`` (B,);
-    ``raw`` (>= ceil(B*P*D / 2),) uint64; ``vmax, lower, upper`` (B, D). A component clipped to
-    the box gets velocity ``-bounce * v``.
+    ``raw`` (>= ceil(B*P*D / 2),) uint64 and ``R`` (2, B, P, D) scratch for the decoded
+    ``r1, r2``; ``vmax, lower, upper`` (B, D). A component clipped to the box gets velocity
+    ``-bounce * v``.
     Returns the number of batch members whose global best improved by more than
     ``tol * (1 + |f_old|)`` (a change of feasibility always counts).
     """
@@ -112,30 +140,11 @@ def pso_step(
                 elif f_old - bf > tol * (1.0 + abs(f_old)):
                     n_improved += 1
     if move:
-        e = 0
+        raw_to_u16(raw, R.reshape(-1))
         for b in range(B):
             for p in range(P):
-                for d in range(D):
-                    r1, r2 = _r16(raw, e)
-                    e += 1
-                    x = X[b, p, d]
-                    v = w * V[b, p, d] + c1 * r1 * (PX[b, p, d] - x) + c2 * r2 * (GX[b, d] - x)
-                    vm = vmax[b, d]
-                    if v > vm:
-                        v = vm
-                    elif v < -vm:
-                        v = -vm
-                    x += v
-                    # Clip to the box (no wrap-around); bounce 1 reflects the velocity,
-                    # 0 absorbs it, -1 keeps it.
-                    if x < lower[b, d]:
-                        x = lower[b, d]
-                        v = -bounce * v
-                    elif x > upper[b, d]:
-                        x = upper[b, d]
-                        v = -bounce * v
-                    X[b, p, d] = x
-                    V[b, p, d] = v
+                _move_row(X[b, p], V[b, p], PX[b, p], GX[b], R[0, b, p], R[1, b, p], w, c1, c2,
+                          vmax[b], lower[b], upper[b], bounce)
     return n_improved
 
 
@@ -524,18 +533,19 @@ def update_pbest(PX, PF, PG, X, F, G, u_coin):
 def mopso_step(
     X, V, F, G, PX, PF, PG,
     RX, RFt, RG, rids, n_rep, lo, hi, n_div, inflation, cap,
-    raw, U, order, starts, counts, removed, code, newidx, leaders,
+    raw, R, U, order, starts, counts, removed, code, newidx, leaders,
     w, c1, c2, vmax, lower, upper, mut_prob, move, bounce,
 ):  # fmt: skip
     """One MOPSO iteration after ``F, G = evaluate(X)``; returns the new repository size.
 
     Repository update (insert, grid, truncation), personal-best update, then, if ``move``,
     leader selection, velocity/position update with clip-to-box, and mutation. ``raw`` holds
-    ``ceil(P*D/2)`` words for the velocity coefficients followed by ``ceil(7*P/2)`` words for
-    the other uniforms (decoded into the scratch ``U`` of length 7*P).
+    ``n_raw_pairs(P*D)`` words for the velocity coefficients (decoded into the scratch ``R``,
+    (2, P, D)) followed by ``ceil(7*P/2)`` words for the other uniforms (decoded into the
+    scratch ``U``, (7*P,)).
     """
     P, D = X.shape
-    n_vel = (P * D + 1) // 2
+    n_vel = (2 * P * D + 3) // 4  # n_raw_pairs(P * D)
     raw_to_uniform(raw[n_vel:], U)
     u_coin = U[0:P]
     u_trunc = U[P : 2 * P]
@@ -560,27 +570,9 @@ def mopso_step(
 
     if move and n > 0:
         roulette(order, starts, counts, n_cubes, u_cube, u_mem, leaders)
-        e = 0
+        raw_to_u16(raw[:n_vel], R.reshape(-1))
         for i in range(P):
-            h = leaders[i]
-            for d in range(D):
-                r1, r2 = _r16(raw, e)
-                e += 1
-                x = X[i, d]
-                v = w * V[i, d] + c1 * r1 * (PX[i, d] - x) + c2 * r2 * (RX[h, d] - x)
-                vm = vmax[d]
-                if v > vm:
-                    v = vm
-                elif v < -vm:
-                    v = -vm
-                x += v
-                if x < lower[d]:
-                    x = lower[d]
-                    v = -bounce * v
-                elif x > upper[d]:
-                    x = upper[d]
-                    v = -bounce * v
-                X[i, d] = x
-                V[i, d] = v
+            _move_row(X[i], V[i], PX[i], RX[leaders[i]], R[0, i], R[1, i], w, c1, c2,
+                      vmax, lower, upper, bounce)
         mutate(X, mut_prob, lower, upper, u_flip, u_dim, u_val)
     return n

@@ -249,6 +249,7 @@ class _Workspace:
         self.newidx = np.empty(R, np.int64)
         self.n_raw = _kernels.n_raw_pairs(P * D) + (7 * P + 1) // 2
         self.U = np.empty(7 * P)
+        self.R = np.empty((2, P, D))
         self.zeros = np.zeros(P)
 
 
@@ -356,7 +357,7 @@ class MOPSO:
             n_rep = step(
                 X, V, F, G, ws.PX, ws.PF, ws.PG,
                 ws.RX, ws.RFt, ws.RG, ws.rids, n_rep, ws.lo, ws.hi, o.n_div, infl, cap,
-                raw, ws.U, ws.order, ws.starts, ws.counts, ws.removed, ws.code, ws.newidx,
+                raw, ws.R, ws.U, ws.order, ws.starts, ws.counts, ws.removed, ws.code, ws.newidx,
                 ws.leaders,
                 w, c1, c2, vmax, lower, upper,
                 mutation_probability(t, o.max_iter, o.p_mut), move, bounce,

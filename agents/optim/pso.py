@@ -371,6 +371,7 @@ class _Workspace:
         self.GG = np.empty(B)
         self.zeros = np.zeros((B, P))
         self.no_raw = np.zeros(1, dtype=np.uint64)
+        self.R = np.empty((2, B, P, D))
         self.hist = np.empty((max_iter + 1, B)) if history else None
 
 
@@ -445,6 +446,7 @@ class PSO:
         draw = raw_drawer(gen)
         ws = self._workspace(B, P, D)
         X, V, PX, PF, PG, GX, GF, GG = ws.X, ws.V, ws.PX, ws.PF, ws.PG, ws.GX, ws.GF, ws.GG
+        R = ws.R
         vmax = o.v_max * (upper - lower)
 
         X0, n_warm = initial_swarm(
@@ -501,7 +503,7 @@ class PSO:
             raw = draw(n_raw)
             w = inertia[t]
             n_imp = step(
-                X, V, F, G, PX, PF, PG, GX, GF, GG, raw, w, c1, c2, vmax, lower, upper, tol,
+                X, V, F, G, PX, PF, PG, GX, GF, GG, raw, R, w, c1, c2, vmax, lower, upper, tol,
                 bounce, True, True,
             )  # fmt: skip
             if hist is not None:
@@ -514,7 +516,8 @@ class PSO:
             n_iter = t + 1
         else:
             step(
-                X, V, F, G, PX, PF, PG, GX, GF, GG, ws.no_raw, 0.0, c1, c2, vmax, lower, upper, tol,
+                X, V, F, G, PX, PF, PG, GX, GF, GG, ws.no_raw, R, 0.0, c1, c2, vmax, lower, upper,
+                tol,
                 bounce, True, False,
             )  # fmt: skip
             if hist is not None:
