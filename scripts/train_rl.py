@@ -74,6 +74,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="KEY=VALUE",
         help="SB3 hyperparameter override, VALUE as JSON (repeatable)",
     )
+    p.add_argument("--lr-schedule", choices=("linear", "constant"), default=d.lr_schedule)
     p.add_argument("--eval-freq", type=int, default=d.eval_freq, help="timesteps; 0: never")
     p.add_argument("--n-eval-episodes", type=int, default=d.n_eval_episodes)
     p.add_argument("--checkpoint-freq", type=int, default=d.checkpoint_freq)
@@ -113,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             collision_mode=a.collision_mode,
             route=a.route,
             hyperparams=dict(a.hp),
+            lr_schedule=a.lr_schedule,
             eval_freq=a.eval_freq,
             n_eval_episodes=a.n_eval_episodes,
             checkpoint_freq=a.checkpoint_freq,

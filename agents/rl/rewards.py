@@ -2,22 +2,32 @@
 
 Why the env's reward is not trained on directly: it is always negative,
 ``-(|e|^2 + 0.01 |u|^2 + prox + 10 coll)``, and with ``collision_mode="terminate"`` a collision
-ends the episode. Early in training, when the tracking error is large, crashing at once
-(-10) costs less than living out a lap of errors (about -1 per step for 314 steps), so a
-policy learns to crash. :class:`ShapedReward` keeps the same terms but caps the error at
-``error_cap`` and adds a bonus for every step alive, larger than the largest step cost, so that
-every step survived is worth more than ending the episode; a contact costs ``collision`` once.
-It also adds a linear error term, whose slope at zero error keeps pulling the robot onto its
-leader where the quadratic one has gone flat:
+ends the episode. Early in training, when the tracking error is large, crashing at once (-10)
+costs less than living out a lap of errors (about -1 per step for 314 steps), so a policy
+learns to crash. And its proximity term is tiny next to the tracking term (at most 0.0025 per
+step at obstacle contact, 0.02 at robot contact), while both leaders run straight through the
+obstacles and meet head-on: the only signal that keeps a robot off an obstacle is the cliff of
+the collision, and policies learn to skim obstacles and collide now and then.
 
-``r = alive_bonus - tracking * min(|e|, cap)^2 - tracking_abs * min(|e|, cap)
-- effort * |u|^2 - proximity * prox - collision * coll``
+:class:`ShapedReward` is, per robot and step,
 
-with ``e``, ``u``, ``prox`` and ``coll`` the environment's quantities (the same as in
-``infos[agent]["reward_terms"]``, unweighted). With the defaults the step reward before the
-contact penalty stays above ``2.5 - 1 - 1 - 0.01 * 0.98 - prox > 0.3`` (``prox`` below 0.15 in
-the presets). The task's reward is kept in
-``infos[agent]["env_reward"]``, so monitoring can report both.
+``r = alive_bonus - min(cost, alive_bonus) - collision * coll``
+
+``cost = tracking * min(|e|, cap)^2 + tracking_abs * min(|e|, cap) + effort * |u|^2
++ clearance * (i_obs^2 + i_rob^2)``
+
+* ``e`` the distance to the own leader, capped at ``error_cap``; the linear term keeps a slope
+  at zero error, where the quadratic one has gone flat;
+* ``u`` the applied wheel speeds;
+* ``i_obs = max(0, 1 - c / obstacle_buffer)`` with ``c`` the air gap to the nearest obstacle
+  (1 at contact, 0 beyond the buffer), and ``i_rob = max(0, (robot_buffer - d) /
+  (robot_buffer - 2 r))`` with ``d`` the distance to the nearest robot and ``r`` the body
+  radius (1 at contact, 0 beyond the buffer);
+* ``coll`` 1 in contact.
+
+Every step survived is worth at least 0 and ending the episode forfeits the bonus of every step
+left, so surviving always pays. The task's reward is kept in ``infos[agent]["env_reward"]``, so
+monitoring can report both.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ class ShapedReward:
     """Weights of the training reward (see the module docstring for the formula)."""
 
     alive_bonus: float = 2.5
-    """Reward for every step survived; above the largest step cost, so surviving always pays."""
+    """Reward for every step survived, before costs; the step cost is capped at it."""
     error_cap: float = 1.0
     """Distance to the leader beyond which the tracking terms stop growing [m]."""
     tracking: float = 1.0
@@ -45,8 +55,12 @@ class ShapedReward:
     """Weight of the distance to the own leader [1/m]: a slope at zero error."""
     effort: float = 0.01
     """Weight of the squared wheel speeds [s^2/m^2] (the env's is 0.01)."""
-    proximity: float = 1.0
-    """Weight of the squared intrusion into the safety distances [1/m^2] (the env's is 1)."""
+    clearance: float = 1.0
+    """Weight of the squared normalized intrusions into the obstacle and robot buffers."""
+    obstacle_buffer: float = 0.10
+    """Air gap to an obstacle below which the clearance cost starts [m]."""
+    robot_buffer: float = 0.35
+    """Centre distance to another robot below which the clearance cost starts [m]."""
     collision: float = 10.0
     """Penalty for a step in contact (the episode ends there with the default collision mode)."""
 
@@ -54,23 +68,28 @@ class ShapedReward:
         for name, value in asdict(self).items():
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"ShapedReward.{name} must be a finite number >= 0, got {value!r}")
+        if self.obstacle_buffer <= 0:
+            raise ValueError(
+                f"ShapedReward.obstacle_buffer must be > 0, got {self.obstacle_buffer}"
+            )
 
-    def __call__(self, info: dict[str, Any], weights: Any) -> float:
-        """Training reward of one agent from its env ``info`` and the scenario's weights."""
+    def __call__(self, info: dict[str, Any], robot_radius: float) -> float:
+        """Training reward of one agent from its env ``info``."""
         e = min(info["tracking_error"], self.error_cap)
-        terms = info["reward_terms"]
         wheels = info["wheels"]
         effort = float(wheels[0] * wheels[0] + wheels[1] * wheels[1])
-        prox = terms["proximity"] / weights.proximity if weights.proximity > 0 else 0.0
-        coll = info["robot_collision"] or info["obstacle_collision"]
-        return (
-            self.alive_bonus
-            - self.tracking * e * e
-            - self.tracking_abs * e
-            - self.effort * effort
-            - self.proximity * prox
-            - self.collision * float(coll)
+        i_obs = max(0.0, 1.0 - info["obstacle_clearance"] / self.obstacle_buffer)
+        contact = 2.0 * robot_radius
+        span = self.robot_buffer - contact
+        i_rob = max(0.0, (self.robot_buffer - info["robot_distance"]) / span) if span > 0 else 0.0
+        cost = (
+            self.tracking * e * e
+            + self.tracking_abs * e
+            + self.effort * effort
+            + self.clearance * (min(i_obs, 1.0) ** 2 + min(i_rob, 1.0) ** 2)
         )
+        coll = info["robot_collision"] or info["obstacle_collision"]
+        return self.alive_bonus - min(cost, self.alive_bonus) - self.collision * float(coll)
 
 
 class ShapedRewardWrapper(BaseParallelWrapper):
@@ -79,12 +98,12 @@ class ShapedRewardWrapper(BaseParallelWrapper):
     def __init__(self, env: Any, shaping: ShapedReward):
         super().__init__(env)
         self.shaping = shaping
-        self._weights = env.unwrapped.scenario.weights
+        self._radius = env.unwrapped.scenario.robot.radius
 
     def step(self, actions: dict[str, Any]):  # noqa: D102
         obs, rewards, terms, truncs, infos = self.env.step(actions)
         shaped = {}
         for agent, r in rewards.items():
             infos[agent]["env_reward"] = r
-            shaped[agent] = self.shaping(infos[agent], self._weights)
+            shaped[agent] = self.shaping(infos[agent], self._radius)
         return obs, shaped, terms, truncs, infos

@@ -45,14 +45,15 @@ ALGOS = ("ppo", "sac", "td3")
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "ppo": {
         "learning_rate": 3e-4,
-        "n_steps": 256,
-        "batch_size": 256,
+        "n_steps": 512,
+        "batch_size": 512,
         "n_epochs": 10,
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
         "ent_coef": 0.0,
         "max_grad_norm": 0.5,
+        "target_kl": 0.03,
         "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.0},
     },
     "sac": {
@@ -116,6 +117,8 @@ class TrainConfig:
     """Vector env: ``"robotenv"`` (our SB3 VecEnv) or ``"supersuit"``."""
     hyperparams: dict[str, Any] = field(default_factory=dict)
     """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
+    lr_schedule: str = "linear"
+    """``"linear"`` (learning rate decays to 0 at the end of the run) or ``"constant"``."""
     eval_freq: int = 50_000
     """Evaluate every this many timesteps (0: never)."""
     n_eval_episodes: int = 10
@@ -134,6 +137,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.lr_schedule not in ("linear", "constant"):
+            raise ValueError(
+                f"TrainConfig.lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}"
+            )
         if self.reward not in ("shaped", "env"):
             raise ValueError(f"TrainConfig.reward must be 'shaped' or 'env', got {self.reward!r}")
         for name in ("timesteps", "n_envs", "n_eval_episodes", "n_threads"):
@@ -206,8 +213,17 @@ def _algo_class(algo: str) -> Any:
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
 
 
+def _linear(start: float):
+    def schedule(progress_remaining: float) -> float:
+        return start * progress_remaining
+
+    return schedule
+
+
 def _make_model(config: TrainConfig, env: Any) -> Any:
     kw = config.algo_kwargs
+    if config.lr_schedule == "linear":
+        kw["learning_rate"] = _linear(float(kw["learning_rate"]))
     if config.algo == "td3" and "action_noise" not in kw:
         import numpy as np
 
