@@ -183,6 +183,8 @@ def run_episode(
     solve = np.empty(t_steps)
     wall = np.empty(t_steps)
     status: list[str] = []
+    iters = np.zeros(t_steps, dtype=np.int64)
+    evals = np.zeros(t_steps, dtype=np.int64)
     f_steps: list[int] = []
     fronts: list[np.ndarray] = []
     chosen: list[int] = []
@@ -201,6 +203,8 @@ def run_episode(
         requested[k] = np.stack([np.asarray(actions[a], dtype=np.float64) for a in names])
         solve[k] = wall[k] if res is None or res.solve_time is None else float(res.solve_time)
         status.append(str(res.status) if res is not None else "ok")
+        if res is not None:
+            iters[k], evals[k] = int(res.iterations), int(res.evaluations)
         if res is not None and k in record_fronts and res.front_F is not None:
             f_steps.append(k)
             fronts.append(np.asarray(res.front_F, dtype=np.float64))
@@ -236,6 +240,8 @@ def run_episode(
         solve_times=solve,
         act_times=wall,
         status=tuple(status),
+        iterations=iters,
+        evaluations=evals,
         front_steps=np.array(f_steps, dtype=np.int64),
         fronts=tuple(fronts),
         front_chosen=np.array(chosen, dtype=np.int64),

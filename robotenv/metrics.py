@@ -137,6 +137,10 @@ class Episode:
     """``(T,)`` wall time of ``controller.act`` measured by the evaluator [s]."""
     status: tuple[str, ...] = ()
     """Solver status per step (empty if not recorded)."""
+    iterations: np.ndarray | None = None
+    """``(T,)`` optimizer iterations per step (``StepResult.iterations``)."""
+    evaluations: np.ndarray | None = None
+    """``(T,)`` candidate evaluations per step (``StepResult.evaluations``)."""
     front_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     """``(K,)`` steps at which a Pareto front was recorded."""
     fronts: tuple[np.ndarray, ...] = ()

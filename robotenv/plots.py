@@ -222,7 +222,8 @@ def write_animation(
     sc = scenario if scenario is not None else ep.rebuild_scenario()
     lp = ep.leader_params
     ks = np.unique(np.linspace(0, len(ep.times) - 1, min(max_frames, len(ep.times))).astype(int))
-    r = Renderer(sc, human=False, trail=len(ks) + 1, dpi=60)
+    # 6 in x 64 dpi = 384 px, a multiple of the 16-pixel blocks video codecs want
+    r = Renderer(sc, human=False, trail=len(ks) + 1, dpi=64)
     frames = [r.draw(ep.poses[k], ep.references[k], float(ep.times[k]), lp) for k in ks]
     r.close()
     if path.suffix.lower() == ".gif":
