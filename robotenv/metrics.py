@@ -78,7 +78,7 @@ __all__ = [
 
 DEFAULT_SETTLING_FRACTION = 0.10
 """Default settling time as a fraction of the recorded episode duration."""
-DEFAULT_STANDSTILL_SPEED = 0.01
+DEFAULT_STANDSTILL_SPEED = 0.005
 """Default speed [m/s] below which a robot counts as standing still."""
 DEFAULT_CROSSING_FACTOR = 4.0
 """A crossing window lasts while the leaders are closer than this many safety distances."""

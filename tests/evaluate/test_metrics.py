@@ -182,7 +182,10 @@ def test_longest_standstill():
     ep = episode(sc, still_poses(10, [(0, 0)]), w)
     np.testing.assert_allclose(metrics.longest_standstill(ep), [0.3])
     np.testing.assert_allclose(metrics.longest_standstill(ep, threshold=0.001), [0.3])
-    np.testing.assert_allclose(metrics.longest_standstill(ep, window=(0.45, 0.9)), [0.2])
+    np.testing.assert_allclose(metrics.longest_standstill(ep, window=(0.45, 0.9)), [0.1])
+    np.testing.assert_allclose(
+        metrics.longest_standstill(ep, threshold=0.01, window=(0.45, 0.9)), [0.2]
+    )
     np.testing.assert_allclose(metrics.longest_standstill(ep, threshold=0.2), [1.0])
 
 
