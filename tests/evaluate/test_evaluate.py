@@ -304,3 +304,14 @@ def test_pareto_fronts_are_recorded_and_drawn(monkeypatch, tmp_path):
     assert all(abs(k * ep.dt - np.pi / 0.4) < 1.5 for k in ep.front_steps)
     assert list(ep.front_chosen) == [3] * len(ep.fronts)
     assert (out / "figures" / "fronts_pareto.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_scenario_from_toml(tmp_path, capsys):
+    path = tmp_path / "my.toml"
+    get_scenario("paper-fast").replace(name="mine").save(path)
+    assert main(["--agent", "tracker", "--scenario", str(path), "--steps", "5", "--json",
+                 "--out", str(tmp_path / "o"), "--no-figures", "--quiet"]) == 0
+    assert json.loads(capsys.readouterr().out)["scenario"] == "mine"
+    with pytest.raises(SystemExit):
+        main(["--agent", "tracker", "--scenario", str(tmp_path / "missing.toml")])
+    assert "does not exist" in capsys.readouterr().err
