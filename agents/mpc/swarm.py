@@ -16,9 +16,10 @@ import numpy as np
 from agents.mpc import _kernels as K
 from agents.mpc.problem import NMPCProblem
 from agents.optim import _kernels as _optk
+from agents.optim.mopso import MOPSO, MOPSOOptions, MOPSOResult
 from agents.optim.pso import BOUND_VELOCITY, PSO, PSOOptions, raw_drawer
 
-__all__ = ["BACKENDS", "PSOSolution", "ScalarNMPC", "SwarmPSO"]
+__all__ = ["BACKENDS", "MultiNMPC", "PSOSolution", "ScalarNMPC", "SwarmMOPSO", "SwarmPSO"]
 
 BACKENDS = ("fused", "generic")
 
@@ -161,3 +162,56 @@ class SwarmPSO:
 
 _EMPTY3 = np.zeros((1, 0, 1))
 _NO_RAW = np.zeros((1, 1), dtype=np.uint64)
+
+
+class MultiNMPC:
+    """The :mod:`agents.optim` problem protocol for the centralized multi-objective NMPC.
+
+    ``evaluate(X (P, n_dims)) -> (F (P, C), G (P,))``: one objective per robot, the summed hard
+    violations as the constraint of feasibility-first dominance.
+    """
+
+    def __init__(self, problem: NMPCProblem):
+        if problem.n_batch != 1:
+            raise ValueError("MultiNMPC needs a single (centralized) sub-problem")
+        self.problem = problem
+        self.n_objectives = problem.n_ctrl
+        self.n_dims = problem.n_dims
+        self.lower = problem.lower
+        self.upper = problem.upper
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-robot objectives and total violation of candidates ``(P, n_dims)``."""
+        F, G = self.problem.evaluate(np.asarray(X)[None])
+        return F[0], G[0].sum(axis=1)
+
+    def repair(self, X: np.ndarray) -> np.ndarray:
+        """In-place projection onto the wheel and angular-rate limits."""
+        rb = self.problem.scenario.robot
+        K.repair(X, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        return X
+
+
+class SwarmMOPSO:
+    """Coello's MOPSO over the centralized problem, generic or fused.
+
+    Args:
+        problem: a centralized :class:`NMPCProblem` (one sub-problem, one objective per robot).
+        options: :class:`agents.optim.MOPSOOptions`.
+        backend: ``"fused"`` or ``"generic"``.
+    """
+
+    def __init__(self, problem: NMPCProblem, options: MOPSOOptions, backend: str = "fused"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        self.problem = problem
+        self.options = options
+        self.backend = backend
+        self.mp = MultiNMPC(problem)
+        self._generic = MOPSO(options)
+
+    def solve(self, seeds: np.ndarray, rng: np.random.Generator) -> MOPSOResult:
+        """The final repository; ``G`` is always an array (zeros when all feasible)."""
+        res = self._generic.minimize(self.mp, rng=rng, init=seeds, repair=self.mp.repair)
+        G = np.zeros(len(res.X)) if res.G is None else res.G
+        return res._replace(G=G)

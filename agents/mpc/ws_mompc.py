@@ -1,0 +1,113 @@
+"""WS-MOMPC: one centralized NMPC over all robots, weighted sum of their costs, PSO (eq. (10)).
+
+The decision vector holds every robot's wheel plan; each candidate is rolled out for all robots
+together, so the proximity terms see the candidate's own joint motion (no broadcast or
+prediction of the others is needed). The scalar objective is ``sum_i w_i (J_i + hard G_i)``
+with equal weights ``w_i = 1 / n`` by default, as in the paper.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agents.mpc.controller import MPCController, check_float, pso_options
+from agents.mpc.problem import MPCWeights
+from agents.mpc.swarm import SwarmPSO
+from robotenv.scenario import Scenario
+
+__all__ = ["WSMOMPC"]
+
+
+class WSMOMPC(MPCController):
+    """Centralized weighted-sum MOMPC solved by PSO (``agents.make("ws", ...)``).
+
+    Args:
+        scenario: preset name, TOML path or Scenario.
+        horizon: prediction horizon N [steps].
+        move_blocking: ``None`` (every step free), a block length, or block lengths summing to
+            ``horizon``.
+        n_particles: swarm size.
+        iterations: PSO iterations per step.
+        weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
+        objective_weights: ``w_i`` of the robots' costs, non-negative, normalised to sum 1
+            (default equal).
+        inertia: PSO inertia, a constant or ``(start, end)`` decreasing linearly.
+        c1: cognitive coefficient.
+        c2: social coefficient.
+        velocity_clamp: PSO velocity limit as a fraction of the box width.
+        warm_fraction: fraction of the swarm started at and around the shifted plan and
+            standstill (the rest uniform over the box).
+        warm_spread: std of that cloud as a fraction of the box width.
+        backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.PSO`` object).
+        seed: seed of the controller's random generator.
+    """
+
+    name = "ws"
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        horizon: int = 10,
+        move_blocking: int | Sequence[int] | None = (1, 1, 2, 3, 3),
+        n_particles: int = 24,
+        iterations: int = 14,
+        weights: MPCWeights | None = None,
+        objective_weights: Sequence[float] | None = None,
+        inertia: float | tuple[float, float] = (0.7, 0.4),
+        c1: float = 1.5,
+        c2: float = 1.5,
+        velocity_clamp: float = 0.25,
+        warm_fraction: float = 0.8,
+        warm_spread: float = 0.1,
+        backend: str = "fused",
+        seed: int | None = None,
+    ):
+        super().__init__(
+            scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
+            weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+        )
+        n = self.scenario.n_robots
+        if objective_weights is None:
+            w = np.full(n, 1.0 / n)
+        else:
+            try:
+                vals = list(objective_weights)
+            except TypeError:
+                vals = []
+            if len(vals) != n:
+                raise ValueError(
+                    f"objective_weights must hold {n} numbers (one per robot), got "
+                    f"{objective_weights!r}"
+                )
+            w = np.array([check_float(f"objective_weights[{i}]", v, 0.0) for i, v in
+                          enumerate(vals)])
+            if w.sum() <= 0:
+                raise ValueError("objective_weights must not all be zero")
+            w = w / w.sum()
+        self.objective_weights = w
+        self._objw = w[None, :]
+        opts = pso_options(
+            n_particles=self.n_particles, iterations=self.iterations, inertia=inertia, c1=c1,
+            c2=c2, velocity_clamp=velocity_clamp, warm_fraction=warm_fraction,
+            warm_spread=warm_spread,
+        )
+        self.solver = SwarmPSO(self.problem, opts, backend=backend)
+
+    def _solve(self, prev: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        prob = self.problem
+        seeds = np.stack([prob.to_blocks(prev), np.zeros(prob.n_dims)])[None]
+        sol = self.solver.solve(seeds, self._objw, self._rng)
+        plans = prob.expand(sol.X[0])
+        rec = {
+            "objectives": sol.F[0].copy(),
+            "iterations": sol.iterations,
+            "evaluations": sol.evaluations,
+            "extra": {"violation": sol.G[0].copy(), "weighted_sum": float(sol.f[0])},
+        }
+        if np.any(sol.G > 0):
+            rec["status"] = "infeasible"
+        return plans, rec

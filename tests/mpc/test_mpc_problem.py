@@ -1,0 +1,189 @@
+"""The NMPC problem: compiled twin of the dynamics, repair, blocks, warm start, cost terms."""
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.base import WorldView
+from agents.mpc import _kernels as K
+from agents.mpc.problem import MPCWeights, NMPCProblem, make_blocks
+from robotenv import dynamics
+from robotenv.leaders import reference
+from robotenv.scenario import Lissajous, Obstacle, Scenario, get_scenario
+
+B, VMAX, OMAX = 0.15, 0.7, 5.0
+
+
+# --- twin of robotenv.dynamics ---------------------------------------------------------------
+@pytest.mark.parametrize("scale", [0.7, 3.0])  # inside the limits, and far beyond (big omega)
+def test_rollout_twin_equals_dynamics(scale):
+    rng = np.random.default_rng(1)
+    state = rng.normal(size=(200, 3)) * [1, 1, 10]
+    wheels = rng.uniform(-scale, scale, (200, 25, 2))
+    wheels[0] = 0.0  # standstill
+    wheels[1, :, 1] = wheels[1, :, 0]  # straight lines (omega = 0)
+    wheels[2, :, 1] = -wheels[2, :, 0]  # pure rotation
+    twin = K.rollout(state, wheels, B, 0.1)
+    ref = dynamics.rollout(state, wheels, B, 0.1)
+    np.testing.assert_allclose(twin, ref, rtol=0, atol=1e-9)
+
+
+def test_rollout_twin_analytic_circle():
+    # v = 0.2, omega = 1: a circle of radius 0.2 closes after 2 pi seconds
+    vr, vl = 0.2 + 0.5 * B, 0.2 - 0.5 * B
+    n = round(2 * math.pi / 0.01)
+    wheels = np.tile([vr, vl], (1, n, 1))
+    out = K.rollout(np.zeros((1, 3)), wheels, B, 2 * math.pi / n)
+    np.testing.assert_allclose(out[0, -1], [0.0, 0.0, 2 * math.pi], atol=1e-9)
+
+
+def test_cost_rollout_positions_match_twin():
+    """The cost kernel's internal rollout (with move blocking) is the twin's."""
+    sc = get_scenario("paper")
+    prob = NMPCProblem(sc, [(0, 1)], horizon=10, move_blocking=(1, 1, 2, 3, 3))
+    rng = np.random.default_rng(2)
+    X = prob.repair(rng.uniform(-VMAX, VMAX, (1, 5, prob.n_dims)))
+    # tracking-only weights: F = q_N |p_N - r_N|^2 with r = 0 isolates the terminal position
+    w = MPCWeights(tracking=0, terminal=1, effort=0, rate=0, obstacle=0, proximity=0,
+                   right_hand=0, heading=0)
+    prob = NMPCProblem(sc.replace(obstacles=()), [(0, 1)], horizon=10,
+                       move_blocking=(1, 1, 2, 3, 3), weights=w)
+    prob.ref[:] = 0.0
+    F, _ = prob.evaluate(X)
+    plans = prob.expand(X[0])  # (5, 2, 10, 2)
+    for p in range(5):
+        poses = dynamics.rollout(prob.x0, plans[p], B, sc.dt)
+        np.testing.assert_allclose(F[0, p], np.sum(poses[:, -1, :2] ** 2, axis=-1), atol=1e-9)
+
+
+# --- repair ------------------------------------------------------------------------------------
+def test_repair_is_bitwise_saturate():
+    rng = np.random.default_rng(3)
+    W = np.concatenate([rng.uniform(-2, 2, (5000, 2)), rng.uniform(-0.7, 0.7, (5000, 2))])
+    W[:4] = [[0.7, -0.7], [-0.7, 0.7], [0.7, 0.7], [0.375, 0.0]]
+    out = W.copy()
+    K.repair(out, B, VMAX, OMAX)
+    np.testing.assert_array_equal(out, dynamics.saturate(W, B, VMAX, OMAX).wheels)
+    sat = dynamics.saturate(out, B, VMAX, OMAX)
+    assert np.all(sat.wheel_excess == 0) and np.all(sat.omega_excess == 0)
+
+
+# --- blocks, warm start ------------------------------------------------------------------------
+def test_make_blocks():
+    np.testing.assert_array_equal(make_blocks(4, None), [0, 1, 2, 3])
+    np.testing.assert_array_equal(make_blocks(5, 2), [0, 0, 1, 1, 2])
+    np.testing.assert_array_equal(make_blocks(5, (1, 4)), [0, 1, 1, 1, 1])
+
+
+@pytest.mark.parametrize(
+    "horizon, blocking, match",
+    [
+        (0, None, "horizon"),
+        (4, 0, "move_blocking"),
+        (4, 5, "move_blocking"),
+        (4, (1, 2), "sum to horizon"),
+        (4, (0, 4), ">= 1"),
+        (4, "ab", "move_blocking"),
+    ],
+)
+def test_make_blocks_rejects(horizon, blocking, match):
+    with pytest.raises(ValueError, match=match):
+        make_blocks(horizon, blocking)
+
+
+def test_expand_to_blocks_roundtrip_and_shift():
+    sc = get_scenario("paper")
+    prob = NMPCProblem(sc, [(0, 1)], horizon=10, move_blocking=(1, 1, 2, 3, 3))
+    X = np.arange(prob.n_dims, dtype=float)
+    np.testing.assert_array_equal(prob.to_blocks(prob.expand(X)), X)
+    plan = np.arange(20, dtype=float).reshape(10, 2)
+    sh = NMPCProblem.shift(plan)
+    np.testing.assert_array_equal(sh[:-1], plan[1:])
+    np.testing.assert_array_equal(sh[-1], plan[-1])
+
+
+def test_weights_validation():
+    with pytest.raises(ValueError, match="MPCWeights.rate"):
+        MPCWeights(rate=-1.0)
+    with pytest.raises(ValueError, match="MPCWeights.tracking"):
+        MPCWeights(tracking=float("nan"))
+    with pytest.raises(ValueError, match="controlled"):
+        NMPCProblem(get_scenario("paper"), [(0,), (0, 1)])
+    with pytest.raises(ValueError, match="robot indices"):
+        NMPCProblem(get_scenario("paper"), [(2,)])
+
+
+# --- cost terms --------------------------------------------------------------------------------
+def _world(sc, poses, t=0.0, phases=None):
+    n = len(poses)
+    ph = np.array([lead.phase for lead in sc.leaders]) if phases is None else phases
+    return WorldView(np.array(poses, float), np.zeros((n, 2)), t, ph)
+
+
+def _straight(v, n_steps=10):
+    return np.tile([v, v], n_steps)
+
+
+def test_tracking_prefers_following_the_leader():
+    sc = get_scenario("single")
+    prob = NMPCProblem(sc, [(0,)])
+    lead = sc.leaders[0]
+    # robot on the leader at t = 0, heading along it: x = 1, y = 0, moving +y at 2 w0
+    prob.update(_world(sc, [(lead.ax, 0.0, math.pi / 2)]))
+    speed = 2 * lead.w0
+    X = np.stack([_straight(speed), _straight(0.0), _straight(-speed)])[None]
+    F, G = prob.evaluate(X)
+    assert F[0, 0, 0] < F[0, 1, 0] < F[0, 2, 0]
+    assert np.all(G == 0)
+
+
+def test_obstacle_terms_and_hard_violation():
+    sc = Scenario(
+        leaders=(Lissajous(w0=0.2),), starts=((0.0, 0.0, 0.0),),
+        obstacles=(Obstacle(0.5, 0.0, 0.1),), max_steps=10,
+    )
+    prob = NMPCProblem(sc, [(0,)], weights=MPCWeights(tracking=0, terminal=0, heading=0))
+    prob.update(_world(sc, [(0.0, 0.0, 0.0)]))
+    X = np.stack([_straight(0.0), _straight(0.2), _straight(0.7)])[None]
+    F, G = prob.evaluate(X)
+    assert G[0, 0, 0] == 0 and G[0, 1, 0] == 0  # stays short of the margin
+    assert G[0, 2, 0] > 0  # drives into the obstacle
+    assert F[0, 2, 0] > F[0, 1, 0] > 0 or F[0, 1, 0] == 0
+
+
+def test_proximity_and_right_hand_rule():
+    """Two robots head-on: passing on the own right is cheaper than passing on the left."""
+    sc = get_scenario("paper")
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0)
+    t = math.pi / (2 * sc.leaders[0].w0)  # the leaders meet at the origin
+    _, vel, _ = reference(sc.leaders, t)
+    d0 = vel[0] / np.linalg.norm(vel[0])  # robot 0's direction; robot 1's is -d0
+    h0 = math.atan2(d0[1], d0[0])
+    me, other = -0.3 * d0, 0.3 * d0
+    turn = 0.5 * B * 1.0  # wheel offset for omega = 1 rad/s
+    right = np.tile([0.1 - turn, 0.1 + turn], 10)
+    left = np.tile([0.1 + turn, 0.1 - turn], 10)
+    costs = []
+    for weights in (w, MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0,
+                                  right_hand=0)):
+        prob = NMPCProblem(sc, [(0,)], weights=weights)
+        prob.update(_world(sc, [(*me, h0), (*other, h0 + math.pi)], t=t))
+        prob.fixed = np.tile(other, (2, 10, 1))  # the other robot stands still
+        F, _ = prob.evaluate(np.stack([right, left])[None])
+        costs.append(F[0, :, 0])
+    assert costs[0][0] < costs[0][1]  # the rule prefers the right
+    assert costs[1][0] == pytest.approx(costs[1][1], rel=1e-6)  # symmetric without it
+
+
+def test_centralized_proximity_uses_the_candidates_joint_motion():
+    sc = get_scenario("paper").replace(obstacles=())
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0)
+    prob = NMPCProblem(sc, [(0, 1)], weights=w)
+    prob.update(_world(sc, [(-0.5, 0.0, 0.0), (0.5, 0.0, math.pi)]))
+    apart = np.concatenate([_straight(-0.3), _straight(-0.3)])
+    meet = np.concatenate([_straight(0.5), _straight(0.5)])
+    F, G = prob.evaluate(np.stack([apart, meet])[None])
+    assert np.all(F[0, 0] == 0) and np.all(G[0, 0] == 0)
+    assert np.all(F[0, 1] > 0) and np.all(G[0, 1] > 0)
+    np.testing.assert_allclose(F[0, 1, 0], F[0, 1, 1])  # the same encounter for both
