@@ -61,6 +61,56 @@ def raw_to_uniform(raw, out):
 
 
 # --------------------------------------------------------------------------------------------
+# Initial swarm
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def init_swarm(X, V, seeds, n_warm, lower, upper, spread, vmax, raw):
+    """Fill the initial positions ``X`` and velocities ``V`` (B, P, D) from ``raw`` words.
+
+    Particles ``[0, S)`` of batch member b are ``seeds[b]`` (B, S, D) clipped to the box,
+    ``[S, n_warm)`` are gaussian around seed ``(p - S) % S`` with standard deviation
+    ``spread * (upper - lower)`` (Box-Muller) clipped to the box, the rest uniform in the box.
+    Warm particles (``p < n_warm``) start at rest, the others with a velocity uniform in
+    ``[-vmax, vmax]``. ``raw`` holds ``B * P * D`` words (32-bit uniforms, two per word).
+    """
+    B, P, D = X.shape
+    S = seeds.shape[1]
+    k = 0
+    for b in range(B):
+        for p in range(P):
+            for d in range(0, D, 2):
+                r = raw[k]
+                k += 1
+                u1 = float(r >> _HI) * _INV32
+                u2 = float(r & _MASK32) * _INV32
+                if p < n_warm:
+                    V[b, p, d] = 0.0
+                    if d + 1 < D:
+                        V[b, p, d + 1] = 0.0
+                else:
+                    V[b, p, d] = (2.0 * u2 - 1.0) * vmax[b, d]
+                    if d + 1 < D:
+                        V[b, p, d + 1] = (2.0 * u1 - 1.0) * vmax[b, d + 1]
+                if p < S:
+                    for e in range(d, min(d + 2, D)):
+                        X[b, p, e] = min(max(seeds[b, p, e], lower[b, e]), upper[b, e])
+                elif p < n_warm:
+                    rad = np.sqrt(-2.0 * np.log(1.0 - u1))
+                    z = (rad * np.cos(2.0 * np.pi * u2), rad * np.sin(2.0 * np.pi * u2))
+                    for q in range(min(2, D - d)):
+                        e = d + q
+                        c = min(max(seeds[b, (p - S) % S, e], lower[b, e]), upper[b, e])
+                        x = c + z[q] * spread * (upper[b, e] - lower[b, e])
+                        X[b, p, e] = min(max(x, lower[b, e]), upper[b, e])
+                else:
+                    X[b, p, d] = lower[b, d] + u1 * (upper[b, d] - lower[b, d])
+                    if d + 1 < D:
+                        X[b, p, d + 1] = lower[b, d + 1] + u2 * (upper[b, d + 1] - lower[b, d + 1])
+
+
+# --------------------------------------------------------------------------------------------
 # PSO
 # --------------------------------------------------------------------------------------------
 

@@ -60,9 +60,9 @@ from agents.optim.pso import (
     _bounds,
     _check_bound_velocity,
     _check_range,
+    _fill_initial,
     as_generator,
     as_problem,
-    initial_swarm,
     raw_drawer,
 )
 
@@ -310,12 +310,11 @@ class MOPSO:
             np.full(D, np.inf) if o.v_max is None else np.float64(o.v_max) * (upper - lower)
         )
 
-        X0, _ = initial_swarm(
-            gen, lower2, upper2, P, init=init, warm_fraction=o.warm_fraction,
-            warm_spread=o.warm_spread, batched=False,
+        # Velocities start at zero (as in the paper): vmax 0 for the initialisation.
+        _fill_initial(
+            draw, X[None], V[None], lower2, upper2, np.zeros_like(lower2), init,
+            o.warm_fraction, o.warm_spread, False,
         )  # fmt: skip
-        X[...] = X0[0]
-        V.fill(0.0)
         ws.PX[...] = X
         ws.PF.fill(np.inf)
         ws.PG.fill(np.inf)

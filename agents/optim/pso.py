@@ -214,6 +214,33 @@ def _seeds(init: Any, B: int, D: int, batched: bool) -> np.ndarray:
     return s
 
 
+def _fill_initial(
+    rng_draw: Callable[[int], np.ndarray],
+    X: np.ndarray,
+    V: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    vmax: np.ndarray,
+    init: Any,
+    warm_fraction: float,
+    warm_spread: float,
+    batched: bool,
+) -> int:
+    """Fill X, V (B, P, D) in place (see :func:`initial_swarm`); return n_warm."""
+    B, P, D = X.shape
+    if init is None:
+        seeds, n_warm = np.zeros((B, 1, D)), 0
+    else:
+        seeds = np.ascontiguousarray(_seeds(init, B, D, batched))
+        S = seeds.shape[1]
+        if S > P:
+            raise ValueError(f"init has {S} seed solutions but n_particles is {P}")
+        n_warm = min(P, max(S, int(round(warm_fraction * P))))
+    raw = rng_draw(B * P * ((D + 1) // 2))
+    _kernels.init_swarm(X, V, seeds, n_warm, lower, upper, float(warm_spread), vmax, raw)
+    return n_warm
+
+
 def initial_swarm(
     rng: np.random.Generator,
     lower: np.ndarray,
@@ -227,36 +254,32 @@ def initial_swarm(
 ) -> tuple[np.ndarray, int]:
     """Initial positions: seeds, gaussian cloud around them, the rest uniform in the box.
 
+    This is the initialisation of :class:`PSO` and :class:`~agents.optim.mopso.MOPSO`.
+
     Args:
         rng: Random generator.
         lower: Lower bounds (B, D).
         upper: Upper bounds (B, D).
         n_particles: Swarm size P.
-        init: None (all uniform) or seed solutions, see :func:`minimize_pso`.
+        init: None (all uniform) or seed solutions, see :meth:`PSO.minimize`.
         warm_fraction: Fraction of the swarm placed at or around the seeds (>= one per seed).
         warm_spread: Standard deviation of the cloud relative to the box width per dimension.
         batched: Whether ``init`` carries a batch axis (shape interpretation only).
 
     Returns:
-        ``(X, n_warm)``: ``X`` (B, P, D) inside the box, the first ``n_warm`` particles of each
-        batch member are the seeds (clipped to the box) followed by the cloud around them.
+        ``(X, n_warm)``: ``X`` (B, P, D) inside the box; the first ``n_warm`` particles of each
+        batch member are the seeds (clipped to the box), then the cloud around them (seed
+        ``k % n_seeds`` for cloud particle ``k``); the rest are uniform in the box.
     """
+    lower = np.ascontiguousarray(lower, dtype=np.float64)
+    upper = np.ascontiguousarray(upper, dtype=np.float64)
     B, D = lower.shape
-    width = upper - lower
-    X = lower[:, None, :] + rng.random((B, n_particles, D)) * width[:, None, :]
-    if init is None:
-        return X, 0
-    seeds = _seeds(init, B, D, batched)
-    S = seeds.shape[1]
-    if S > n_particles:
-        raise ValueError(f"init has {S} seed solutions but n_particles is {n_particles}")
-    n_warm = min(n_particles, max(S, int(round(warm_fraction * n_particles))))
-    X[:, :S] = np.clip(seeds, lower[:, None, :], upper[:, None, :])
-    n_cloud = n_warm - S
-    if n_cloud > 0:
-        centre = X[:, np.arange(n_cloud) % S]
-        cloud = centre + rng.standard_normal((B, n_cloud, D)) * (warm_spread * width[:, None, :])
-        X[:, S:n_warm] = np.clip(cloud, lower[:, None, :], upper[:, None, :])
+    X = np.empty((B, n_particles, D))
+    V = np.empty_like(X)
+    n_warm = _fill_initial(
+        raw_drawer(rng), X, V, lower, upper, np.zeros((B, D)), init, warm_fraction,
+        warm_spread, batched,
+    )  # fmt: skip
     return X, n_warm
 
 
@@ -356,6 +379,12 @@ class PSOResult(NamedTuple):
     """Best value after each evaluation, (n_iter + 1,) or (n_iter + 1, n_batch); or None."""
 
 
+def _repair(repair: RepairFn, X: np.ndarray) -> None:
+    out = repair(X)
+    if out is not None and out is not X:
+        X[...] = out
+
+
 class _Workspace:
     """Preallocated arrays for one (B, P, D) shape."""
 
@@ -388,6 +417,7 @@ class PSO:
         if not isinstance(self.options, PSOOptions):
             raise ValueError(f"options must be a PSOOptions, got {type(self.options).__name__}")
         self._ws: _Workspace | None = None
+        self._inertia = self.options.inertia_schedule().tolist()
 
     def _workspace(self, B: int, P: int, D: int) -> _Workspace:
         o = self.options
@@ -449,14 +479,8 @@ class PSO:
         R = ws.R
         vmax = o.v_max * (upper - lower)
 
-        X0, n_warm = initial_swarm(
-            gen, lower, upper, P, init=init, warm_fraction=o.warm_fraction,
-            warm_spread=o.warm_spread, batched=batched,
-        )  # fmt: skip
-        X[...] = X0
         # Cold particles start with a random velocity, seeds and their cloud at rest.
-        V[...] = (2.0 * gen.random((B, P, D)) - 1.0) * vmax[:, None, :]
-        V[:, :n_warm] = 0.0
+        _fill_initial(draw, X, V, lower, upper, vmax, init, o.warm_fraction, o.warm_spread, batched)
         PF.fill(np.inf)
         PG.fill(np.inf)
         GF.fill(np.inf)
@@ -466,7 +490,12 @@ class PSO:
 
         Xv = X if batched else X[0]
         fshape = (B, P)
+        n_f = B * P
+        zeros = ws.zeros
         n_raw = _kernels.n_raw_pairs(B * P * D)
+        # All random words of the solve in one call, in blocks of at most ~1 MB.
+        block = max(1, min(o.max_iter, (1 << 17) // max(n_raw, 1)))
+        raw_all = ws.no_raw
         c1, c2, tol = float(o.c1), float(o.c2), float(o.stall_tol)
         bounce = BOUND_VELOCITY[o.bound_velocity]
         hist = ws.hist
@@ -474,37 +503,36 @@ class PSO:
         stalled = 0
         constrained = False
         step = _kernels.pso_step
+        evaluate = problem.evaluate
+        inertia = self._inertia
 
-        def evaluate() -> tuple[np.ndarray, np.ndarray]:
+        def fg(out: Any) -> tuple[np.ndarray, np.ndarray]:
             nonlocal constrained
-            if repair is not None:
-                out = repair(Xv)
-                if out is not None and out is not Xv:
-                    Xv[...] = out
-            out = problem.evaluate(Xv)
-            if isinstance(out, tuple):
+            if type(out) is tuple:
                 F, G = out
                 constrained = True
                 G = np.ascontiguousarray(G, dtype=np.float64)
-                if G.size != B * P:
+                if G.size != n_f:
                     raise ValueError(f"evaluate returned G of shape {G.shape}, expected {fshape}")
                 G = G.reshape(fshape)
             else:
-                F, G = out, ws.zeros
+                F, G = out, zeros
             F = np.ascontiguousarray(F, dtype=np.float64)
-            if F.size != B * P:
+            if F.size != n_f:
                 raise ValueError(f"evaluate returned F of shape {F.shape}, expected {fshape}")
             return F.reshape(fshape), G
 
-        inertia = o.inertia_schedule().tolist()
-        F, G = evaluate()
+        if repair is not None:
+            _repair(repair, Xv)
+        F, G = fg(evaluate(Xv))
         n_iter = 0
         for t in range(o.max_iter):
-            raw = draw(n_raw)
-            w = inertia[t]
+            j = t % block
+            if j == 0:
+                raw_all = draw(n_raw * min(block, o.max_iter - t))
             n_imp = step(
-                X, V, F, G, PX, PF, PG, GX, GF, GG, raw, R, w, c1, c2, vmax, lower, upper, tol,
-                bounce, True, True,
+                X, V, F, G, PX, PF, PG, GX, GF, GG, raw_all[j * n_raw : (j + 1) * n_raw], R,
+                inertia[t], c1, c2, vmax, lower, upper, tol, bounce, True, True,
             )  # fmt: skip
             if hist is not None:
                 hist[t] = GF
@@ -512,13 +540,14 @@ class PSO:
                 stalled = 0 if n_imp else stalled + 1
                 if stalled >= stall_iters:
                     break
-            F, G = evaluate()
+            if repair is not None:
+                _repair(repair, Xv)
+            F, G = fg(evaluate(Xv))
             n_iter = t + 1
         else:
             step(
                 X, V, F, G, PX, PF, PG, GX, GF, GG, ws.no_raw, R, 0.0, c1, c2, vmax, lower, upper,
-                tol,
-                bounce, True, False,
+                tol, bounce, True, False,
             )  # fmt: skip
             if hist is not None:
                 hist[n_iter] = GF
