@@ -162,23 +162,25 @@ def raw_drawer(rng: np.random.Generator) -> Callable[[int], np.ndarray]:
 
 
 def _bounds(problem: Any, n_batch: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds broadcast to (B, D) float64 C-contiguous, validated."""
-    lower = np.asarray(problem.lower, dtype=np.float64)
-    upper = np.asarray(problem.upper, dtype=np.float64)
+    """Bounds broadcast to fresh (B, D) float64 C arrays (one numba signature), validated."""
+    lower = problem.lower
+    upper = problem.upper
     n_dims = int(problem.n_dims)
     B = 1 if n_batch is None else n_batch
+    lo = np.empty((B, n_dims))
+    hi = np.empty((B, n_dims))
     try:
-        # Always a fresh writable C array: one numba signature for every call.
-        lo = np.array(np.broadcast_to(lower, (B, n_dims)), dtype=np.float64, order="C")
-        hi = np.array(np.broadcast_to(upper, (B, n_dims)), dtype=np.float64, order="C")
+        lo[...] = lower
+        hi[...] = upper
     except ValueError:
         raise ValueError(
-            f"lower/upper of shape {lower.shape}/{upper.shape} do not fit n_dims={n_dims}"
-            + ("" if n_batch is None else f" and n_batch={n_batch}")
+            f"lower/upper of shape {np.shape(lower)}/{np.shape(upper)} do not fit "
+            f"n_dims={n_dims}" + ("" if n_batch is None else f" and n_batch={n_batch}")
         ) from None
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+    width = hi - lo  # inf or NaN if a bound is not finite
+    if not np.isfinite(width).all():
         raise ValueError("lower and upper must be finite")
-    if np.any(lo > hi):
+    if (width < 0.0).any():
         raise ValueError("lower must be <= upper in every dimension")
     return lo, hi
 
