@@ -384,38 +384,8 @@ def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw)
 
 # --- fused solvers ---------------------------------------------------------------------------------
 @njit(cache=True)
-def init_swarm(X, V, lower, upper, seeds, n_warm, U1, Z, U2, spread, vmax):
-    """``agents.optim.pso.initial_swarm`` and ``PSO.minimize`` 's velocities, compiled.
-
-    Consumes the same draws in the same order -- ``U1 = rng.random((B, P, D))``,
-    ``Z = rng.standard_normal((B, n_warm - S, D))`` and ``U2 = rng.random((B, P, D))`` -- and
-    performs the same floating-point operations, so ``X`` and ``V`` are bit-identical.
-    ``vmax (B, D)`` may be empty to leave ``V`` at zero (MOPSO starts at rest).
-    """
-    B, P, D = X.shape
-    S = seeds.shape[1]
-    for b in range(B):
-        for p in range(P):
-            for d in range(D):
-                w = upper[b, d] - lower[b, d]
-                if p < S:
-                    x = seeds[b, p, d]
-                    x = min(max(x, lower[b, d]), upper[b, d])
-                elif p < n_warm:
-                    x = X[b, (p - S) % S, d] + Z[b, p - S, d] * (spread * w)
-                    x = min(max(x, lower[b, d]), upper[b, d])
-                else:
-                    x = lower[b, d] + U1[b, p, d] * w
-                X[b, p, d] = x
-                if p < n_warm or vmax.shape[0] == 0:
-                    V[b, p, d] = 0.0
-                else:
-                    V[b, p, d] = (2.0 * U2[b, p, d] - 1.0) * vmax[b, d]
-
-
-@njit(cache=True)
 def pso_fused(
-    X, V, PX, PF, PG, GX, GF, GG, F, G, raw, inertia, c1, c2, vmax, lower, upper, bounce,
+    X, V, PX, PF, PG, GX, GF, GG, F, G, raw, R, inertia, c1, c2, vmax, lower, upper, bounce,
     ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw,
 ):
     """:class:`agents.optim.PSO` 's iterations with the NMPC evaluation, in one compiled call.
@@ -438,12 +408,63 @@ def pso_fused(
     T = inertia.shape[0]
     for t in range(T + 1):
         if t > 0:
-            opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[t - 1], inertia[t - 1], c1, c2,
-                         vmax, lower, upper, 0.0, bounce, True, True)
+            opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[t - 1], R, inertia[t - 1], c1,
+                         c2, vmax, lower, upper, 0.0, bounce, True, True)
         repair(X, wb, vm, om)
         for b in range(B):
             _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos,
                         Fc, Gc)
             _scalarize(Fc, Gc, objw[b], wh, F[b])
-    opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[0], 0.0, c1, c2, vmax, lower, upper,
-                 0.0, bounce, True, False)
+    opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[0], R, 0.0, c1, c2, vmax, lower,
+                 upper, 0.0, bounce, True, False)
+
+
+@njit(cache=True)
+def _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc, F, G):
+    """Repair ``X (P, D)`` in place; per-robot objectives ``F (P, C)``, summed violation ``G``."""
+    repair(X, prm[P_WHEEL_BASE], prm[P_VMAX], prm[P_OMAX])
+    _eval_swarm(X, 0, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc)
+    for p in range(X.shape[0]):
+        g = 0.0
+        for c in range(Fc.shape[1]):
+            F[p, c] = Fc[p, c]
+            g += Gc[p, c]
+        G[p] = g
+
+
+@njit(cache=True)
+def mopso_fused(
+    X, V, PX, PF, PG, RX, RFt, RG, rids, lo, hi, n_div, inflation, cap, raw, R, U, order,
+    starts, counts, removed, code, newidx, leaders, w, c1, c2, vmax, lower, upper, mut, bounce,
+    F, G, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm,
+):
+    """:class:`agents.optim.MOPSO` 's iterations with the NMPC evaluation, in one compiled call.
+
+    The arrays are ``MOPSO.minimize`` 's workspace, initialised as it initialises them;
+    ``raw (T + 1, n_raw)`` holds the random words it would draw at each of its ``T + 1`` steps
+    and ``mut (T + 1,)`` its mutation probabilities. Each step is the optimizer's own kernel
+    ``agents.optim._kernels.mopso_step`` followed (while moving) by the repair and the NMPC
+    evaluation of the centralized sub-problem: objectives per robot and the summed hard
+    violation as constraint. Returns the repository size.
+    """
+    P = X.shape[0]
+    C = ctrl.shape[1]
+    N = blk.shape[0]
+    pos = np.empty((P, C, N, 2))
+    Fc = np.empty((P, C))
+    Gc = np.empty((P, C))
+    cs0 = _cos_sin(x0)
+    _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc, F, G)
+    T = mut.shape[0] - 1
+    n_rep = 0
+    for t in range(T + 1):
+        move = t < T
+        n_rep = opt.mopso_step(
+            X, V, F, G, PX, PF, PG, RX, RFt, RG, rids, n_rep, lo, hi, n_div, inflation, cap,
+            raw[t], R, U, order, starts, counts, removed, code, newidx, leaders,
+            w, c1, c2, vmax, lower, upper, mut[t], move, bounce,
+        )
+        if move:
+            _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc,
+                        F, G)
+    return n_rep

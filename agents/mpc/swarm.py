@@ -16,8 +16,9 @@ import numpy as np
 from agents.mpc import _kernels as K
 from agents.mpc.problem import NMPCProblem
 from agents.optim import _kernels as _optk
+from agents.optim import mopso as _mopso
 from agents.optim.mopso import MOPSO, MOPSOOptions, MOPSOResult
-from agents.optim.pso import BOUND_VELOCITY, PSO, PSOOptions, raw_drawer
+from agents.optim.pso import BOUND_VELOCITY, PSO, PSOOptions, _fill_initial, raw_drawer
 
 __all__ = ["BACKENDS", "MultiNMPC", "PSOSolution", "ScalarNMPC", "SwarmMOPSO", "SwarmPSO"]
 
@@ -105,6 +106,7 @@ class SwarmPSO:
             )
         }  # fmt: skip
         self._ws["G"] = np.zeros((B, P))
+        self._ws["R"] = np.empty((2, B, P, D))
 
     def solve(
         self, seeds: np.ndarray, objw: np.ndarray, rng: np.random.Generator
@@ -133,34 +135,26 @@ class SwarmPSO:
         """``PSO.minimize`` 's initialisation and iterations, compiled, on the same draws."""
         o, ws, p = self.options, self._ws, self.problem
         B, D, P = p.n_batch, p.n_dims, o.n_particles
-        seeds = np.ascontiguousarray(seeds, dtype=np.float64)
-        if seeds.shape[0] != B or seeds.shape[2] != D or not 1 <= seeds.shape[1] <= P:
-            raise ValueError(f"seeds must have shape ({B}, 1..{P}, {D}), got {seeds.shape}")
-        S = seeds.shape[1]
-        n_warm = min(P, max(S, int(round(o.warm_fraction * P))))
-        # the draws of agents.optim.pso.initial_swarm and PSO.minimize, in their order
-        U1 = rng.random((B, P, D))
-        Z = rng.standard_normal((B, n_warm - S, D)) if n_warm > S else _EMPTY3
-        U2 = rng.random((B, P, D))
-        T = o.max_iter
-        n_raw = _optk.n_raw_pairs(B * P * D)
-        raw = raw_drawer(rng)(T * n_raw).reshape(T, n_raw) if T else _NO_RAW
-        K.init_swarm(ws["X"], ws["V"], self._lo, self._hi, seeds, n_warm, U1, Z, U2,
-                     float(o.warm_spread), self._vmax)
+        draw = raw_drawer(rng)
+        # the optimizer's own initialisation (same draws, same arrays)
+        _fill_initial(draw, ws["X"], ws["V"], self._lo, self._hi, self._vmax, seeds,
+                      o.warm_fraction, o.warm_spread, True)
         for name in ("PF", "PG", "GF", "GG"):
             ws[name].fill(np.inf)
         ws["PX"][...] = ws["X"]
         ws["GX"][...] = ws["X"][:, 0]
+        T = o.max_iter
+        n_raw = _optk.n_raw_pairs(B * P * D)
+        raw = draw(T * n_raw).reshape(T, n_raw) if T else _NO_RAW
         K.pso_fused(
             ws["X"], ws["V"], ws["PX"], ws["PF"], ws["PG"], ws["GX"], ws["GF"], ws["GG"],
-            ws["F"], ws["G"], raw, self._inertia, float(o.c1), float(o.c2), self._vmax,
+            ws["F"], ws["G"], raw, ws["R"], self._inertia, float(o.c1), float(o.c2), self._vmax,
             self._lo, self._hi, self._bounce, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.obst,
             p.blk, p.n_blocks, p.prm, sp.objw,
         )  # fmt: skip
         return ws["GX"].copy(), ws["GF"].copy()
 
 
-_EMPTY3 = np.zeros((1, 0, 1))
 _NO_RAW = np.zeros((1, 1), dtype=np.uint64)
 
 
@@ -209,9 +203,70 @@ class SwarmMOPSO:
         self.backend = backend
         self.mp = MultiNMPC(problem)
         self._generic = MOPSO(options)
+        D = problem.n_dims
+        self._lo2 = np.ascontiguousarray(problem.lower[None], dtype=np.float64)
+        self._hi2 = np.ascontiguousarray(problem.upper[None], dtype=np.float64)
+        width = self._hi2[0] - self._lo2[0]
+        self._vmax = np.full(D, np.inf) if options.v_max is None else options.v_max * width
+        self._mut = np.array([
+            _mopso.mutation_probability(t, options.max_iter, options.p_mut)
+            for t in range(options.max_iter + 1)
+        ])
+        self._bounce = BOUND_VELOCITY[options.bound_velocity]
+        self._ws: _MOPSOWorkspace | None = None
 
     def solve(self, seeds: np.ndarray, rng: np.random.Generator) -> MOPSOResult:
-        """The final repository; ``G`` is always an array (zeros when all feasible)."""
-        res = self._generic.minimize(self.mp, rng=rng, init=seeds, repair=self.mp.repair)
-        G = np.zeros(len(res.X)) if res.G is None else res.G
-        return res._replace(G=G)
+        """The final repository; ``G`` is always an array (zeros when all feasible).
+
+        Args:
+            seeds: ``(S, n_dims)`` warm-start solutions.
+            rng: the random generator (the only source of randomness).
+        """
+        if self.backend == "generic":
+            res = self._generic.minimize(self.mp, rng=rng, init=seeds, repair=self.mp.repair)
+            G = np.zeros(len(res.X)) if res.G is None else res.G
+            return res._replace(G=G)
+        return self._fused(np.ascontiguousarray(seeds, dtype=np.float64), rng)
+
+    def _fused(self, seeds: np.ndarray, rng: np.random.Generator) -> MOPSOResult:
+        """``MOPSO.minimize`` 's initialisation and steps, compiled, on the same draws."""
+        o, p = self.options, self.problem
+        P, D, M, cap = o.n_particles, p.n_dims, p.n_ctrl, o.repository_size
+        if seeds.ndim != 2 or seeds.shape[1] != D or not 1 <= seeds.shape[0] <= P:
+            raise ValueError(f"seeds must have shape (1..{P}, {D}), got {seeds.shape}")
+        ws = self._ws
+        if ws is None:
+            ws = self._ws = _MOPSOWorkspace(P, D, M, cap)
+        draw = raw_drawer(rng)
+        _fill_initial(draw, ws.X[None], ws.V[None], self._lo2, self._hi2,
+                      np.zeros_like(self._lo2), seeds, o.warm_fraction, o.warm_spread, False)
+        T = o.max_iter
+        raw = draw((T + 1) * ws.n_raw).reshape(T + 1, ws.n_raw)
+        ws.PX[...] = ws.X
+        ws.PF.fill(np.inf)
+        ws.PG.fill(np.inf)
+        ws.lo.fill(np.inf)
+        ws.hi.fill(-np.inf)
+        n_rep = K.mopso_fused(
+            ws.X, ws.V, ws.PX, ws.PF, ws.PG, ws.RX, ws.RFt, ws.RG, ws.rids, ws.lo, ws.hi,
+            o.n_div, float(o.grid_inflation), cap, raw, ws.R, ws.U, ws.order, ws.starts,
+            ws.counts, ws.removed, ws.code, ws.newidx, ws.leaders, float(o.w), float(o.c1),
+            float(o.c2), self._vmax, self._lo2[0], self._hi2[0], self._mut, self._bounce,
+            ws.F, ws.G, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.obst, p.blk, p.n_blocks, p.prm,
+        )  # fmt: skip
+        return MOPSOResult(
+            ws.RX[:n_rep].copy(), ws.RFt[:, :n_rep].T.copy(), ws.RG[:n_rep].copy(), T,
+            P * (T + 1),
+        )
+
+
+class _MOPSOWorkspace(_mopso._Workspace):
+    """``MOPSO.minimize`` 's work arrays plus the objective buffers of the fused loop."""
+
+    def __init__(self, P: int, D: int, M: int, cap: int) -> None:
+        super().__init__(P, D, M, cap)
+        self.F = np.empty((P, M))
+        self.G = np.empty(P)
+
+
+_NO_VMAX = np.zeros((0, 0))
