@@ -231,7 +231,7 @@ def _fill_initial(
     """Fill X, V (B, P, D) in place (see :func:`initial_swarm`); return n_warm."""
     B, P, D = X.shape
     if init is None:
-        seeds, n_warm = np.zeros((B, 1, D)), 0
+        seeds, n_warm = np.zeros((B, 0, D)), 0
     else:
         seeds = np.ascontiguousarray(_seeds(init, B, D, batched))
         S = seeds.shape[1]

@@ -172,6 +172,16 @@ def test_initial_swarm_layout():
     assert np.mean(np.linalg.norm(rest - seed, axis=1)) > 2.0  # spread over the box
 
 
+def test_initial_swarm_cold_is_uniform_in_the_box():
+    X, n_warm = initial_swarm(np.random.default_rng(2), np.zeros((2, 30)), np.full((2, 30), 2.0),
+                              50, batched=True)
+    assert n_warm == 0 and X.shape == (2, 50, 30)
+    assert np.all((X >= 0.0) & (X <= 2.0))
+    # every particle is a uniform draw: its coordinate mean is 1 +- 0.105 (1 sigma)
+    assert np.all(np.abs(X.mean(axis=2) - 1.0) < 0.6)
+    assert abs(X.mean() - 1.0) < 0.02 and abs(X.std() - 2.0 / np.sqrt(12.0)) < 0.02
+
+
 def test_initial_swarm_several_seeds_and_clipping():
     rng = np.random.default_rng(1)
     lower, upper = np.zeros((2, 2)), np.ones((2, 2))
