@@ -19,7 +19,17 @@ from typing import Any
 
 from agents.base import Controller, StepResult, WorldView, read_world
 
-__all__ = ["Controller", "StepResult", "WorldView", "available", "make", "read_world", "register"]
+__all__ = [
+    "Controller",
+    "StepResult",
+    "WorldView",
+    "available",
+    "load_class",
+    "make",
+    "read_world",
+    "register",
+    "target",
+]
 
 # name -> "module:attribute" of the controller class; imported lazily so that optional
 # dependencies (casadi, torch) are only needed by the agents that use them.
@@ -36,18 +46,28 @@ def available() -> list[str]:
     return list(_REGISTRY)
 
 
+def target(name: str) -> str:
+    """The ``"module:Class"`` registered as ``name``."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown agent {name!r}; available: {', '.join(available())}")
+    return _REGISTRY[name]
+
+
+def load_class(name: str) -> type[Controller]:
+    """Import and return the controller class registered as ``name`` (without building it)."""
+    module, attr = target(name).split(":")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except ImportError as exc:
+        raise ImportError(f"agent {name!r} cannot be imported ({module}): {exc}") from exc
+
+
 def make(name: str, scenario: Any = None, **options: Any) -> Controller:
     """Build the controller ``name`` for ``scenario`` (preset name, TOML path or Scenario).
 
     Options are the controller class's keyword arguments; an unknown option fails at once.
     """
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown agent {name!r}; available: {', '.join(available())}")
-    module, attr = _REGISTRY[name].split(":")
-    try:
-        cls = getattr(importlib.import_module(module), attr)
-    except ImportError as exc:
-        raise ImportError(f"agent {name!r} cannot be imported ({module}): {exc}") from exc
+    cls = load_class(name)
     params = inspect.signature(cls.__init__).parameters
     if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         allowed = [k for k, p in params.items() if p.kind is p.KEYWORD_ONLY]

@@ -761,7 +761,7 @@ def _agent_class(name: str):
     """Import the class registered as ``name`` (raises ImportError/AttributeError on failure)."""
     import agents
 
-    target = agents._REGISTRY[name]  # the registry has no public lookup of the target
+    target = agents.target(name)
     module, attr = target.split(":")
     return getattr(importlib.import_module(module), attr), target
 
@@ -957,7 +957,7 @@ def _plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> _Plan:
 def _target(name: str) -> str:
     import agents
 
-    return agents._REGISTRY.get(name, "?")
+    return agents.target(name) if name in agents.available() else "?"
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:

@@ -10,6 +10,9 @@ from typing import IO, Any
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text"]
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 def atomic_write(path: str | Path, write: Callable[[IO[Any]], None], mode: str = "w") -> Path:
     """Write through ``write(fileobj)`` into a temp file beside ``path``, then rename it over."""
@@ -17,6 +20,7 @@ def atomic_write(path: str | Path, write: Callable[[IO[Any]], None], mode: str =
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual file mode
         with os.fdopen(fd, mode) as f:
             write(f)
             f.flush()
