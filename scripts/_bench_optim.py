@@ -149,7 +149,8 @@ def bench_pso(seeds: int, iters: int, repeats: int) -> list[dict]:
     print(f"\n[2] PSO vs pyswarms GlobalBestPSO (bh_strategy='nearest' = clip), swarm {P} x {D}, "
           f"{iters} iterations, w={w}, c1={c1}, c2={c2}, velocity clamp {vfrac} x width")
     print(f"{'objective':10} {'optimizer':34} {'final f (median)':>17} {'us/iter':>9} "
-          f"{'speed-up':>9}")
+          f"{'speed-up':>9} {'w/o objective':>14} {'speed-up':>9}")
+    X = np.random.default_rng(0).uniform(lower, upper, (P, D))
     for fname, f in (("sphere", _sphere), ("rastrigin", _rastrigin)):
         def run_pyswarms(seed, f=f):
             np.random.seed(seed)  # pyswarms draws from numpy's global RNG
@@ -166,18 +167,24 @@ def bench_pso(seeds: int, iters: int, repeats: int) -> list[dict]:
                                  v_max=vfrac, bound_velocity=bv))
             prob = FunctionalProblem(f, lower, upper)
             variants[f"agents.optim PSO (bound {bv})"] = (
-                lambda seed, pso=pso, prob=prob: pso.minimize(prob, rng=seed).f
+                lambda seed, pso=pso, prob=prob: pso.minimize(
+                    prob, rng=np.random.default_rng(seed)).f
             )
-        base = None
+        f_med, _, _ = _median_time(lambda f=f: [f(X) for _ in range(100)], 5)
+        f_us = f_med / 100 * 1e6  # the objective's own cost per iteration (same for all)
+        base = base_opt = None
         for label, run in variants.items():
             finals = [run(s) for s in range(seeds)]
             t_med, _, _ = _median_time(lambda run=run: run(0), repeats)
             us = t_med / iters * 1e6
+            opt_us = us - f_us
             base = us if base is None else base
+            base_opt = opt_us if base_opt is None else base_opt
             rows.append({"objective": fname, "optimizer": label, "f": statistics.median(finals),
-                         "us_iter": us, "speedup": base / us})
+                         "us_iter": us, "speedup": base / us, "speedup_opt": base_opt / opt_us})
             print(f"{fname:10} {label:34} {statistics.median(finals):17.3e} {us:9.1f} "
-                  f"{base / us:8.1f}x")
+                  f"{base / us:8.1f}x {opt_us:14.1f} {base_opt / opt_us:8.1f}x")
+        print(f"{'':10} (the objective itself: {f_us:.1f} us per call)")
     return rows
 
 
@@ -209,7 +216,9 @@ def bench_overhead(repeats: int) -> None:
         pso = PSO(PSOOptions(n_particles=P, max_iter=iters))
         X = np.zeros((P, D) if B is None else (B, P, D))
         label = f"PSO {P} x {D}" + ("" if B is None else f", batch of {B}")
-        line(label, lambda pso=pso, prob=prob, B=B: pso.minimize(prob, rng=0, n_batch=B), triv, X)
+        gen = np.random.default_rng(0)
+        line(label, lambda pso=pso, prob=prob, B=B, gen=gen: pso.minimize(prob, rng=gen, n_batch=B),
+             triv, X)
 
     for P, cap, M, D, kind in ((100, 100, 2, 30, "plane"), (100, 100, 2, 30, "point"),
                                (50, 50, 3, 30, "plane"), (40, 50, 2, 20, "plane")):
@@ -224,14 +233,28 @@ def bench_overhead(repeats: int) -> None:
         X = np.random.default_rng(0).random((P, D))
         what = ("worst case: all non-dominated" if kind == "plane"
                 else "best case: one optimum")
+        gen = np.random.default_rng(0)
         line(f"MOPSO {P} x {D}, {M} obj, repository {cap} ({what})",
-             lambda m=m, prob=prob: m.minimize(prob, rng=0), triv, X)
+             lambda m=m, prob=prob, gen=gen: m.minimize(prob, rng=gen), triv, X)
+
+    # A real run: ZDT1 (30 variables) in plain numpy, whose own cost is subtracted.
+    def zdt1(X):
+        f1 = X[:, 0]
+        g = 1.0 + 9.0 / 29.0 * X[:, 1:].sum(axis=1)
+        return np.column_stack([f1, g * (1.0 - np.sqrt(f1 / g))])
+
+    prob = FunctionalProblem(zdt1, np.zeros(30), np.ones(30), 2)
+    m = MOPSO(MOPSOOptions(n_particles=100, repository_size=100, max_iter=iters))
+    gen = np.random.default_rng(0)
+    line("MOPSO 100 x 30, 2 obj, repository 100 (ZDT1, numpy objective)",
+         lambda: m.minimize(prob, rng=gen), zdt1, np.random.default_rng(0).random((100, 30)))
 
     # A typical MPC solve: two robots' problems in one call, 40 particles x 20 dims x 20 iters.
     prob = FunctionalProblem(lambda X: X[..., 0], -np.ones(20), np.ones(20))
     pso = PSO(PSOOptions(n_particles=40, max_iter=20))
     init = np.zeros((2, 20))
-    med, mn, _ = _median_time(lambda: pso.minimize(prob, rng=0, n_batch=2, init=init), repeats)
+    gen = np.random.default_rng(0)
+    med, mn, _ = _median_time(lambda: pso.minimize(prob, rng=gen, n_batch=2, init=init), repeats)
     print(f"{'PSO solve 2 x (40 x 20), 20 iterations, warm start, trivial objective':58} "
           f"{med * 1e6:8.1f} ({mn * 1e6:5.1f}) us per solve")
 
@@ -271,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
         if r["optimizer"].startswith("agents.optim PSO (bound clip)"):
             ok = r["speedup"] >= 5.0
             print(f"  PSO >= 5x faster per iteration than pyswarms ({r['objective']}): "
-                  f"{r['speedup']:.1f}x {'met' if ok else 'NOT met'}")
+                  f"{r['speedup']:.1f}x {'met' if ok else 'NOT met'} "
+                  f"(optimizer alone, objective cost removed: {r['speedup_opt']:.1f}x)")
     return 0
 
 

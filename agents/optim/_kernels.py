@@ -10,6 +10,11 @@ words (``BitGenerator.random_raw``), the cheapest way to get bits out of a numpy
 - other uniforms (coin flips, roulette, mutation) use 32 bits, two per word
   (:func:`raw_to_uniform`).
 
+Stability: ``agents.mpc`` runs :func:`pso_step` and :func:`mopso_step` inside its own compiled
+loops on the same draws as :class:`agents.optim.PSO` / ``MOPSO`` (bit-identical results), so
+their signatures, the random-word layout and :func:`init_swarm` are an interface: change them
+together with ``agents/mpc``.
+
 Conventions: a constraint violation ``g <= 0`` means feasible; ``NaN`` objective values rank as
 ``+inf`` (never preferred); objective rows are compared with feasibility-first dominance.
 """

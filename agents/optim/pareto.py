@@ -174,7 +174,7 @@ def knee(
 
     In normalised objectives the extreme points (minimum of each objective) span a hyperplane
     ``n . z = 1``; the score is ``(n . z - 1) / |n|`` (most negative = knee). A degenerate set of
-    extremes falls back to the plane ``sum(z) = 1``.
+    extremes (singular, or a plane with a non-positive intercept) falls back to ``sum(z) = 1``.
     """
     Z = normalize(F, ideal, nadir)
     n_obj = Z.shape[1]
@@ -182,7 +182,8 @@ def knee(
     normal = np.ones(n_obj)
     try:
         sol = np.linalg.solve(ext, np.ones(n_obj))
-        if np.all(np.isfinite(sol)) and np.linalg.cond(ext) < 1e10:
+        # A proper plane through the extremes has positive intercepts in normalised space.
+        if np.all(np.isfinite(sol)) and np.all(sol > 0.0):
             normal = sol
     except np.linalg.LinAlgError:
         pass

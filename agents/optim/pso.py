@@ -26,15 +26,26 @@ API:
     - ``initial_swarm(...)``: the warm-start / uniform initialisation shared with MOPSO.
     - ``PSOResult(x, f, g, n_iter, n_evals, history)``.
 
-Algorithm per iteration (fused in one numba kernel ``_kernels.pso_step``): personal and global
-bests from the last evaluation, ``v = w v + c1 r1 (p - x) + c2 r2 (g - x)`` with ``r1, r2``
-uniform per particle and dimension, velocity clamp ``|v_d| <= v_max * (upper_d - lower_d)``,
-``x += v``, then clip to the box and reverse the velocity component that hit a bound. Then
-``repair(X)`` (if given) and one ``evaluate`` call.
+Algorithm per iteration (one numba kernel, ``_kernels.pso_step``): personal and global bests
+from the last evaluation (feasibility-first), ``v = w v + c1 r1 (p - x) + c2 r2 (g - x)`` with
+``r1, r2`` uniform per particle and dimension, velocity clamp
+``|v_d| <= v_max * (upper_d - lower_d)``, ``x += v``, then clip to the box; the velocity
+component that hit a bound is reversed (``bound_velocity="reflect"``, default), zeroed
+(``"absorb"``) or kept (``"clip"``). Then ``repair(X)`` (if given) and one ``evaluate`` call.
+Initial swarm: see :func:`initial_swarm`; cold particles start with a velocity uniform in
+``[-v_max, v_max] * width``, warm ones at rest.
 
-Speed: all work arrays are preallocated and reused; one ``BitGenerator.random_raw`` call per
-iteration supplies both ``r1`` and ``r2`` (two 32-bit uniforms per 64-bit word); the best update
-and the move are one compiled call, so the Python overhead per iteration is a few microseconds.
+How the overhead is kept to a few microseconds per iteration:
+    - all work arrays are preallocated per (n_batch, n_particles, n_dims) and reused between
+      solves of a :class:`PSO` instance; results are copies;
+    - random numbers are raw 64-bit words from the caller's generator
+      (``BitGenerator.random_raw``), drawn for the whole solve in one call (in blocks of at most
+      1 MB): 16 bits per ``r1``/``r2``, so four coefficients per word -- a quarter of the
+      generator work of ``Generator.random`` doubles;
+    - the best update, the velocity/position update and the bound handling are one compiled,
+      branch-free call per iteration; the initial swarm (uniform, seeds, Box-Muller cloud) is
+      another single compiled call.
+The same seed gives bit-identical results (for every numpy bit generator).
 """
 
 from __future__ import annotations
@@ -62,9 +73,6 @@ __all__ = [
 
 RepairFn = Callable[[np.ndarray], "np.ndarray | None"]
 """``repair(X) -> X`` applied to every candidate before evaluation; may work in place."""
-
-RngLike = "np.random.Generator | int | None"
-
 
 @runtime_checkable
 class Problem(Protocol):
