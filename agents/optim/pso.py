@@ -268,8 +268,8 @@ def initial_swarm(
 
     Args:
         rng: Random generator.
-        lower: Lower bounds (B, D).
-        upper: Upper bounds (B, D).
+        lower: Lower bounds (B, D), or (D,) for B = 1.
+        upper: Upper bounds, same shape.
         n_particles: Swarm size P.
         init: None (all uniform) or seed solutions, see :meth:`PSO.minimize`.
         warm_fraction: Fraction of the swarm placed at or around the seeds (>= one per seed).
@@ -281,8 +281,10 @@ def initial_swarm(
         batch member are the seeds (clipped to the box), then the cloud around them (seed
         ``k % n_seeds`` for cloud particle ``k``); the rest are uniform in the box.
     """
-    lower = np.ascontiguousarray(lower, dtype=np.float64)
-    upper = np.ascontiguousarray(upper, dtype=np.float64)
+    lower = np.array(np.atleast_2d(lower), dtype=np.float64, order="C")
+    upper = np.array(np.atleast_2d(upper), dtype=np.float64, order="C")
+    if lower.ndim != 2 or lower.shape != upper.shape:
+        raise ValueError(f"lower/upper must be (B, D) or (D,), got {lower.shape}/{upper.shape}")
     B, D = lower.shape
     X = np.empty((B, n_particles, D))
     V = np.empty_like(X)
