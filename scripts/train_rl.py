@@ -59,6 +59,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             default=f.default,
             dest=f"shaping_{f.name}",
         )
+    p.add_argument(
+        "--observation",
+        choices=("env", "body"),
+        default=d.observation,
+        help="policy input: the env's vector, or with body-frame features added",
+    )
     p.add_argument("--collision-mode", choices=("terminate", "continue"), default=d.collision_mode)
     p.add_argument(
         "--route",
@@ -111,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             phase_noise=a.phase_noise,
             reward=a.reward,
             shaping=shaping,
+            observation=a.observation,
             collision_mode=a.collision_mode,
             route=a.route,
             hyperparams=dict(a.hp),

@@ -21,6 +21,7 @@ import numpy as np
 
 from agents.base import Controller, StepResult
 from agents.rl._deps import require
+from agents.rl.features import OBSERVATIONS, add_body_frame, feature_size
 from robotenv.dynamics import saturate
 from robotenv.scenario import Scenario
 
@@ -95,12 +96,24 @@ class RLPolicy(Controller):
         cls = getattr(sb3, self.algo.upper())
         self.model = cls.load(str(zip_path), device=device)
         self.model_path = zip_path
+        self.metadata: dict[str, Any] = (
+            json.loads(json_path.read_text()) if json_path.is_file() else {}
+        )
         obs_shape = self.model.observation_space.shape
-        if obs_shape != (self.layout.size,):
+        # the policy's input: from the run's config, else told apart by its length
+        observation = self.metadata.get("config", {}).get("observation")
+        if observation is None:
+            observation = next(
+                (o for o in OBSERVATIONS if (feature_size(self.layout, o),) == obs_shape), "env"
+            )
+        self.observation = observation
+        expected = (feature_size(self.layout, observation),)
+        if obs_shape != expected:
             raise ValueError(
                 f"model {str(zip_path)!r} takes observations of shape {obs_shape}, scenario "
-                f"{self.scenario.name!r} gives ({self.layout.size},): use the scenario it was "
-                "trained on (or one with as many robots, look-ahead points and obstacles)"
+                f"{self.scenario.name!r} gives {expected} ({observation!r} features): use the "
+                "scenario it was trained on (or one with as many robots, look-ahead points and "
+                "obstacles)"
             )
         if vecnormalize is False:
             vn_path = None
@@ -119,9 +132,6 @@ class RLPolicy(Controller):
                 self._normalizer = pickle.load(f)
             self._normalizer.training = False
         self.vecnormalize_path = vn_path
-        self.metadata: dict[str, Any] = (
-            json.loads(json_path.read_text()) if json_path.is_file() else {}
-        )
         self.deterministic = deterministic
         self.project = project
 
@@ -139,6 +149,8 @@ class RLPolicy(Controller):
         if missing:
             raise ValueError(f"observations lack agent(s) {missing}; expected {self.agents}")
         obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
+        if self.observation == "body":
+            obs = add_body_frame(obs, self.layout)
         if self._normalizer is not None:
             obs = self._normalizer.normalize_obs(obs).astype(np.float32)
         actions, _ = self.model.predict(obs, deterministic=self.deterministic)

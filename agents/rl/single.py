@@ -12,8 +12,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import robotenv
-from agents.rl.rewards import ShapedReward, ShapedRewardWrapper
+from agents.rl.rewards import ShapedReward
+from agents.rl.vec_env import make_parallel_env
 from robotenv.scenario import Scenario
 
 __all__ = ["SingleAgentEnv"]
@@ -31,6 +31,7 @@ class SingleAgentEnv(gym.Env):
             controller's ``act``); default: they stand still.
         reset_options: options of every reset.
         shaping: training reward, or ``None`` for the env's reward.
+        observation: ``"env"`` or ``"body"`` (see :mod:`agents.rl.features`).
         collision_mode: ``"terminate"`` or ``"continue"``.
         render_mode: passed to the env.
     """
@@ -45,13 +46,17 @@ class SingleAgentEnv(gym.Env):
         others: OthersPolicy | None = None,
         reset_options: dict[str, float] | None = None,
         shaping: ShapedReward | None = None,
+        observation: str = "env",
         collision_mode: str = "terminate",
         render_mode: str | None = None,
     ):
-        env = robotenv.parallel_env(
-            scenario=scenario, collision_mode=collision_mode, render_mode=render_mode
+        self.par_env = make_parallel_env(
+            scenario,
+            collision_mode=collision_mode,
+            shaping=shaping,
+            observation=observation,
+            render_mode=render_mode,
         )
-        self.par_env = ShapedRewardWrapper(env, shaping) if shaping is not None else env
         if agent not in self.par_env.possible_agents:
             raise ValueError(f"unknown agent {agent!r}; agents are {self.par_env.possible_agents}")
         self.agent = agent

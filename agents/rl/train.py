@@ -111,6 +111,8 @@ class TrainConfig:
     """``"shaped"`` (:class:`ShapedReward`) or ``"env"`` (the env's own reward)."""
     shaping: ShapedReward = field(default_factory=ShapedReward)
     """Weights of the shaped reward."""
+    observation: str = "body"
+    """Policy input: ``"env"`` (the env's vector) or ``"body"`` (plus body-frame features)."""
     collision_mode: str = "terminate"
     """Env collision mode during training."""
     route: str = "robotenv"
@@ -140,6 +142,10 @@ class TrainConfig:
         if self.lr_schedule not in ("linear", "constant"):
             raise ValueError(
                 f"TrainConfig.lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}"
+            )
+        if self.observation not in ("env", "body"):
+            raise ValueError(
+                f"TrainConfig.observation must be 'env' or 'body', got {self.observation!r}"
             )
         if self.reward not in ("shaped", "env"):
             raise ValueError(f"TrainConfig.reward must be 'shaped' or 'env', got {self.reward!r}")
@@ -265,6 +271,7 @@ def train(config: TrainConfig) -> TrainResult:
         seed=config.seed,
         reset_options=config.reset_options,
         shaping=shaping,
+        observation=config.observation,
         collision_mode=config.collision_mode,
         route=config.route,
         monitor_file=str(run_dir / "monitor.csv"),
@@ -288,6 +295,7 @@ def train(config: TrainConfig) -> TrainResult:
             seed=config.seed + 10_000,
             reset_options=config.reset_options,
             shaping=shaping,
+            observation=config.observation,
             collision_mode=config.collision_mode,
         )
         if config.normalize:

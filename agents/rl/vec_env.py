@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from agents.rl._deps import require
+from agents.rl.features import OBSERVATIONS, BodyFrameWrapper
 from agents.rl.rewards import ShapedReward, ShapedRewardWrapper
 from robotenv.scenario import Scenario, get_scenario
 
@@ -78,15 +79,26 @@ def make_parallel_env(
     *,
     collision_mode: str = "terminate",
     shaping: ShapedReward | None = None,
+    observation: str = "env",
     render_mode: str | None = None,
 ) -> Any:
-    """One robotenv parallel env, with the training reward if ``shaping`` is given."""
+    """One robotenv parallel env, with the training reward and the policy features wrapped on.
+
+    ``shaping=None`` keeps the env's reward; ``observation`` is one of
+    :data:`agents.rl.features.OBSERVATIONS`.
+    """
     import robotenv
 
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
     env = robotenv.parallel_env(
         scenario=get_scenario(scenario), collision_mode=collision_mode, render_mode=render_mode
     )
-    return ShapedRewardWrapper(env, shaping) if shaping is not None else env
+    if shaping is not None:
+        env = ShapedRewardWrapper(env, shaping)
+    if observation == "body":
+        env = BodyFrameWrapper(env)
+    return env
 
 
 SETTLING_FRACTION = 0.10
@@ -157,6 +169,8 @@ class ParallelVecEnv(VecEnv):
             3.14}``); options given through ``set_options`` are merged on top for one reset.
         shaping: training reward (:class:`~agents.rl.rewards.ShapedReward`) or ``None`` for the
             env's own reward.
+        observation: ``"env"`` (the env's vector) or ``"body"`` (plus body-frame features,
+            :mod:`agents.rl.features`).
         collision_mode: passed to the env (``"terminate"`` or ``"continue"``).
         settle_time: start of the steady state for ``ep_steady_rmse`` [s]; default 10 % of
             the episode duration (as ``robotenv.metrics`` settles).
@@ -170,6 +184,7 @@ class ParallelVecEnv(VecEnv):
         *,
         reset_options: dict[str, float] | None = None,
         shaping: ShapedReward | None = None,
+        observation: str = "env",
         collision_mode: str = "terminate",
         settle_time: float | None = None,
         render_mode: str | None = None,
@@ -181,7 +196,11 @@ class ParallelVecEnv(VecEnv):
         self.scenario = sc
         self.envs = [
             make_parallel_env(
-                sc, collision_mode=collision_mode, shaping=shaping, render_mode=render_mode
+                sc,
+                collision_mode=collision_mode,
+                shaping=shaping,
+                observation=observation,
+                render_mode=render_mode,
             )
             for _ in range(n_envs)
         ]
@@ -361,13 +380,16 @@ def _make_supersuit(
     seed: int | None,
     reset_options: dict[str, float] | None,
     shaping: ShapedReward | None,
+    observation: str,
     collision_mode: str,
     settle_time: float | None,
 ) -> Any:
     ss = require("supersuit")
     envs = []
     for k in range(n_envs):
-        par = make_parallel_env(scenario, collision_mode=collision_mode, shaping=shaping)
+        par = make_parallel_env(
+            scenario, collision_mode=collision_mode, shaping=shaping, observation=observation
+        )
         par = SuperSuitBridge(
             par,
             reset_options=reset_options,
@@ -404,6 +426,7 @@ def make_vec_env(
     seed: int | None = None,
     reset_options: dict[str, float] | None = None,
     shaping: ShapedReward | None = None,
+    observation: str = "env",
     collision_mode: str = "terminate",
     settle_time: float | None = None,
     route: str = "robotenv",
@@ -418,6 +441,7 @@ def make_vec_env(
         seed: seed of the first reset (copy ``k`` gets ``seed + k``); ``None`` for entropy.
         reset_options: env reset options applied at every reset (randomized starts).
         shaping: training reward, or ``None`` for the env's reward.
+        observation: ``"env"`` or ``"body"`` (see :mod:`agents.rl.features`).
         collision_mode: ``"terminate"`` or ``"continue"``.
         settle_time: start of the steady state for ``ep_steady_rmse`` [s] (default 10 % of
             the episode).
@@ -438,6 +462,7 @@ def make_vec_env(
             n_envs,
             reset_options=reset_options,
             shaping=shaping,
+            observation=observation,
             collision_mode=collision_mode,
             settle_time=settle_time,
         )
@@ -449,6 +474,7 @@ def make_vec_env(
             seed=seed,
             reset_options=reset_options,
             shaping=shaping,
+            observation=observation,
             collision_mode=collision_mode,
             settle_time=settle_time,
         )

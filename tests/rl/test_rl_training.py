@@ -219,3 +219,15 @@ def test_evaluate_script_runs_the_saved_model(ppo_run, tmp_path):
         assert ppo["episodes"] == 1 and ppo["rmse_settled_m"] > 0
         # the controller requests only feasible actions (projected like the env does)
         assert ppo["constraint_violations"] == 0
+
+
+@pytest.mark.slow
+def test_ppo_learns_to_track(tmp_path):
+    """A few minutes of PPO with the defaults: the tracking error falls well below the start."""
+    config = TrainConfig(
+        timesteps=300_000, out=str(tmp_path), eval_freq=0, checkpoint_freq=0, progress_bar=False
+    )
+    res = train(config)
+    ctrl = agents.make("ppo", "paper-fast", model=str(res.model_path))
+    s = summarize(rollout(ctrl, "paper-fast", range(4), reset_options=config.reset_options))
+    assert s["steady_rmse"] < 0.5  # an untrained policy is at about 1.1 m
