@@ -98,6 +98,15 @@ def _leader_array(sc: Scenario, phases: np.ndarray) -> np.ndarray:
     return rows
 
 
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Show defaults, except ``None`` and ``False`` (the help text says what those mean)."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, False):
+            return action.help
+        return super()._get_help_string(action)
+
 def front_steps(sc: Scenario, phases: np.ndarray, n_steps: int, per_window: int = N_FRONT_STEPS):
     """Steps at which to record Pareto fronts: evenly over each crossing window of the leaders.
 
@@ -804,7 +813,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         prog=prog,
         description="Run controllers in the robotenv environment and report metrics, tables "
         "and figures.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--agent", nargs="+", required=True, metavar="NAME",
                    help=f"one or more of: {', '.join(names)}; or 'all' (every agent that can "

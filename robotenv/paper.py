@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from robotenv import metrics
+from robotenv.evaluate import DefaultsHelpFormatter
 from robotenv.io import atomic_write_text
 from robotenv.metrics import Episode
 
@@ -392,7 +393,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
 
     p = argparse.ArgumentParser(
         prog=prog, description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--seeds", default=DEFAULT_SEEDS, help="seeds: '0-2' or '0,3,5'")
