@@ -28,9 +28,10 @@ so the tests can require the same result as the generic optimizer to the last bi
 
 Layout conventions (all float64 unless noted):
 
-* ``x0 (n, 3)`` current poses of all robots; ``ref (n, N, 4)`` each robot's reference position
-  and direction of motion (x, y, cos, sin) after steps ``1..N``; ``u_prev (n, 2)`` wheels applied in the last env step;
-  ``fixed (n, N, 2)`` predicted positions of robots that a sub-problem does not control.
+* ``x0 (n, 3)`` current poses of all robots; ``ref (n, N, 4)`` each robot's reference
+  position and direction of motion (x, y, cos, sin) after steps ``1..N``; ``u_prev (n, 2)``
+  wheels applied in the last env step; ``fixed (n, N, 2)`` predicted positions of robots that
+  a sub-problem does not control.
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
@@ -85,10 +86,8 @@ def sincos_half(h):
         s_over = 1.0 - h2 / 6.0 * (
             1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0 * (1.0 - h2 / 110.0)))
         )
-        c = 1.0 - h2 / 2.0 * (
-            1.0
-            - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * (1.0 - h2 / 90.0 * (1.0 - h2 / 132.0))))
-        )
+        c5 = 1.0 - h2 / 90.0 * (1.0 - h2 / 132.0)
+        c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * c5)))
         return h * s_over, c, s_over
     s = math.sin(h)
     return s, math.cos(h), s / h
@@ -162,6 +161,35 @@ def repair(X, wheel_base, vmax, omax):
         a, b = repair_pair(flat[m], flat[m + 1], wheel_base, vmax, omax)
         flat[m] = a
         flat[m + 1] = b
+
+
+@njit(cache=True)
+def safe_actions(wheels, wheel_base, vmax, omax, out):
+    """Float32 actions ``out (n, 2)`` from ``wheels (n, 2)`` inside the limits after casting.
+
+    Non-finite values become 0 and each pair is repaired; if the float32 values still break a
+    limit in float64 arithmetic (rounding), both wheels are scaled down by a few float32 ulps,
+    which shrinks ``|v_r|``, ``|v_l|`` and ``|omega|`` together, until they hold.
+    """
+    for i in range(wheels.shape[0]):
+        r = wheels[i, 0]
+        left = wheels[i, 1]
+        if not (np.isfinite(r) and np.isfinite(left)):
+            r = 0.0
+            left = 0.0
+        r, left = repair_pair(r, left, wheel_base, vmax, omax)
+        r32 = np.float32(r)
+        l32 = np.float32(left)
+        for attempt in range(40):
+            fr = np.float64(r32)
+            fl = np.float64(l32)
+            if abs(fr) <= vmax and abs(fl) <= vmax and abs((fr - fl) / wheel_base) <= omax:
+                break
+            f = 1.0 - 1e-7 * 2.0**attempt
+            r32 = np.float32(r * f)
+            l32 = np.float32(left * f)
+        out[i, 0] = r32
+        out[i, 1] = l32
 
 
 # --- cost --------------------------------------------------------------------------------------
@@ -382,7 +410,7 @@ def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw)
     return F
 
 
-# --- fused solvers ---------------------------------------------------------------------------------
+# --- fused solvers -------------------------------------------------------------------------
 @njit(cache=True)
 def pso_fused(
     X, V, PX, PF, PG, GX, GF, GG, F, G, raw, R, inertia, c1, c2, vmax, lower, upper, bounce,

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import Controller, StepResult, read_world
+from agents.mpc import _kernels as K
 from agents.mpc.problem import MPCWeights, NMPCProblem
 from agents.optim.pso import PSOOptions
 from robotenv.scenario import Scenario
@@ -77,24 +78,12 @@ def pso_options(
 def safe_actions(wheels: np.ndarray, wheel_base: float, vmax: float, omax: float) -> np.ndarray:
     """Float32 wheel speeds that satisfy both limits exactly after the env's float64 cast.
 
-    Float32 rounding could lift ``|v_r - v_l| / b`` a hair above ``omax``; this nudges such a
-    pair towards its mean by float32 ulps until the float64 check holds, and replaces anything
-    non-finite by standstill.
+    Float32 rounding could lift ``|v_r - v_l| / b`` a hair above ``omax``; such a pair is pulled
+    towards its mean until the float64 check holds. Anything non-finite becomes standstill.
     """
-    w = np.where(np.isfinite(wheels), wheels, 0.0)
-    w = np.clip(w, -vmax, vmax)
-    a = w.astype(np.float32)
-    for i in range(a.shape[0]):
-        r, left = a[i, 0], a[i, 1]
-        for _ in range(64):
-            om = (float(r) - float(left)) / wheel_base
-            if abs(om) <= omax and abs(float(r)) <= vmax and abs(float(left)) <= vmax:
-                break
-            mid = np.float32(0.5 * (float(r) + float(left)))
-            r = np.nextafter(r, mid)
-            left = np.nextafter(left, mid)
-        a[i, 0], a[i, 1] = r, left
-    return a
+    out = np.empty(np.shape(wheels), dtype=np.float32)
+    K.safe_actions(np.ascontiguousarray(wheels, dtype=np.float64), wheel_base, vmax, omax, out)
+    return out
 
 
 class MPCController(Controller):

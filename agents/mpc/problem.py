@@ -18,14 +18,14 @@ after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k``
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
         + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m|)^2          obstacle intrusion
         + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
-        + w_side sum_k sum_j rhr(p_k, theta_k, p^j_k)                     right-hand rule
+        + w_side sum_k sum_j rhr(p_k, psi_k, p^j_k, psi^j_k)              right-hand rule
 
-with ``psi_k`` the leader's direction of motion, ``R_m`` the contact radius (obstacle radius + robot radius), ``u_{-1}`` the wheels applied
-in the last env step and ``p^j_k`` robot ``j``'s prediction (the candidate's own if ``j`` is
-controlled by the same sub-problem, else the fixed prediction). The hard limits -- obstacle
-contact radius plus the scenario's ``obstacle_margin`` and the robots' ``safety_distance`` --
-are returned separately as violations ``G`` [m summed over the horizon], for feasibility-first
-optimizers; single-objective solvers add ``hard * G``.
+with ``psi_k`` the leader's direction of motion, ``R_m`` the contact radius (obstacle radius +
+robot radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
+prediction (the candidate's own if ``j`` is controlled by the same sub-problem, else the fixed
+prediction). The hard limits -- obstacle contact radius plus the scenario's ``obstacle_margin``
+and the robots' ``safety_distance`` -- are returned separately as violations ``G`` [m summed
+over the horizon], for feasibility-first optimizers; single-objective solvers add ``hard * G``.
 
 Right-hand rule (the symmetry breaker at the head-on crossing). Two robots that meet head-on
 on the same path under symmetric costs stop facing each other at the soft distance and wait:
@@ -57,11 +57,13 @@ import numpy as np
 
 from agents.base import WorldView
 from agents.mpc import _kernels as K
-from robotenv.dynamics import body_to_wheels
 from robotenv.leaders import LeaderParams, reference
 from robotenv.scenario import Scenario
 
 __all__ = ["MPCWeights", "NMPCProblem", "make_blocks"]
+
+_TABLE = 256
+"""Steps of reference kept in the table of :meth:`NMPCProblem._reference`."""
 
 
 @dataclass(frozen=True)
@@ -194,6 +196,7 @@ class NMPCProblem:
             [[o.x, o.y, o.radius + rb.radius] for o in scenario.obstacles], dtype=np.float64
         ).reshape(-1, 3)
         self._leaders = LeaderParams(scenario.leaders)
+        self._table: tuple | None = None
         self._times = scenario.dt * np.arange(1, horizon + 1, dtype=np.float64)
         self.prm = self.packed()
         # per-step state, set by update()
@@ -268,20 +271,52 @@ class NMPCProblem:
             fixed: ``(n, N, 2|3)`` predictions of robots a sub-problem does not control.
         """
         self.x0 = np.ascontiguousarray(world.pose, dtype=np.float64)
-        self._leaders.phase = np.asarray(world.phases, dtype=np.float64)
-        pos, _, heading = reference(self._leaders, (world.time + self._times)[:, None])
-        ref = np.empty((self.scenario.n_robots, self.horizon, 4))
-        ref[..., :2] = pos.transpose(1, 0, 2)
-        ref[..., 2] = np.cos(heading.T)
-        ref[..., 3] = np.sin(heading.T)
-        self.ref = ref
+        self.ref = self._reference(world.time, np.asarray(world.phases, dtype=np.float64))
         if u_prev is None:
-            u_prev = body_to_wheels(
-                world.velocity[:, 0], world.velocity[:, 1], self.scenario.robot.wheel_base
-            )
+            # wheels from the observed (v, omega), as robotenv.dynamics.body_to_wheels
+            half = (0.5 * self.scenario.robot.wheel_base) * world.velocity[:, 1]
+            u_prev = np.empty((len(half), 2))
+            u_prev[:, 0] = world.velocity[:, 0] + half
+            u_prev[:, 1] = world.velocity[:, 0] - half
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = np.ascontiguousarray(np.asarray(fixed)[..., :2], dtype=np.float64)
+
+    def _reference(self, t: float, phases: np.ndarray) -> np.ndarray:
+        """``(n, N, 4)`` reference position and direction of motion after steps 1..N.
+
+        The leaders are pure functions of time, so the values come from a table of
+        :func:`robotenv.leaders.reference` over the next ``_TABLE`` steps, rebuilt when the
+        time leaves it or the phases change (the env's time is a whole number of steps).
+        """
+        dt = self.scenario.dt
+        k = t / dt
+        step = round(k)
+        N = self.horizon
+        tab = self._table
+        if (
+            abs(k - step) > 1e-6
+            or tab is None
+            or not np.array_equal(tab[0], phases)
+            or not tab[1] <= step < tab[1] + _TABLE - N
+        ):
+            if abs(k - step) > 1e-6:  # off the step grid: compute directly
+                return self._reference_at(t + self._times, phases)
+            times = dt * np.arange(step + 1, step + 1 + _TABLE)
+            tab = self._table = (phases.copy(), step, self._reference_at(times, phases))
+        j = step - tab[1]
+        return np.ascontiguousarray(tab[2][:, j : j + N])
+
+    def _reference_at(self, times: np.ndarray, phases: np.ndarray) -> np.ndarray:
+        self._leaders.phase = phases
+        pos, vel, _ = reference(self._leaders, times[:, None])  # (T, n, 2)
+        ref = np.empty((self.scenario.n_robots, len(times), 4))
+        ref[..., :2] = pos.transpose(1, 0, 2)
+        speed = np.linalg.norm(vel, axis=-1).T
+        safe = np.where(speed > 0, speed, 1.0)
+        ref[..., 2] = np.where(speed > 0, vel[..., 0].T / safe, 1.0)  # heading of the velocity
+        ref[..., 3] = np.where(speed > 0, vel[..., 1].T / safe, 0.0)
+        return ref
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objectives and hard violations of candidates.

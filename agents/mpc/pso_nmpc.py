@@ -56,19 +56,21 @@ class PSONMPC(MPCController):
         scenario: str | Scenario | None = None,
         *,
         horizon: int = 10,
-        move_blocking: int | Sequence[int] | None = (1, 1, 2, 3, 3),
-        n_particles: int = 16,
-        iterations: int = 10,
+        move_blocking: int | Sequence[int] | None = (2, 3, 5),
+        n_particles: int = 24,
+        iterations: int = 20,
         weights: MPCWeights | None = None,
-        inertia: float | tuple[float, float] = (0.7, 0.4),
+        inertia: float | tuple[float, float] = 0.5,
         c1: float = 1.5,
         c2: float = 1.5,
-        velocity_clamp: float = 0.25,
+        velocity_clamp: float = 0.1,
         warm_fraction: float = 0.8,
-        warm_spread: float = 0.1,
+        warm_spread: float = 0.01,
         backend: str = "fused",
+
         seed: int | None = None,
     ):
+
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
@@ -86,6 +88,7 @@ class PSONMPC(MPCController):
         # the broadcasts: every robot's shifted plan rolled out from its observed pose
         prob.fixed = prob.predict(prev)[..., :2]
         seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
+
         sol = self.solver.solve(seeds, self._objw, self._rng)
         plans = prob.expand(sol.X)[:, 0]
         rec = {

@@ -107,6 +107,7 @@ class SwarmPSO:
         }  # fmt: skip
         self._ws["G"] = np.zeros((B, P))
         self._ws["R"] = np.empty((2, B, P, D))
+        self._scalar: ScalarNMPC | None = None
 
     def solve(
         self, seeds: np.ndarray, objw: np.ndarray, rng: np.random.Generator
@@ -118,7 +119,9 @@ class SwarmPSO:
             objw: ``(B, C)`` weights of the per-robot objectives.
             rng: the random generator (the only source of randomness).
         """
-        sp = ScalarNMPC(self.problem, objw)
+        sp = self._scalar
+        if sp is None or not np.array_equal(sp.objw, objw):
+            sp = self._scalar = ScalarNMPC(self.problem, objw)
         o = self.options
         if self.backend == "generic":
             res = self._generic.minimize(sp, rng=rng, init=seeds, repair=sp.repair)
@@ -126,7 +129,6 @@ class SwarmPSO:
         else:
             X, f = self._fused(sp, seeds, rng)
             n_iter, n_evals = o.max_iter, o.n_particles * (o.max_iter + 1)
-        X = np.array(X, dtype=np.float64)
         F, G = self.problem.evaluate(X[:, None, :])
         B = self.problem.n_batch
         return PSOSolution(X, f, F[:, 0], G[:, 0], int(n_evals) * B, int(n_iter))

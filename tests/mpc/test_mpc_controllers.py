@@ -1,0 +1,181 @@
+"""The three NMPC controllers: interface, records, determinism, options, constraints, fallback."""
+
+import numpy as np
+import pytest
+
+import agents
+import robotenv
+from agents.mpc.controller import safe_actions
+from agents.mpc.mopso_nmpc import MOPSONMPC
+from agents.mpc.problem import MPCWeights
+from agents.mpc.pso_nmpc import PSONMPC
+from agents.mpc.ws_mompc import WSMOMPC
+from robotenv import dynamics
+
+NAMES = ["pso", "ws", "mopso"]
+SMALL = {"n_particles": 8, "iterations": 3}  # cheap settings for interface tests
+
+
+def _steps(ctrl, scenario, n_steps, seed=0):
+    env = robotenv.parallel_env(scenario=scenario, collision_mode="continue")
+    obs, infos = env.reset(seed=seed)
+    ctrl.reset(seed=seed)
+    out = []
+    for _ in range(n_steps):
+        act = ctrl.act(obs, infos)
+        out.append((act, ctrl.last_result))
+        obs, _, _, _, infos = env.step(act)
+    return out
+
+
+def test_registry_builds_the_classes():
+    for name, cls in zip(NAMES, (PSONMPC, WSMOMPC, MOPSONMPC), strict=True):
+        assert name in agents.available()
+        assert isinstance(agents.make(name, "paper-fast", **SMALL), cls)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_act_and_record(name):
+    ctrl = agents.make(name, "paper-fast", seed=0, **SMALL)
+    (act, res), *_ = _steps(ctrl, "paper-fast", 3)
+    assert set(act) == {"robot_0", "robot_1"}
+    for a in act.values():
+        assert a.dtype == np.float32 and a.shape == (2,)
+    N = ctrl.horizon
+    assert res.actions.shape == (2, 2)
+    assert res.plan.shape == (2, N, 2) and res.predicted.shape == (2, N, 3)
+    np.testing.assert_array_equal(res.plan[:, 0], res.actions)
+    np.testing.assert_allclose(res.predicted, dynamics.rollout(
+        np.array(ctrl.scenario.starts), res.plan, 0.15, 0.1), atol=1e-9)
+    assert res.objectives.shape == (2,)
+    assert res.iterations > 0 and res.evaluations > 0 and res.solve_time > 0
+    if name == "mopso":
+        assert res.front_F.ndim == 2 and res.front_F.shape[1] == 2
+        assert res.front_X.shape == (len(res.front_F), ctrl.problem.n_dims)
+        assert 0 <= res.chosen < len(res.front_F)
+        np.testing.assert_allclose(res.front_F[res.chosen], res.objectives)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_deterministic_for_a_seed(name):
+    a = _steps(agents.make(name, "paper-fast", seed=3, **SMALL), "paper-fast", 15, seed=3)
+    b = _steps(agents.make(name, "paper-fast", seed=3, **SMALL), "paper-fast", 15, seed=3)
+    for (x, _), (y, _) in zip(a, b, strict=True):
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k])
+    # reset(seed) restarts the same sequence on the same controller
+    ctrl = agents.make(name, "paper-fast", seed=3, **SMALL)
+    c = _steps(ctrl, "paper-fast", 15, seed=3)
+    d = _steps(ctrl, "paper-fast", 15, seed=3)
+    for (x, _), (y, _) in zip(c, d, strict=True):
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k])
+
+
+@pytest.mark.parametrize("name", ["pso", "ws"])
+def test_generic_backend_gives_the_same_actions(name):
+    a = _steps(agents.make(name, "paper-fast", seed=1, **SMALL), "paper-fast", 10, seed=1)
+    b = _steps(agents.make(name, "paper-fast", seed=1, backend="generic", **SMALL),
+               "paper-fast", 10, seed=1)
+    for (x, _), (y, _) in zip(a, b, strict=True):
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k])
+
+
+def test_generic_backend_gives_the_same_actions_mopso():
+    a = _steps(agents.make("mopso", "paper-fast", seed=1, **SMALL), "paper-fast", 10, seed=1)
+    b = _steps(agents.make("mopso", "paper-fast", seed=1, backend="generic", **SMALL),
+               "paper-fast", 10, seed=1)
+    for (x, ra), (y, rb) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(ra.front_F, rb.front_F)
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k])
+
+
+BAD = [
+    ({"horizon": 0}, "horizon"),
+    ({"horizon": 2.5}, "horizon"),
+    ({"n_particles": 1}, "n_particles"),
+    ({"iterations": -1}, "iterations"),
+    ({"move_blocking": (3, 3)}, "move_blocking"),
+    ({"weights": {"tracking": 1}}, "weights"),
+    ({"seed": -1}, "seed"),
+    ({"c1": -0.1}, "c1"),
+    ({"warm_fraction": 1.5}, "warm_fraction"),
+    ({"backend": "gpu"}, "backend"),
+    ({"no_such_option": 1}, "no_such_option"),
+]
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("options, match", BAD)
+def test_bad_options_fail_naming_the_option(name, options, match):
+    with pytest.raises(ValueError, match=match):
+        agents.make(name, "paper-fast", **options)
+
+
+@pytest.mark.parametrize(
+    "name, options, match",
+    [
+        ("pso", {"velocity_clamp": 0.0}, "velocity_clamp"),
+        ("pso", {"inertia": (0.5,)}, "inertia"),
+        ("ws", {"objective_weights": (1.0,)}, "objective_weights"),
+        ("ws", {"objective_weights": (0.0, 0.0)}, "objective_weights"),
+        ("mopso", {"decision": "best"}, "decision"),
+        ("mopso", {"repository_size": 0}, "repository_size"),
+        ("mopso", {"mutation_rate": 2.0}, "mutation_rate"),
+        ("mopso", {"decision_tolerance": -1.0}, "decision_tolerance"),
+    ],
+)
+def test_bad_controller_specific_options(name, options, match):
+    with pytest.raises(ValueError, match=match):
+        agents.make(name, "paper-fast", **options)
+
+
+def test_mopso_needs_two_robots():
+    with pytest.raises(ValueError, match="2 robots"):
+        agents.make("mopso", "single")
+
+
+@pytest.mark.parametrize("name, scenario", [("pso", "single"), ("ws", "single"),
+                                            ("pso", "ring-3"), ("ws", "ring-3"),
+                                            ("mopso", "ring-3")])
+def test_any_number_of_robots(name, scenario):
+    ctrl = agents.make(name, scenario, seed=0, **SMALL)
+    steps = _steps(ctrl, scenario, 3)
+    n = ctrl.scenario.n_robots
+    assert len(steps[-1][0]) == n and steps[-1][1].predicted.shape == (n, ctrl.horizon, 3)
+    if name == "mopso":
+        assert steps[-1][1].front_F.shape[1] == n
+
+
+def test_safe_actions_hold_the_limits_after_the_float32_cast():
+    rng = np.random.default_rng(0)
+    b, vmax, omax = 0.15, 0.7, 5.0
+    w = rng.uniform(-1, 1, (20000, 2))
+    # pairs right at the angular-rate limit, the float32 worst case
+    v = rng.uniform(-0.3, 0.3, 5000)
+    w[:5000] = np.column_stack([v + 0.5 * b * omax, v - 0.5 * b * omax])
+    w[-1] = [np.nan, 0.3]
+    a = safe_actions(w, b, vmax, omax).astype(np.float64)
+    sat = dynamics.saturate(a, b, vmax, omax)
+    assert np.all(sat.wheel_excess == 0) and np.all(sat.omega_excess == 0)
+    assert np.all(a[-1] == 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fallback_on_a_broken_solve(name, monkeypatch):
+    ctrl = agents.make(name, "paper-fast", seed=0, **SMALL)
+
+    def broken(prev):
+        return np.full_like(prev, np.nan), {}
+
+    monkeypatch.setattr(ctrl, "_solve", broken)
+    (act, res), = _steps(ctrl, "paper-fast", 1)
+    assert res.status == "fallback"
+    assert all(np.all(np.isfinite(a)) for a in act.values())
+
+
+def test_weights_are_used():
+    ctrl = agents.make("pso", "paper-fast", weights=MPCWeights(rate=3.0), **SMALL)
+    assert ctrl.problem.weights.rate == 3.0
