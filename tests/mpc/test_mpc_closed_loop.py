@@ -1,0 +1,103 @@
+"""Closed-loop behaviour of the three NMPC controllers in robotenv (issue 4's requirements).
+
+Fast tests: one full lap of ``paper-fast`` per controller. Slow tests (``-m slow``): 10 seeds of
+``paper-fast`` (with start noise) and 3 seeds of ``paper`` per controller.
+
+Tolerances, from the runs of the committed defaults on this machine (see the numbers printed by
+``pytest -m slow -s tests/mpc``): tracking RMSE per robot after the start transient (first 10 %
+of the lap) measured 0.09-0.11 m on both scenarios -- most of it is the unavoidable detour
+around the two obstacles that sit on the leaders' path, and the passing manoeuvre at the
+crossing -- so the tests require <= 0.13 m; over the whole lap (with the 0.75 m start offset of
+robot 0) <= 0.18 m; mean error over the last 5 % of the lap <= 0.05 m (back with the leader).
+"""
+
+import numpy as np
+import pytest
+
+import agents
+from agents.mpc.episode import EpisodeStats, run_episode
+from robotenv.scenario import get_scenario
+
+NAMES = ["pso", "ws", "mopso"]
+RMSE_SETTLED = 0.13
+RMSE_FULL = 0.18
+FINAL_ERROR = 0.05
+MAX_STANDSTILL = 3.0  # [s] at the crossing
+MAX_RECOVERY = 10.0  # [s] from a leader leaving an obstacle's zone to its robot being back
+
+
+def check(stats: EpisodeStats, scenario_name: str) -> None:
+    sc = get_scenario(scenario_name)
+    assert stats.robot_collisions == 0
+    assert stats.obstacle_collisions == 0
+    assert stats.constraint_violations == 0
+    assert stats.min_robot_distance >= sc.safety_distance
+    assert stats.min_obstacle_clearance >= sc.obstacle_margin
+    assert stats.crossing_standstill <= MAX_STANDSTILL
+    assert stats.obstacle_recovery <= MAX_RECOVERY
+    assert np.all(stats.rmse_settled <= RMSE_SETTLED), stats.rmse_settled
+    assert np.all(stats.rmse <= RMSE_FULL), stats.rmse
+    assert np.all(stats.final_error <= FINAL_ERROR), stats.final_error
+    assert stats.statuses.get("fallback", 0) == 0
+
+
+def summary(name, scenario, seed, s: EpisodeStats) -> str:
+    return (
+        f"{name} {scenario} seed={seed} rmse={np.round(s.rmse, 4)} settled="
+        f"{np.round(s.rmse_settled, 4)} final={np.round(s.final_error, 4)} "
+        f"d_min={s.min_robot_distance:.3f} clearance_min={s.min_obstacle_clearance:.3f} "
+        f"collisions={s.robot_collisions}+{s.obstacle_collisions} "
+        f"violations={s.constraint_violations} smooth={s.smoothness:.4f} "
+        f"crossing_standstill={s.crossing_standstill:.1f}s recovery={s.obstacle_recovery:.1f}s"
+    )
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_one_lap_paper_fast(name):
+    sc = get_scenario("paper-fast")
+    stats = run_episode(agents.make(name, sc, seed=0), sc, seed=0)
+    print(summary(name, "paper-fast", 0, stats))
+    assert stats.steps == sc.max_steps
+    check(stats, "paper-fast")
+
+
+def test_crossing_needs_the_right_hand_rule():
+    """The symmetry breaker matters: without it the centralized WS-MOMPC stalls head-on.
+
+    Measured (seed 0, first 12 s of paper-fast): without the rule the robots stand still for
+    1.7 s at 0.31 m and fall 0.55-0.58 m behind their leaders (on ``paper`` they wait 25 s);
+    with it they pass without stopping, at most 0.22 m behind.
+    """
+    from agents.mpc.problem import MPCWeights
+
+    sc = get_scenario("paper-fast")
+    without = run_episode(agents.make("ws", sc, seed=0, weights=MPCWeights(right_hand=0.0)),
+                          sc, seed=0, max_steps=120)
+    with_rule = run_episode(agents.make("ws", sc, seed=0), sc, seed=0, max_steps=120)
+    assert with_rule.crossing_standstill == 0.0 < without.crossing_standstill
+    assert with_rule.rmse.max() < 0.5 * without.rmse.max()
+
+
+NOISE = {"start_noise": 0.02, "heading_noise": 0.1}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", range(10))
+def test_requirement_paper_fast(name, seed):
+    sc = get_scenario("paper-fast")
+    stats = run_episode(agents.make(name, sc, seed=seed), sc, seed=seed,
+                        reset_options=NOISE if seed else None)
+    print(summary(name, "paper-fast", seed, stats))
+    check(stats, "paper-fast")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", range(3))
+def test_requirement_paper(name, seed):
+    sc = get_scenario("paper")
+    stats = run_episode(agents.make(name, sc, seed=seed), sc, seed=seed,
+                        reset_options=NOISE if seed else None)
+    print(summary(name, "paper", seed, stats))
+    check(stats, "paper")
