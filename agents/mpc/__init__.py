@@ -1,0 +1,18 @@
+"""NMPC controllers of the paper: PSO-NMPC, WS-MOMPC and MOPSO-NMPC.
+
+* :mod:`agents.mpc.problem` -- the NMPC problem (eqs. (5)/(7)): batched compiled rollout and
+  cost over candidate plans, :class:`MPCWeights`, move blocking, warm start by shifting.
+* :mod:`agents.mpc.swarm` -- :mod:`agents.optim` 's PSO and MOPSO applied to the problem,
+  generic or fused into one compiled loop (bit-identical results).
+* :mod:`agents.mpc.pso_nmpc`, :mod:`agents.mpc.ws_mompc`, :mod:`agents.mpc.mopso_nmpc` -- the
+  controllers (``agents.make("pso" | "ws" | "mopso", scenario, **options)``).
+* :mod:`agents.mpc.episode` -- closed-loop runs and the behaviour measures used by the tests and
+  ``scripts/benchmark.py mpc``.
+"""
+
+from agents.mpc.mopso_nmpc import MOPSONMPC
+from agents.mpc.problem import MPCWeights, NMPCProblem, make_blocks
+from agents.mpc.pso_nmpc import PSONMPC
+from agents.mpc.ws_mompc import WSMOMPC
+
+__all__ = ["MOPSONMPC", "PSONMPC", "WSMOMPC", "MPCWeights", "NMPCProblem", "make_blocks"]

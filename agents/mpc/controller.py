@@ -139,6 +139,7 @@ class MPCController(Controller):
         s = self.seed if seed is None else check_int("seed", seed, 0)
         self._rng = np.random.default_rng(s)
         self._plan: np.ndarray | None = None
+        self._check: NMPCProblem | None = None
 
     def _next_seed(self) -> int:
         return int(self._rng.integers(0, 2**63 - 1))
@@ -154,8 +155,10 @@ class MPCController(Controller):
         prev = prob.hold() if self._plan is None else prob.shift(self._plan)
         plans, rec = self._solve(prev)
         status = rec.pop("status", "ok")
-        if not np.all(np.isfinite(plans)):
-            plans, status = self._fallback(prev), "fallback"
+        if status != "ok" or not np.all(np.isfinite(plans)):
+            plans, replaced = self._safest(plans, prev)
+            if replaced:
+                status = "fallback"
         self._plan = plans
         actions = safe_actions(plans[:, 0], *self._limits)
         plans = plans.copy()
@@ -170,22 +173,33 @@ class MPCController(Controller):
         )
         return self._actions_dict(actions)
 
-    def _fallback(self, prev: np.ndarray) -> np.ndarray:
-        """The least-violating of: the shifted previous plan, it at half speed, standstill."""
+    def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Safe fallback when the solve found nothing feasible (or returned non-finite plans).
+
+        Among the solver's plans, the shifted previous plans, those at half speed (braking
+        along the previous plan) and standstill, each sub-problem keeps the candidate with the
+        least hard violation over the horizon; ties keep the solver's plan. Returns the plans
+        and whether any were replaced.
+        """
         prob = self.problem
-        cands = np.stack([prev, 0.5 * prev, np.zeros_like(prev)])  # (3, n, N, 2)
-        cands = np.where(np.isfinite(cands), cands, 0.0)
-        n = self.scenario.n_robots
-        prob.fixed = prob.predict(cands[2])[..., :2]
-        # evaluate every robot's candidates as its own sub-problem against standing others
-        solo = NMPCProblem(
-            self.scenario, [(i,) for i in range(n)], horizon=self.horizon, weights=self.weights
-        )
-        solo.x0, solo.ref, solo.u_prev, solo.fixed = prob.x0, prob.ref, prob.u_prev, prob.fixed
-        X = cands.transpose(1, 0, 2, 3).reshape(n, 3, -1)
-        _, G = solo.evaluate(X)
-        best = np.argmin(G[..., 0], axis=1)
-        return cands[best, np.arange(n)]
+        good = np.isfinite(plans).all(axis=(1, 2))
+        cands = np.stack([np.where(np.isfinite(plans), plans, 0.0), prev, 0.5 * prev,
+                          np.zeros_like(prev)])  # (4, n, N, 2)
+        if self._check is None:  # the same groups, one block per step: plans as they are
+            groups = [tuple(c) for c in prob.ctrl.tolist()]
+            self._check = NMPCProblem(self.scenario, groups, horizon=self.horizon,
+                                      weights=self.weights)
+        chk = self._check
+        chk.x0, chk.ref, chk.u_prev, chk.fixed = prob.x0, prob.ref, prob.u_prev, prob.fixed
+        X = cands[:, prob.ctrl].transpose(1, 0, 2, 3, 4).reshape(prob.n_batch, 4, -1)
+        _, G = chk.evaluate(X)
+        viol = G.sum(axis=2)  # (B, 4)
+        viol[:, 0] = np.where(good[prob.ctrl].all(axis=1), viol[:, 0], np.inf)
+        pick = np.argmin(viol, axis=1)
+        out = plans.copy()
+        for b, k in enumerate(pick):
+            out[prob.ctrl[b]] = cands[k, prob.ctrl[b]]
+        return out, bool(np.any(pick > 0))
 
     def _solve(self, prev: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         raise NotImplementedError

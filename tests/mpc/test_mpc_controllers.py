@@ -179,3 +179,23 @@ def test_fallback_on_a_broken_solve(name, monkeypatch):
 def test_weights_are_used():
     ctrl = agents.make("pso", "paper-fast", weights=MPCWeights(rate=3.0), **SMALL)
     assert ctrl.problem.weights.rate == 3.0
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_infeasible_plan_falls_back_to_the_least_violating(name, monkeypatch):
+    from robotenv.scenario import Lissajous, Obstacle, Scenario
+
+    sc = Scenario(
+        leaders=(Lissajous(w0=0.2), Lissajous(w0=0.2, phase=np.pi)),
+        starts=((0.25, 0.0, np.pi / 2), (-0.75, 0.0, -np.pi / 2)),
+        obstacles=(Obstacle(0.25, 0.35, 0.1),), max_steps=10,
+    )
+    ctrl = agents.make(name, sc, seed=0, **SMALL)
+
+    def into_the_obstacle(prev):
+        return np.full_like(prev, 0.7), {"status": "infeasible"}
+
+    monkeypatch.setattr(ctrl, "_solve", into_the_obstacle)
+    (act, res), = _steps(ctrl, sc, 1)
+    assert res.status == "fallback"
+    np.testing.assert_array_equal(act["robot_0"], [0.0, 0.0])  # standstill (the held wheels)
