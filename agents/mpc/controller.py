@@ -141,9 +141,6 @@ class MPCController(Controller):
         self._plan: np.ndarray | None = None
         self._check: NMPCProblem | None = None
 
-    def _next_seed(self) -> int:
-        return int(self._rng.integers(0, 2**63 - 1))
-
     def act(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None = None
     ) -> dict[str, np.ndarray]:

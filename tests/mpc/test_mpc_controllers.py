@@ -199,3 +199,13 @@ def test_infeasible_plan_falls_back_to_the_least_violating(name, monkeypatch):
     (act, res), = _steps(ctrl, sc, 1)
     assert res.status == "fallback"
     np.testing.assert_array_equal(act["robot_0"], [0.0, 0.0])  # standstill (the held wheels)
+
+
+def test_stable_decision_prefers_the_member_near_the_previous_plan():
+    stable = agents.make("mopso", "paper-fast", **SMALL)
+    plain = agents.make("mopso", "paper-fast", decision="compromise", **SMALL)
+    F = np.array([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5], [0.52, 0.5]])
+    X = np.array([[0.0], [1.0], [2.0], [3.0]])
+    assert plain._pick(F, X, np.array([3.1])) == 2  # the compromise
+    assert stable._pick(F, X, np.array([3.1])) == 3  # near-compromise and nearest the plan
+    assert stable._pick(F, X, np.array([0.1])) == 2  # member 0 is not near the compromise
