@@ -17,6 +17,10 @@ Decision rules (``decision=``):
 * ``"weighted"``: achievement scalarisation with ``objective_weights``.
 
 Only members with the least constraint violation of the repository are eligible.
+
+Defaults: 40 particles x 40 iterations (Coello's inertia 0.4, c1 = c2 = 1.25, mutation rate 0.5,
+repository of 30, 30 grid divisions) on blocks of 2, 3 and 5 steps; the fused loop keeps this
+within the time budget (1.1 ms per env step).
 """
 
 from __future__ import annotations

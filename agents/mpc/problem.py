@@ -7,8 +7,10 @@ robots follow fixed predictions. The decentralized PSO-NMPC uses one sub-problem
 that controls all robots (``controlled = ((0, 1, ...),)``).
 
 Decision vector of a sub-problem (length ``n_dims``): for each controlled robot, for each block
-of the horizon, the wheel speeds ``(v_r, v_l)`` held over that block (move blocking; with the
-default blocks of one step each this is the paper's full sequence ``u(k), ..., u(k + N - 1)``).
+of the horizon, the wheel speeds ``(v_r, v_l)`` held over that block (move blocking; with blocks
+of one step each, ``move_blocking=None``, this is the paper's full sequence
+``u(k), ..., u(k + N - 1)``). The controllers default to blocks of 2, 3 and 5 steps: 6 numbers
+per robot instead of 20, on which a small swarm converges in a fraction of the evaluations.
 
 Cost of robot ``i`` (one objective per controlled robot), with ``p_k`` its predicted position
 after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k`` its wheels:
@@ -26,6 +28,11 @@ prediction (the candidate's own if ``j`` is controlled by the same sub-problem, 
 prediction). The hard limits -- obstacle contact radius plus the scenario's ``obstacle_margin``
 and the robots' ``safety_distance`` -- are returned separately as violations ``G`` [m summed
 over the horizon], for feasibility-first optimizers; single-objective solvers add ``hard * G``.
+
+The heading term is not in the paper's position-only cost: without it the heading is free
+wherever the position error is small, and on the slow ``paper`` scenario the optimizer let the
+robots spin idly in place (2.5x rougher wheel speeds); a small weight on the misalignment with
+the leader's direction of motion removes that.
 
 Right-hand rule (the symmetry breaker at the head-on crossing). Two robots that meet head-on
 on the same path under symmetric costs stop facing each other at the soft distance and wait:

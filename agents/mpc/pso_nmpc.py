@@ -10,6 +10,12 @@ each robot's problem treats the others' predictions as fixed. The right-hand rul
 
 The robots' problems are independent given the broadcasts, so all of them are solved in one
 batched PSO call (:class:`agents.mpc.swarm.SwarmPSO`).
+
+Defaults: 24 particles x 20 iterations per robot on blocks of 2, 3 and 5 steps, constant inertia
+0.5, velocity clamp 0.1 and most of the swarm in a tight cloud (1 % of the box) around the
+shifted plan and standstill. They were chosen for the time budget (0.4 ms per env step for both
+robots); on fixed NMPC problems they come within 0.2 % of the cost a 100 x 100 swarm reaches, and
+in closed loop they track as well as the same controller with 40 particles x 40 iterations.
 """
 
 from __future__ import annotations

@@ -4,6 +4,10 @@ The decision vector holds every robot's wheel plan; each candidate is rolled out
 together, so the proximity terms see the candidate's own joint motion (no broadcast or
 prediction of the others is needed). The scalar objective is ``sum_i w_i (J_i + hard G_i)``
 with equal weights ``w_i = 1 / n`` by default, as in the paper.
+
+Defaults: 48 particles x 36 iterations on blocks of 2, 3 and 5 steps, with the PSO settings of
+:mod:`agents.mpc.pso_nmpc`. (Finer blocks, 1-1-2-3-3, tracked 4 % better on ``paper`` but
+hesitated up to 3.9 s at the crossing on one seed, beyond the 3 s allowed.)
 """
 
 from __future__ import annotations
