@@ -496,3 +496,29 @@ def mopso_fused(
             _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc,
                         F, G)
     return n_rep
+
+
+# --- cache coherence ---------------------------------------------------------------------------
+def _flush_if_optim_changed() -> None:
+    """Drop the cached fused solvers when ``agents/optim/_kernels.py`` has changed.
+
+    Numba's on-disk cache is keyed by this file alone, but the fused solvers contain the
+    compiled code of the optimizers' step kernels; after an edit there, the stale copies would
+    keep running. A stamp of the optimizer kernels' source next to the cache decides.
+    """
+    import hashlib
+    from pathlib import Path
+
+    try:
+        stamp = hashlib.sha256(Path(opt.__file__).read_bytes()).hexdigest()
+        path = Path(pso_fused._cache._cache_path) / "agents_mpc_fused.optim-stamp"
+        if not path.is_file() or path.read_text() != stamp:
+            for fn in (pso_fused, mopso_fused):
+                fn._cache.flush()
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(stamp)
+    except (OSError, AttributeError):  # read-only tree or another numba layout: keep going
+        pass
+
+
+_flush_if_optim_changed()
