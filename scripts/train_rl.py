@@ -84,6 +84,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-freq", type=int, default=d.eval_freq, help="timesteps; 0: never")
     p.add_argument("--n-eval-episodes", type=int, default=d.n_eval_episodes)
     p.add_argument("--checkpoint-freq", type=int, default=d.checkpoint_freq)
+    p.add_argument("--max-minutes", type=float, default=d.max_minutes, help="wall-time limit")
     p.add_argument("--device", default=d.device)
     p.add_argument("--threads", type=int, default=d.n_threads, help="torch CPU threads")
     p.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=d.progress_bar)
@@ -125,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             eval_freq=a.eval_freq,
             n_eval_episodes=a.n_eval_episodes,
             checkpoint_freq=a.checkpoint_freq,
+            max_minutes=a.max_minutes,
             device=a.device,
             n_threads=a.threads,
             progress_bar=a.progress_bar,

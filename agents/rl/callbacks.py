@@ -7,6 +7,7 @@ the infos of an episode's last step.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ __all__ = [
     "MetricsEvalCallback",
     "ProgressBarCallback",
     "SaveVecNormalizeCallback",
+    "WallTimeLimitCallback",
     "summarize_episodes",
 ]
 
@@ -128,6 +130,25 @@ class SaveVecNormalizeCallback(BaseCallback):
             self.path.parent.mkdir(parents=True, exist_ok=True)
             vn.save(str(self.path))
         return True
+
+
+class WallTimeLimitCallback(BaseCallback):
+    """Stop training once ``seconds`` of wall time have passed since it started."""
+
+    def __init__(self, seconds: float, verbose: int = 0):
+        super().__init__(verbose)
+        self.seconds = seconds
+        self._t0 = 0.0
+        self.stopped = False
+
+    def _on_training_start(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if time.perf_counter() - self._t0 < self.seconds:
+            return True
+        self.stopped = True
+        return False
 
 
 class ProgressBarCallback(BaseCallback):

@@ -45,19 +45,19 @@ __all__ = ["ShapedReward", "ShapedRewardWrapper"]
 class ShapedReward:
     """Weights of the training reward (see the module docstring for the formula)."""
 
-    alive_bonus: float = 2.5
+    alive_bonus: float = 4.5
     """Reward for every step survived, before costs; the step cost is capped at it."""
     error_cap: float = 1.0
     """Distance to the leader beyond which the tracking terms stop growing [m]."""
     tracking: float = 1.0
     """Weight of the squared distance to the own leader [1/m^2] (the env's is 1)."""
-    tracking_abs: float = 1.0
+    tracking_abs: float = 3.0
     """Weight of the distance to the own leader [1/m]: a slope at zero error."""
     effort: float = 0.01
     """Weight of the squared wheel speeds [s^2/m^2] (the env's is 0.01)."""
     clearance: float = 1.0
     """Weight of the squared normalized intrusions into the obstacle and robot buffers."""
-    obstacle_buffer: float = 0.10
+    obstacle_buffer: float = 0.075
     """Air gap to an obstacle below which the clearance cost starts [m]."""
     robot_buffer: float = 0.35
     """Centre distance to another robot below which the clearance cost starts [m]."""

@@ -54,7 +54,7 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "ent_coef": 0.0,
         "max_grad_norm": 0.5,
         "target_kl": 0.03,
-        "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.0},
+        "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.6},
     },
     "sac": {
         "learning_rate": 3e-4,
@@ -89,8 +89,8 @@ class TrainConfig:
     """``"ppo"``, ``"sac"`` or ``"td3"``."""
     scenario: str = "paper-fast"
     """Preset name or TOML path."""
-    timesteps: int = 500_000
-    """SB3 timesteps: one per robot per env step."""
+    timesteps: int = 7_000_000
+    """SB3 timesteps: one per robot per env step (the default takes ~25 min on 2 cores)."""
     seed: int = 0
     """Seed of the model, the training envs and the evaluation env."""
     out: str = "models"
@@ -121,12 +121,14 @@ class TrainConfig:
     """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
     lr_schedule: str = "linear"
     """``"linear"`` (learning rate decays to 0 at the end of the run) or ``"constant"``."""
-    eval_freq: int = 50_000
+    eval_freq: int = 250_000
     """Evaluate every this many timesteps (0: never)."""
     n_eval_episodes: int = 10
     """Robot-episodes per evaluation (both robots of an episode count)."""
-    checkpoint_freq: int = 250_000
+    checkpoint_freq: int = 1_000_000
     """Save a checkpoint every this many timesteps (0: never)."""
+    max_minutes: float | None = None
+    """Stop training after this much wall time (``None``: no limit); the model is saved."""
     device: str = "cpu"
     """Torch device."""
     n_threads: int = 1
@@ -161,6 +163,12 @@ class TrainConfig:
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"TrainConfig.{name} must be a finite number >= 0, got {v!r}")
+        if self.max_minutes is not None and not (
+            math.isfinite(self.max_minutes) and self.max_minutes > 0
+        ):
+            raise ValueError(
+                f"TrainConfig.max_minutes must be a number > 0 or None, got {self.max_minutes!r}"
+            )
         get_scenario(self.scenario)  # fails on an unknown preset or file
 
     @property
@@ -255,6 +263,7 @@ def train(config: TrainConfig) -> TrainResult:
         MetricsEvalCallback,
         ProgressBarCallback,
         SaveVecNormalizeCallback,
+        WallTimeLimitCallback,
     )
     from agents.rl.vec_env import make_vec_env
 
@@ -326,6 +335,8 @@ def train(config: TrainConfig) -> TrainResult:
                 save_vecnormalize=config.normalize,
             )
         )
+    if config.max_minutes is not None:
+        callbacks.append(WallTimeLimitCallback(60.0 * config.max_minutes))
     if config.progress_bar:
         callbacks.append(ProgressBarCallback(config.timesteps))
 

@@ -231,3 +231,18 @@ def test_ppo_learns_to_track(tmp_path):
     ctrl = agents.make("ppo", "paper-fast", model=str(res.model_path))
     s = summarize(rollout(ctrl, "paper-fast", range(4), reset_options=config.reset_options))
     assert s["steady_rmse"] < 0.5  # an untrained policy is at about 1.1 m
+
+
+def test_wall_time_limit_stops_and_saves(tmp_path):
+    config = TrainConfig(
+        timesteps=10_000_000,
+        max_minutes=0.02,
+        n_envs=1,
+        out=str(tmp_path),
+        eval_freq=0,
+        checkpoint_freq=0,
+        progress_bar=False,
+    )
+    res = train(config)
+    assert res.timesteps < config.timesteps and res.model_path.is_file()
+    assert res.wall_time < 30
