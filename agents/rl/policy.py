@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,15 @@ def model_paths(model: str | Path) -> tuple[Path, Path, Path]:
     )
 
 
+def _vecnormalize_candidates(zip_path: Path) -> list[Path]:
+    """Where the statistics of a model are: ``train``'s naming, then SB3 checkpoints'."""
+    out = [model_paths(zip_path)[1]]
+    m = re.fullmatch(r"(.*)_(\d+)_steps", zip_path.stem)
+    if m:  # CheckpointCallback: <prefix>_<n>_steps.zip + <prefix>_vecnormalize_<n>_steps.pkl
+        out.append(zip_path.with_name(f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl"))
+    return out
+
+
 class RLPolicy(Controller):
     """A trained SB3 policy as a :class:`~agents.base.Controller` (deterministic actions).
 
@@ -48,7 +58,9 @@ class RLPolicy(Controller):
         model: path of the saved model (``.zip``; the suffix may be left out).
         seed: unused by a deterministic policy; accepted for the common interface.
         vecnormalize: path of the ``VecNormalize`` statistics; default ``<model>.vecnormalize.pkl``
-            if it exists. ``False`` to ignore them.
+            (or an SB3 checkpoint's ``<prefix>_vecnormalize_<n>_steps.pkl``) if it exists, and
+            an error if it does not while the run's JSON says it normalized. ``False`` to
+            ignore them.
         deterministic: act with the policy's mean action (default) or sample.
         project: project the policy's action onto the wheel-speed and angular-rate limits
             with the env's own :func:`robotenv.dynamics.saturate`, so that the controller
@@ -118,9 +130,13 @@ class RLPolicy(Controller):
         if vecnormalize is False:
             vn_path = None
         elif vecnormalize is None or vecnormalize is True:
-            vn_path = vn_default if vn_default.is_file() else None
-            if vecnormalize is True and vn_path is None:
-                raise FileNotFoundError(f"no VecNormalize statistics at {str(vn_default)!r}")
+            vn_path = next((p for p in _vecnormalize_candidates(zip_path) if p.is_file()), None)
+            trained_with = self.metadata.get("config", {}).get("normalize")
+            if vn_path is None and (vecnormalize is True or trained_with):
+                raise FileNotFoundError(
+                    f"no VecNormalize statistics at {str(vn_default)!r} (the model was trained "
+                    "with normalized observations); pass vecnormalize=<path>"
+                )
         else:
             vn_path = Path(vecnormalize)
             if not vn_path.is_file():

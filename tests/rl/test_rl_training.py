@@ -90,6 +90,9 @@ def test_model_path_without_suffix_and_best_model(ppo_run):
     assert ctrl.model_path == res.model_path
     best = agents.make("ppo", "paper-fast", model=str(res.best_model_path))
     assert best.vecnormalize_path is not None
+    ckpt = sorted((res.run_dir / "checkpoints").glob("*_steps.zip"))[0]
+    ctrl = agents.make("ppo", "paper-fast", model=str(ckpt))
+    assert ctrl.vecnormalize_path is not None and "vecnormalize" in ctrl.vecnormalize_path.name
 
 
 def test_quick_rollout_metrics(ppo_run):
