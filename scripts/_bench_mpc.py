@@ -5,9 +5,18 @@ per env step for both robots together (``act`` wall time: median, p95, max) with
 settings, beside the paper's Table 1 and this project's target (a tenth of it); the first-call
 time in a fresh process (imports + numba cache load + first ``act``); and the closed-loop quality
 of the same run (tracking RMSE per robot, smallest robot distance and obstacle clearance,
-collisions, smoothness = mean |u_k - u_{k-1}|, longest standstill at the crossing). The same
-controller at 40 particles x 40 iterations x N = 10 (the quality reference of issue 4) runs
-beside it, and the same once more without move blocking (the paper's full decision vector).
+collisions, constraint violations, smoothness = mean |u_k - u_{k-1}| and the total variation of
+omega, closed-loop cost, longest standstill at the crossing). The same controller at 40 particles
+x 40 iterations x N = 10 (the quality reference of issue 4) runs beside it, and once more without
+move blocking (the paper's full decision vector).
+
+The gradient-based references run in the same process on the same episode: ``ipopt`` (one IPOPT
+NLP per robot, like ``pso``) and ``ipopt-central`` (one NLP over both robots, like ``ws``), and
+the script prints the ratios of controller time (median and max) and of closed-loop quality
+(cost, RMSE) of each PSO agent to its IPOPT counterpart.
+
+Episodes are run by :func:`robotenv.evaluate.run_episode` and measured by
+:func:`robotenv.metrics.episode_metrics`, exactly as ``scripts/evaluate.py`` does.
 
 Run alone (``python scripts/_bench_mpc.py [--steps N]``) or as ``scripts/benchmark.py mpc``.
 Timings are wall times on a shared machine: run it when the machine is quiet, or read the ratios.
@@ -23,8 +32,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -37,6 +44,8 @@ CONFIGS = (
     ("40x40xN10", REFERENCE),
     ("40x40 unblocked", {**REFERENCE, "move_blocking": None}),
 )
+IPOPT_TWIN = {"pso": "ipopt", "ws": "ipopt-central", "mopso": "ipopt-central"}
+"""The gradient-based solver of the same problem: decentralized for pso, centralized otherwise."""
 
 _COLD = """
 import json, time
@@ -64,23 +73,35 @@ def cold_start(name: str, scenario: str) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _run(name, sc, seed, steps, opts):
+    from robotenv import metrics
+    from robotenv.evaluate import run_episode
+
+    t0 = time.perf_counter()
+    ep = run_episode(name, sc, seed, steps=steps, options={"seed": seed, **opts})
+    wall = time.perf_counter() - t0
+    return ep, metrics.episode_metrics(ep), wall
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print the tables; returns 0."""
-    ap = argparse.ArgumentParser(prog="_bench_mpc", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="benchmark.py mpc", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper", help="scenario preset (default: paper)")
     ap.add_argument("--steps", type=int, default=None, help="env steps per run (default: a lap)")
     ap.add_argument("--seed", type=int, default=0, help="env and controller seed")
     ap.add_argument("--controllers", default="pso,ws,mopso", help="comma-separated names")
     ap.add_argument("--no-reference", action="store_true", help="skip the 40x40 references")
+    ap.add_argument("--no-ipopt", action="store_true", help="skip the IPOPT references")
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process timing")
     args = ap.parse_args(argv)
 
-    import agents
-    from agents.mpc.episode import run_episode
     from robotenv.scenario import get_scenario
 
     sc = get_scenario(args.scenario)
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PAPER_MS]
+    if unknown:
+        ap.error(f"--controllers: unknown {unknown}; choose from {', '.join(PAPER_MS)}")
     configs = CONFIGS[:1] if args.no_reference else CONFIGS
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     steps = args.steps or sc.max_steps
@@ -95,44 +116,71 @@ def main(argv: list[str] | None = None) -> int:
                   f"(numba cache load) {c['first_act'] * 1e3:.1f} ms, second act "
                   f"{c['second_act'] * 1e3:.2f} ms", flush=True)
         for label, opts in configs:
-            ctrl = agents.make(name, sc, seed=args.seed, **opts)
-            t0 = time.perf_counter()
-            st = run_episode(ctrl, sc, seed=args.seed, max_steps=args.steps)
-            wall = time.perf_counter() - t0
-            t = st.solve_times * 1e3
-            rows.append((name, label, st, t, wall))
-            print(f"  {name:5s} {label:16s} done in {wall:.1f} s", flush=True)
+            ep, m, wall = _run(name, sc, args.seed, args.steps, opts)
+            rows.append((name, label, ep, m))
+            print(f"  {name:13s} {label:16s} done in {wall:.1f} s", flush=True)
+    ipopt_rows = {}
+    if not args.no_ipopt:
+        try:
+            import casadi  # noqa: F401
+        except ImportError:
+            print('  IPOPT references skipped: pip install "robotenv[mpc-ref]"')
+        else:
+            for twin in dict.fromkeys(IPOPT_TWIN[n] for n in names):
+                ep, m, wall = _run(twin, sc, args.seed, args.steps, {})
+                ipopt_rows[twin] = m
+                rows.append((twin, "default", ep, m))
+                print(f"  {twin:13s} {'default':16s} done in {wall:.1f} s", flush=True)
 
     print()
     print("Controller time per env step, both robots together [ms] (act wall time)")
-    hdr = (f"{'controller':10s} {'config':16s} {'median':>7s} {'p95':>7s} {'max':>7s} "
+    hdr = (f"{'controller':13s} {'config':16s} {'median':>7s} {'p95':>7s} {'max':>7s} "
            f"{'p95/med':>7s} {'paper T1':>9s} {'target':>7s} {'evals/step':>10s}")
     print(hdr)
     print("-" * len(hdr))
-    for name, label, _st, t, _ in rows:
-        ctrl_evals = _evals(name, label, sc)
-        print(f"{name:10s} {label:16s} {np.median(t):7.3f} {np.percentile(t, 95):7.3f} "
-              f"{t.max():7.3f} {np.percentile(t, 95) / np.median(t):7.2f} "
-              f"{PAPER_MS[name]:>9s} {'<= ' + str(TARGET_MS[name]):>7s} {ctrl_evals:10d}")
+    for name, label, _ep, m in rows:
+        med, p95, mx = m["step_ms_median"], m["step_ms_p95"], m["step_ms_max"]
+        paper = PAPER_MS.get(name, "-")
+        target = f"<= {TARGET_MS[name]}" if name in TARGET_MS else "-"
+        evals = _evals(name, label, sc) if name in PAPER_MS else "-"
+        print(f"{name:13s} {label:16s} {med:7.3f} {p95:7.3f} {mx:7.3f} {p95 / med:7.2f} "
+              f"{paper:>9s} {target:>7s} {evals!s:>10s}")
     print()
     print("Closed-loop quality of the same runs")
-    hdr = (f"{'controller':10s} {'config':16s} {'RMSE r0':>8s} {'RMSE r1':>8s} {'settled':>8s} "
+    hdr = (f"{'controller':13s} {'config':16s} {'RMSE r0':>8s} {'RMSE r1':>8s} {'settled':>8s} "
            f"{'d_min':>6s} {'clear_min':>9s} {'coll':>5s} {'viol':>5s} {'smooth':>7s} "
-           f"{'cross_s':>7s}")
+           f"{'TV(om)':>7s} {'cost':>7s} {'cross_s':>7s}")
     print(hdr)
     print("-" * len(hdr))
-    for name, label, st, _, _ in rows:
-        r = st.rmse
-        print(f"{name:10s} {label:16s} {r[0]:8.4f} {r[-1]:8.4f} {st.rmse_settled.mean():8.4f} "
-              f"{st.min_robot_distance:6.3f} {st.min_obstacle_clearance:9.3f} "
-              f"{st.robot_collisions + st.obstacle_collisions:5d} {st.constraint_violations:5d} "
-              f"{st.smoothness:7.4f} {st.crossing_standstill:7.1f}")
+    for name, label, _ep, m in rows:
+        r = m["robots"]
+        print(f"{name:13s} {label:16s} {r['robot_0']['rmse_m']:8.4f} "
+              f"{r[f'robot_{len(r) - 1}']['rmse_m']:8.4f} {m['rmse_settled_m']:8.4f} "
+              f"{m['min_robot_distance_m']:6.3f} {m['min_obstacle_clearance_m']:9.3f} "
+              f"{m['collisions']:5d} {m['constraint_violations']:5d} {m['smoothness']:7.4f} "
+              f"{m['omega_tv']:7.1f} {m['cost']:7.2f} {m['crossing_standstill_s']:7.1f}")
+    if ipopt_rows:
+        print()
+        print("PSO agents vs IPOPT on the same problem, same run (ratio = PSO agent / IPOPT)")
+        hdr = (f"{'controller':10s} {'vs':13s} {'median t':>9s} {'max t':>8s} {'cost':>7s} "
+               f"{'RMSE':>7s}")
+        print(hdr)
+        print("-" * len(hdr))
+        for name, label, _ep, m in rows:
+            if label != "default" or name not in IPOPT_TWIN:
+                continue
+            ip = ipopt_rows[IPOPT_TWIN[name]]
+            print(f"{name:10s} {IPOPT_TWIN[name]:13s} "
+                  f"{m['step_ms_median'] / ip['step_ms_median']:9.3f} "
+                  f"{m['step_ms_max'] / ip['step_ms_max']:8.3f} {m['cost'] / ip['cost']:7.3f} "
+                  f"{m['rmse_m'] / ip['rmse_m']:7.3f}")
     print()
-    print("RMSE [m]: tracking error per robot over the run; settled: mean over robots after the "
+    print("RMSE [m]: tracking error per robot over the run; settled: over robots after the "
           "first 10 %; d_min: smallest centre distance (safety distance "
           f"{sc.safety_distance} m); clear_min: smallest body-obstacle gap (margin "
-          f"{sc.obstacle_margin} m); smooth: mean |u_k - u_(k-1)| [m/s]; cross_s: longest "
-          "standstill with another robot within 1 m [s].")
+          f"{sc.obstacle_margin} m); smooth: mean |u_k - u_(k-1)| [m/s]; TV(om): total "
+          "variation of omega [rad/s]; cost: closed-loop cost (negated env rewards); cross_s: "
+          "longest standstill at a crossing [s].")
     return 0
 
 
