@@ -336,6 +336,47 @@ def max_tracking_error(ep: Episode, after: float = 0.0) -> np.ndarray:
     return e.max(axis=0)
 
 
+def forced_tracking_errors(ep: Episode) -> np.ndarray:
+    """The part of the tracking error the safety limits force, ``(T + 1, n)`` [m].
+
+    A robot that keeps the obstacle margin and the safety distance cannot be closer to its
+    leader than the leader's intrusion into the forbidden disks (triangle inequality):
+
+    ``e_forced,i = max(0, max_m (R_m + r + margin - |ref_i - o_m|),
+    max_j (d_safe - |ref_i - p_j|))``
+
+    with ``R_m`` the obstacle radius, ``r`` the body radius and ``p_j`` the other robots'
+    recorded positions. It is zero wherever the leader is clear of every forbidden disk.
+    """
+    ref = ep.references
+    forced = np.zeros(ref.shape[:2])
+    if len(ep.obstacles):
+        d = np.sqrt(np.sum((ref[:, :, None, :] - ep.obstacles[:, :2]) ** 2, axis=-1))
+        need = ep.obstacles[:, 2] + ep.robot_radius + ep.obstacle_margin - d
+        forced = np.maximum(forced, need.max(axis=-1))
+    n = ep.n_robots
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                d = np.sqrt(np.sum((ref[:, i] - ep.poses[:, j, :2]) ** 2, axis=-1))
+                forced[:, i] = np.maximum(forced[:, i], ep.safety_distance - d)
+    return forced
+
+
+def unforced_tracking_rmse(ep: Episode, after: float = 0.0) -> np.ndarray:
+    """RMSE of the tracking error beyond what the safety limits force, ``(n,)`` [m].
+
+    ``sqrt(mean_k max(0, e_i(t_k) - e_forced,i(t_k))^2)`` over the samples with ``t >= after``
+    (see :func:`forced_tracking_errors`): how well a robot tracks wherever tracking is
+    possible, with the unavoidable detours around obstacles and other robots taken out.
+    """
+    mask = _after(ep, after)
+    e = np.maximum(tracking_errors(ep) - forced_tracking_errors(ep), 0.0)[mask]
+    if not len(e):
+        return np.full(ep.n_robots, np.nan)
+    return np.sqrt(np.mean(e * e, axis=0))
+
+
 # --- safety --------------------------------------------------------------------------------
 def _pair_distances(ep: Episode) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Centre distances ``(T + 1, n_pairs)`` for every robot pair ``i < j``."""
@@ -716,6 +757,7 @@ def crossing_behaviour(
 WORST: dict[str, str] = {
     "rmse_m": "max",
     "rmse_settled_m": "max",
+    "rmse_unforced_settled_m": "max",
     "max_error_settled_m": "max",
     "min_robot_distance_m": "min",
     "min_obstacle_clearance_m": "min",
@@ -748,6 +790,7 @@ errors and times). :func:`aggregate` also gives mean, std and worst of every one
 _PER_ROBOT = (
     "rmse_m",
     "rmse_settled_m",
+    "rmse_unforced_settled_m",
     "max_error_settled_m",
     "min_robot_distance_m",
     "min_obstacle_clearance_m",
@@ -771,6 +814,7 @@ def episode_metrics(
     settle = resolve_settling_time(ep, settling_time)
     rmse = tracking_rmse(ep)
     rmse_s = tracking_rmse(ep, settle)
+    rmse_u = unforced_tracking_rmse(ep, settle)
     max_s = max_tracking_error(ep, settle)
     d_min = min_robot_distance(ep)
     c_min = min_obstacle_clearance(ep)
@@ -791,6 +835,7 @@ def episode_metrics(
         "settling_time_s": settle,
         "rmse_m": float(np.sqrt(np.mean(rmse**2))),
         "rmse_settled_m": float(np.sqrt(np.mean(rmse_s**2))),
+        "rmse_unforced_settled_m": float(np.sqrt(np.mean(rmse_u**2))),
         "max_error_settled_m": float(np.max(max_s)),
         "min_robot_distance_m": float(np.min(d_min)),
         "min_obstacle_clearance_m": float(np.min(c_min)),
@@ -826,6 +871,7 @@ def episode_metrics(
     per = {
         "rmse_m": rmse,
         "rmse_settled_m": rmse_s,
+        "rmse_unforced_settled_m": rmse_u,
         "max_error_settled_m": max_s,
         "min_robot_distance_m": d_min,
         "min_obstacle_clearance_m": c_min,

@@ -11,7 +11,9 @@ What the paper says, and how it is measured here (thresholds in :data:`THRESHOLD
 ====================================  =============================================================
 claim (paper, section 4)              measured check
 ====================================  =============================================================
-both robots track their references    every robot's RMSE after settling <= ``track_rmse_m``
+both robots track their references    every robot's RMSE after settling, beyond the error the
+                                      safety limits force (``metrics.unforced_tracking_rmse``),
+                                      <= ``track_unforced_rmse_m``
 ... and avoid all fixed obstacles     no robot-obstacle contact (the minimum air gap is reported)
 at the crossing one robot slows to    in every crossing window of every seed: one robot's speed
 keep the safe distance, the other     drops below ``slow_ratio`` x its leader's, the other's does
@@ -57,11 +59,12 @@ LABELS = {"pso": "PSO-NMPC", "mopso": "MOPSO-NMPC", "ws": "WS-MOMPC", "tracker":
 TABLE1_MS = {"pso": ("<", 4.0), "mopso": ("<=", 11.0), "ws": ("<", 12.0)}
 """Table 1 of the paper: computation time per step [ms]."""
 THRESHOLDS = {
-    "track_rmse_m": 0.10,
+    "track_unforced_rmse_m": 0.05,
     "slow_ratio": 0.5,
     "deviate_m": 0.05,
 }
-"""Thresholds of the checks: settled tracking RMSE that counts as "good tracking" [m]; speed
+"""Thresholds of the checks: settled tracking RMSE beyond the error forced by the obstacles and
+the other robot that counts as "good tracking" (the obstacle margin, 5 cm) [m]; speed
 ratio (robot / own leader) below which a robot "slows" at a crossing; distance from the own
 path beyond which a robot "deviates" [m]."""
 DEFAULT_SEEDS = "0-4"
@@ -165,13 +168,15 @@ def claims(
             out.append(Check(claim, gone, "not measured"))
             continue
         rmse = max(r["rmse_settled_m_worst"] for r in ag[a]["robots"].values())
+        unforced = max(r["rmse_unforced_settled_m_worst"] for r in ag[a]["robots"].values())
         obst = ag[a]["obstacle_collisions"]
         clr = ag[a]["min_obstacle_clearance_m"]
-        ok = rmse <= THRESHOLDS["track_rmse_m"] and obst == 0
+        ok = unforced <= THRESHOLDS["track_unforced_rmse_m"] and obst == 0
         out.append(Check(
             claim,
-            f"worst robot RMSE after settling {rmse:.3f} m (threshold "
-            f"{THRESHOLDS['track_rmse_m']} m); {obst} obstacle contacts, min air gap "
+            f"worst robot RMSE after settling {rmse:.3f} m, of which not forced by the "
+            f"obstacles and the other robot {unforced:.3f} m (threshold "
+            f"{THRESHOLDS['track_unforced_rmse_m']} m); {obst} obstacle contacts, min air gap "
             f"{clr:.3f} m",
             _verdict(ok),
         ))

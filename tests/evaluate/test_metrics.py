@@ -286,3 +286,33 @@ def test_crossing_behaviour_sees_who_slows():
     ep2 = episode(sc, np.concatenate([refs, heading[..., None]], -1),
                   np.repeat(v2[..., None], 2, axis=-1))
     assert metrics.crossing_behaviour(ep2)[0].min_speed_ratio[1] > 0.85
+
+
+def test_forced_and_unforced_tracking_error():
+    # leader standing at an obstacle's centre: a robot that keeps the margin is at least
+    # R + r + margin away from it; a robot exactly there has zero unforced error
+    sc = one_robot(obstacles=(Obstacle(2.0, 0.0, 0.1),))
+    R = 0.1 + sc.robot.radius + sc.obstacle_margin
+    refs = np.tile([[2.0, 0.0]], (6, 1, 1))
+    ep = episode(sc, still_poses(5, [[2.0 + R, 0.0]]), references=refs)
+    np.testing.assert_allclose(metrics.forced_tracking_errors(ep), R)
+    np.testing.assert_allclose(metrics.unforced_tracking_rmse(ep), 0.0, atol=1e-12)
+    # 0.1 m further out: 0.1 m unforced; a leader 1 m away from the obstacle forces nothing
+    ep = episode(sc, still_poses(5, [[2.0 + R + 0.1, 0.0]]), references=refs)
+    np.testing.assert_allclose(metrics.unforced_tracking_rmse(ep), 0.1)
+    far = episode(sc, still_poses(5, [[0.3, 0.0]]), references=np.zeros((6, 1, 2)))
+    np.testing.assert_allclose(metrics.forced_tracking_errors(far), 0.0)
+    np.testing.assert_allclose(metrics.unforced_tracking_rmse(far), 0.3)
+
+
+def test_forced_error_from_the_other_robot():
+    sc = two_robots()
+    # robot 1 stands on robot 0's leader point: robot 0 must stay d_safe away from it
+    refs = np.zeros((6, 2, 2))
+    refs[:, 1] = [5.0, 5.0]
+    poses = still_poses(5, [[0.5, 0.0], [0.0, 0.0]])
+    ep = episode(sc, poses, references=refs)
+    f = metrics.forced_tracking_errors(ep)
+    np.testing.assert_allclose(f[:, 0], sc.safety_distance)
+    np.testing.assert_allclose(f[:, 1], 0.0)
+    np.testing.assert_allclose(metrics.unforced_tracking_rmse(ep)[0], 0.5 - sc.safety_distance)
