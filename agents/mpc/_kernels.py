@@ -31,7 +31,8 @@ Layout conventions (all float64 unless noted):
 * ``x0 (n, 3)`` current poses of all robots; ``ref (n, N, 4)`` each robot's reference
   position and direction of motion (x, y, cos, sin) after steps ``1..N``; ``u_prev (n, 2)``
   wheels applied in the last env step; ``fixed (n, N, 2)`` predicted positions of robots that
-  a sub-problem does not control.
+  a sub-problem does not control; ``avoid (n, n)`` the weight of robot ``i``'s soft
+  proximity and right-hand terms against robot ``j`` (1 or 0: the coordination).
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
@@ -199,7 +200,9 @@ def safe_actions(wheels, wheel_base, vmax, omax, out):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _eval_swarm(X, b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, F, G):
+def _eval_swarm(
+    X, b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, F, G
+):
     """Objectives ``F[p, c]`` and hard violations ``G[p, c]`` of candidates ``X (P, D)``.
 
     ``X`` are decision vectors of sub-problem ``b``; ``pos (P, C, N, 2)`` is scratch for the
@@ -290,12 +293,17 @@ def _eval_swarm(X, b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, p
             F[p, c] = track + w_head * head + r_u * eff + r_du * rate + w_obs * obs
             G[p, c] = hard
     if n > 1:
-        _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G)
+        _pair_costs(b, ctrl, ref, fixed, avoid, prm, pos, F, G)
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G):
-    """Add robot-robot proximity, right-hand rule and hard distance terms to ``F`` and ``G``."""
+def _pair_costs(b, ctrl, ref, fixed, avoid, prm, pos, F, G):
+    """Add robot-robot proximity, right-hand rule and hard distance terms to ``F`` and ``G``.
+
+    The soft terms (proximity, right-hand rule) of robot ``i`` against ``j`` are scaled by
+    ``avoid[i, j]`` (the coordination of :class:`agents.mpc.problem.NMPCProblem`); the hard
+    distance violation counts for every pair.
+    """
     P = pos.shape[0]
     C = ctrl.shape[1]
     N = pos.shape[2]
@@ -311,6 +319,7 @@ def _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G):
         for j in range(n):
             if j == i:
                 continue
+            soft = avoid[i, j]
             cj = -1
             for c2 in range(C):
                 if ctrl[b, c2] == j:
@@ -342,7 +351,7 @@ def _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G):
                         # other way should be at least d_prox to the left (lat >= d_prox); the
                         # preference fades with distance and vanishes once it is beside or
                         # behind.
-                        if w_side > 0.0:
+                        if w_side > 0.0 and soft > 0.0:
                             cc = ref[i, k, 2]
                             ss = ref[i, k, 3]
                             onc = -(cc * ref[j, k, 2] + ss * ref[j, k, 3])
@@ -352,7 +361,7 @@ def _pair_costs(b, ctrl, ref, fixed, prm, pos, F, G):
                                 e = (d_prox - lat) / d_prox
                                 fade = 1.0 - d / side_range
                                 side += fade * onc * (lon / (d + 1e-9)) * e * e
-                F[p, c] += w_prox * prox + w_side * side
+                F[p, c] += soft * (w_prox * prox + w_side * side)
                 G[p, c] += hard
 
 
@@ -367,7 +376,7 @@ def _cos_sin(x0):
 
 
 @njit(cache=True)
-def evaluate(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm):
+def evaluate(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm):
     """Objectives ``F (B, P, C)`` and violations ``G (B, P, C)`` of candidates ``X (B, P, D)``."""
     B, P = X.shape[0], X.shape[1]
     C = ctrl.shape[1]
@@ -377,8 +386,8 @@ def evaluate(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm):
     pos = np.empty((P, C, N, 2))
     cs0 = _cos_sin(x0)
     for b in range(B):
-        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, F[b],
-                    G[b])
+        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm,
+                    pos, F[b], G[b])
     return F, G
 
 
@@ -393,7 +402,7 @@ def _scalarize(Fb, Gb, w, w_hard, out):
 
 
 @njit(cache=True)
-def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw):
+def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, objw):
     """``F (B, P)``: the scalarised objective of :func:`pso_fused` (no repair)."""
     B, P = X.shape[0], X.shape[1]
     C = ctrl.shape[1]
@@ -404,8 +413,8 @@ def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw)
     F = np.empty((B, P))
     cs0 = _cos_sin(x0)
     for b in range(B):
-        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc,
-                    Gc)
+        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm,
+                    pos, Fc, Gc)
         _scalarize(Fc, Gc, objw[b], prm[P_W_HARD], F[b])
     return F
 
@@ -414,7 +423,7 @@ def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw)
 @njit(cache=True)
 def pso_fused(
     X, V, PX, PF, PG, GX, GF, GG, F, G, raw, R, inertia, c1, c2, vmax, lower, upper, bounce,
-    ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm, objw,
+    ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, objw,
 ):
     """:class:`agents.optim.PSO` 's iterations with the NMPC evaluation, in one compiled call.
 
@@ -440,18 +449,20 @@ def pso_fused(
                          c2, vmax, lower, upper, 0.0, bounce, True, True)
         repair(X, wb, vm, om)
         for b in range(B):
-            _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos,
-                        Fc, Gc)
+            _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk,
+                        prm, pos, Fc, Gc)
             _scalarize(Fc, Gc, objw[b], wh, F[b])
     opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[0], R, 0.0, c1, c2, vmax, lower,
                  upper, 0.0, bounce, True, False)
 
 
 @njit(cache=True)
-def _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc, F, G):
+def _eval_multi(
+    X, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, Fc, Gc, F, G
+):
     """Repair ``X (P, D)`` in place; per-robot objectives ``F (P, C)``, summed violation ``G``."""
     repair(X, prm[P_WHEEL_BASE], prm[P_VMAX], prm[P_OMAX])
-    _eval_swarm(X, 0, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc)
+    _eval_swarm(X, 0, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, Fc, Gc)
     for p in range(X.shape[0]):
         g = 0.0
         for c in range(Fc.shape[1]):
@@ -464,7 +475,7 @@ def _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos,
 def mopso_fused(
     X, V, PX, PF, PG, RX, RFt, RG, rids, lo, hi, n_div, inflation, cap, raw, R, U, order,
     starts, counts, removed, code, newidx, leaders, w, c1, c2, vmax, lower, upper, mut, bounce,
-    F, G, ctrl, x0, ref, u_prev, fixed, obst, blk, nblk, prm,
+    F, G, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm,
 ):
     """:class:`agents.optim.MOPSO` 's iterations with the NMPC evaluation, in one compiled call.
 
@@ -482,7 +493,8 @@ def mopso_fused(
     Fc = np.empty((P, C))
     Gc = np.empty((P, C))
     cs0 = _cos_sin(x0)
-    _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc, F, G)
+    _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, Fc, Gc,
+                F, G)
     T = mut.shape[0] - 1
     n_rep = 0
     for t in range(T + 1):
@@ -493,8 +505,8 @@ def mopso_fused(
             w, c1, c2, vmax, lower, upper, mut[t], move, bounce,
         )
         if move:
-            _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, obst, blk, nblk, prm, pos, Fc, Gc,
-                        F, G)
+            _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos,
+                        Fc, Gc, F, G)
     return n_rep
 
 

@@ -90,8 +90,9 @@ class MPCController(Controller):
     """Base of the NMPC controllers: the receding-horizon loop around one optimizer call.
 
     ``controlled="each"`` builds one sub-problem per robot (decentralized), ``"all"`` one
-    sub-problem over all robots (centralized). Subclasses implement :meth:`_solve`, which returns
-    the chosen plans ``(n, N, 2)`` and the record fields.
+    sub-problem over all robots (centralized); ``coordination`` and ``priority`` say which
+    robots give way to which (:class:`~agents.mpc.problem.NMPCProblem`). Subclasses implement
+    :meth:`_solve`, which returns the chosen plans ``(n, N, 2)`` and the record fields.
     """
 
     name = "mpc"
@@ -107,6 +108,8 @@ class MPCController(Controller):
         n_particles: int,
         iterations: int,
         seed: int | None,
+        coordination: str = "right-hand",
+        priority: Sequence[float] | None = None,
     ):
         super().__init__(scenario)
         self.horizon = check_int("horizon", horizon, 1, 100)
@@ -123,11 +126,13 @@ class MPCController(Controller):
         try:
             self.problem = NMPCProblem(
                 self.scenario, groups, horizon=self.horizon, move_blocking=move_blocking,
-                weights=weights,
+                weights=weights, coordination=coordination, priority=priority,
             )
         except ValueError as exc:
             raise ValueError(f"{type(self).__name__}: {exc}") from None
         self.weights = self.problem.weights
+        self.coordination = self.problem.coordination
+        self.priority = self.problem.priority
         self.seed = seed
         rb = self.scenario.robot
         self._limits = (rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
@@ -185,7 +190,8 @@ class MPCController(Controller):
         if self._check is None:  # the same groups, one block per step: plans as they are
             groups = [tuple(c) for c in prob.ctrl.tolist()]
             self._check = NMPCProblem(self.scenario, groups, horizon=self.horizon,
-                                      weights=self.weights)
+                                      weights=self.weights, coordination=self.coordination,
+                                      priority=self.priority)
         chk = self._check
         chk.x0, chk.ref, chk.u_prev, chk.fixed = prob.x0, prob.ref, prob.u_prev, prob.fixed
         X = cands[:, prob.ctrl].transpose(1, 0, 2, 3, 4).reshape(prob.n_batch, 4, -1)

@@ -80,6 +80,8 @@ class MOPSONMPC(MPCController):
         n_particles: int = 40,
         iterations: int = 40,
         weights: MPCWeights | None = None,
+        coordination: str = "right-hand",
+        priority: Sequence[float] | None = None,
         decision: str = "stable",
         decision_tolerance: float = 0.1,
         objective_weights: Sequence[float] | None = None,
@@ -97,6 +99,7 @@ class MOPSONMPC(MPCController):
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
         if decision not in DECISIONS:

@@ -51,6 +51,27 @@ enters the horizon, so they pass left side to left side in parallel lanes; robot
 or cross at right angles are not affected (``onc <= 0``), and the term vanishes once the other
 robot is beside or behind. Every controller uses the same rule, so it also serves the
 decentralized PSO-NMPC, which has no negotiation between robots.
+
+Coordination (``coordination=``, who gives way to whom at an encounter):
+
+* ``"right-hand"``: symmetric; every robot keeps the soft distance (proximity term) to every
+  other and follows the right-hand rule, so at the head-on crossing both robots shift right and
+  both deviate (what the paper reports for WS-MOMPC).
+* ``"priority"``: prioritized avoidance. Each robot has a rank (``priority=``, default its
+  index: the higher index has right of way, the paper's "the second robot continues its
+  tracking while the first avoids it by decreasing its velocity"). Robot ``i``'s proximity and
+  right-hand terms count only robots of higher (or equal) rank; the robot of highest rank tracks
+  its leader and ignores the others in its soft cost. In the decentralized PSO-NMPC this is
+  classic prioritized planning (the yielding robot plans against the other's broadcast plan);
+  in the centralized MOPSO-NMPC it is applied per objective. The hard safety distance ``G``
+  still counts every pair for every robot: it never binds while the yielding robot keeps its
+  soft distance, and it makes the robot of right of way swerve if the other one cannot get out
+  of its way. The yielding robot does the whole avoidance (about 0.3 m off its path instead of
+  twice 0.15 m), so its tracking error at the crossing is larger than under the right-hand
+  rule.
+
+The weights ``avoid[i, j]`` (:func:`avoidance`) scale robot ``i``'s soft pair terms against
+``j`` in the kernels.
 """
 
 from __future__ import annotations
@@ -67,7 +88,8 @@ from agents.mpc import _kernels as K
 from robotenv.leaders import LeaderParams, reference
 from robotenv.scenario import Scenario
 
-__all__ = ["MPCWeights", "NMPCProblem", "make_blocks"]
+__all__ = ["COORDINATIONS", "MPCWeights", "NMPCProblem", "avoidance", "check_coordination",
+           "make_blocks"]
 
 _TABLE = 256
 """Steps of reference kept in the table of :meth:`NMPCProblem._reference`."""
@@ -113,6 +135,51 @@ class MPCWeights:
             raise ValueError(
                 f"MPCWeights.right_hand_range must be > 0, got {self.right_hand_range!r}"
             )
+
+
+COORDINATIONS = ("priority", "right-hand")
+"""How robots share the road at an encounter (``coordination=``); see the module docstring."""
+
+
+def check_coordination(
+    coordination: str, priority: Sequence[float] | None, n: int
+) -> tuple[str, tuple[float, ...]]:
+    """Validated ``(coordination, priority ranks)`` for ``n`` robots.
+
+    Raises:
+        ValueError: naming ``coordination`` or ``priority`` if either is not allowed.
+    """
+    if coordination not in COORDINATIONS:
+        raise ValueError(f"coordination must be one of {COORDINATIONS}, got {coordination!r}")
+    if priority is None:
+        return coordination, tuple(float(i) for i in range(n))
+    try:
+        ranks = tuple(float(r) for r in priority)
+    except (TypeError, ValueError):
+        ranks = ()
+    if (len(ranks) != n or not all(math.isfinite(r) for r in ranks)
+            or any(isinstance(r, bool) for r in priority)):
+        raise ValueError(
+            f"priority must hold {n} finite numbers (one rank per robot, higher has right of "
+            f"way), got {priority!r}"
+        )
+    return coordination, ranks
+
+
+def avoidance(coordination: str, priority: Sequence[float]) -> np.ndarray:
+    """``(n, n)`` weights of robot ``i``'s soft proximity and right-hand terms against ``j``.
+
+    1 for every pair under ``"right-hand"``; under ``"priority"`` 1 where
+    ``priority[j] >= priority[i]`` (``i`` gives way to ``j``, equal ranks avoid each other),
+    else 0. The diagonal is 0.
+    """
+    rank = np.asarray(priority, dtype=np.float64)
+    if coordination == "right-hand":
+        out = np.ones((len(rank), len(rank)))
+    else:
+        out = (rank[None, :] >= rank[:, None]).astype(np.float64)
+    np.fill_diagonal(out, 0.0)
+    return out
 
 
 def make_blocks(horizon: int, move_blocking: int | Sequence[int] | None) -> np.ndarray:
@@ -164,6 +231,13 @@ class NMPCProblem:
         horizon: prediction horizon N in steps of ``scenario.dt``.
         move_blocking: see :func:`make_blocks`.
         weights: cost weights (default :class:`MPCWeights`).
+        coordination: ``"right-hand"`` (every robot keeps its soft distance to every other and
+            follows the right-hand rule) or ``"priority"`` (a robot keeps them only against
+            robots of higher priority); see the module docstring. The hard safety distance
+            holds for every pair either way.
+        priority: with ``"priority"``, one rank per robot, the higher rank has right of way
+            (equal ranks avoid each other); default ``(0, 1, ..., n - 1)``: the higher index
+            has right of way.
     """
 
     def __init__(
@@ -174,6 +248,8 @@ class NMPCProblem:
         horizon: int = 10,
         move_blocking: int | Sequence[int] | None = None,
         weights: MPCWeights | None = None,
+        coordination: str = "right-hand",
+        priority: Sequence[float] | None = None,
     ):
         n = scenario.n_robots
         ctrl = [tuple(int(i) for i in c) for c in controlled]
@@ -192,6 +268,8 @@ class NMPCProblem:
             raise ValueError(f"weights must be an MPCWeights, got {type(weights).__name__}")
         self.scenario = scenario
         self.weights = weights
+        self.coordination, self.priority = check_coordination(coordination, priority, n)
+        self.avoid = avoidance(self.coordination, self.priority)
         self.ctrl = np.array(ctrl, dtype=np.int64)
         self.blk = make_blocks(horizon, move_blocking)
         self.horizon = horizon
@@ -340,8 +418,8 @@ class NMPCProblem:
                 f"X must have shape (B={self.n_batch}, P, n_dims={self.n_dims}), got {X.shape}"
             )
         return K.evaluate(
-            X, self.ctrl, self.x0, self.ref, self.u_prev, self.fixed, self.obst, self.blk,
-            self.n_blocks, self.prm,
+            X, self.ctrl, self.x0, self.ref, self.u_prev, self.fixed, self.avoid, self.obst,
+            self.blk, self.n_blocks, self.prm,
         )
 
     def scalarize(self, F: np.ndarray, G: np.ndarray, objw: np.ndarray) -> np.ndarray:

@@ -66,6 +66,8 @@ class PSONMPC(MPCController):
         n_particles: int = 24,
         iterations: int = 20,
         weights: MPCWeights | None = None,
+        coordination: str = "priority",
+        priority: Sequence[float] | None = None,
         inertia: float | tuple[float, float] = 0.5,
         c1: float = 1.5,
         c2: float = 1.5,
@@ -80,6 +82,7 @@ class PSONMPC(MPCController):
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            coordination=coordination, priority=priority,
         )
         opts = pso_options(
             n_particles=self.n_particles, iterations=self.iterations, inertia=inertia, c1=c1,

@@ -60,6 +60,8 @@ class WSMOMPC(MPCController):
         n_particles: int = 48,
         iterations: int = 36,
         weights: MPCWeights | None = None,
+        coordination: str = "right-hand",
+        priority: Sequence[float] | None = None,
         objective_weights: Sequence[float] | None = None,
         inertia: float | tuple[float, float] = 0.5,
         c1: float = 1.5,
@@ -73,6 +75,7 @@ class WSMOMPC(MPCController):
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
         if objective_weights is None:

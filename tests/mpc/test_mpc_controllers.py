@@ -125,6 +125,9 @@ def test_bad_options_fail_naming_the_option(name, options, match):
         ("mopso", {"repository_size": 0}, "repository_size"),
         ("mopso", {"mutation_rate": 2.0}, "mutation_rate"),
         ("mopso", {"decision_tolerance": -1.0}, "decision_tolerance"),
+        ("pso", {"coordination": "left-hand"}, "coordination"),
+        ("ws", {"priority": (1.0,)}, "priority"),
+        ("mopso", {"coordination": "priority", "priority": (0, 1, 2)}, "priority"),
     ],
 )
 def test_bad_controller_specific_options(name, options, match):

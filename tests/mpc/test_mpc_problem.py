@@ -7,7 +7,7 @@ import pytest
 
 from agents.base import WorldView
 from agents.mpc import _kernels as K
-from agents.mpc.problem import MPCWeights, NMPCProblem, make_blocks
+from agents.mpc.problem import MPCWeights, NMPCProblem, avoidance, make_blocks
 from robotenv import dynamics
 from robotenv.leaders import reference
 from robotenv.scenario import Lissajous, Obstacle, Scenario, get_scenario
@@ -187,3 +187,46 @@ def test_centralized_proximity_uses_the_candidates_joint_motion():
     assert np.all(F[0, 0] == 0) and np.all(G[0, 0] == 0)
     assert np.all(F[0, 1] > 0) and np.all(G[0, 1] > 0)
     np.testing.assert_allclose(F[0, 1, 0], F[0, 1, 1])  # the same encounter for both
+
+
+# --- coordination ------------------------------------------------------------------------------
+def test_avoidance_matrix():
+    np.testing.assert_array_equal(avoidance("right-hand", (0, 1, 2)), 1 - np.eye(3))
+    # priority: robot i keeps its distance to robots of higher rank (default: higher index)
+    np.testing.assert_array_equal(avoidance("priority", (0, 1, 2)), np.triu(np.ones((3, 3)), 1))
+    np.testing.assert_array_equal(avoidance("priority", (2, 0, 2)),
+                                  [[0, 0, 1], [1, 0, 1], [1, 0, 0]])  # equal ranks: mutual
+
+
+@pytest.mark.parametrize(
+    "coordination, priority, match",
+    [("left-hand", None, "coordination"), ("priority", (0,), "priority"),
+     ("priority", (0, float("nan")), "priority"), ("priority", "ab", "priority")],
+)
+def test_coordination_rejects(coordination, priority, match):
+    with pytest.raises(ValueError, match=match):
+        NMPCProblem(get_scenario("paper"), [(0,), (1,)], coordination=coordination,
+                    priority=priority)
+
+
+@pytest.mark.parametrize("centralized", [False, True])
+def test_priority_keeps_the_soft_terms_against_higher_priority_only(centralized):
+    """Robot 1 (right of way) ignores robot 0 in its soft cost; the hard distance binds both."""
+    sc = get_scenario("paper").replace(obstacles=())
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0)
+    groups = [(0, 1)] if centralized else [(0,), (1,)]
+    world = _world(sc, [(-0.14, 0.0, 0.0), (0.14, 0.0, math.pi)])  # 0.28 m apart, head-on
+    X = np.concatenate([_straight(0.0), _straight(0.0)])
+    out = {}
+    for coordination in ("right-hand", "priority"):
+        prob = NMPCProblem(sc, groups, weights=w, coordination=coordination)
+        prob.update(world)
+        prob.fixed = prob.predict(np.zeros((2, 10, 2)))[..., :2]
+        Xb = X[None, None] if centralized else X.reshape(2, 1, -1)
+        F, G = prob.evaluate(Xb)
+        out[coordination] = (F.reshape(2), G.reshape(2))
+    (f_rh, g_rh), (f_pr, g_pr) = out["right-hand"], out["priority"]
+    assert f_rh[0] > 0 and f_rh[1] > 0
+    assert f_pr[0] == pytest.approx(f_rh[0]) and f_pr[1] == 0.0
+    np.testing.assert_allclose(g_pr, g_rh)
+    assert np.all(g_pr > 0)  # 0.28 m < the 0.30 m safety distance, for both robots
