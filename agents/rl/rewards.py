@@ -59,7 +59,7 @@ class ShapedReward:
     """Weight of the squared normalized intrusions into the obstacle and robot buffers."""
     obstacle_buffer: float = 0.075
     """Air gap to an obstacle below which the clearance cost starts [m]."""
-    robot_buffer: float = 0.35
+    robot_buffer: float = 0.45
     """Centre distance to another robot below which the clearance cost starts [m]."""
     collision: float = 10.0
     """Penalty for a step in contact (the episode ends there with the default collision mode)."""
