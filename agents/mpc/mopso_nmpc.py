@@ -3,20 +3,51 @@
 The decision vector holds every robot's wheel plan; objective ``i`` is robot ``i``'s cost ``J_i``
 (eq. (7)) and the hard limits (obstacle margin, safety distance) are constraint violations
 handled by feasibility-first dominance. MOPSO returns a repository (an approximate Pareto front)
-and a decision rule applies one member per step.
+and a decision rule applies one plan per step.
+
+Coordination (``coordination=``, :mod:`agents.mpc.problem`): ``"priority"`` (default) keeps the
+proximity and right-hand terms in robot ``i``'s objective only against robots of higher rank
+(by default the higher index), so that the front holds the solutions in which the robot of
+right of way continues and the other yields; ``"right-hand"`` is the symmetric rule.
 
 Decision rules (``decision=``):
 
-* ``"stable"`` (default): among the members whose normalised distance to the utopia point is
-  within ``decision_tolerance`` of the best, the one closest to the previous plan (shifted by a
-  step). A plain compromise pick jumps between members of similar quality from step to step
-  and makes the wheel speeds rough; the stable pick keeps to one branch of the front unless
-  another is clearly better.
+* ``"stable"`` (default). Under ``"right-hand"``: among the members whose normalised distance
+  to the utopia point is within ``decision_tolerance`` of the best, the one closest to the
+  previous plan (shifted by a step). Under ``"priority"``: the lexicographic optimum in the
+  priority order over the repository's per-robot sub-plans. The robot of highest rank takes
+  the best sub-plan for its objective among the members and the shifted previous plan; each
+  robot of lower rank then takes, among the same candidates' sub-plans, the best response to
+  the sub-plans already fixed (its objective depends on nothing else; equal ranks share a
+  stable compromise). The applied plan is added to the returned front (it is not dominated by
+  any member) and ``chosen`` points at it. This costs one more batched evaluation per rank.
 * ``"compromise"``: the member closest to the utopia point (normalised objectives).
 * ``"knee"``: the knee point of the front.
 * ``"weighted"``: achievement scalarisation with ``objective_weights``.
 
-Only members with the least constraint violation of the repository are eligible.
+Only members (candidates) with the least constraint violation are eligible.
+
+Why the prioritized rule composes sub-plans instead of picking a member. Away from encounters
+the robots' objectives are independent, so the true front is a single point and the
+repository's spread is optimizer noise: normalising it stretches differences of 1e-5 in cost
+over [0, 1], and any pick among the members mixes a good sub-plan of one robot with a mediocre
+one of the other. At the crossing the repository is full of members in which the robot of right
+of way helps the other a little (the grid truncation of the repository even drops the member
+that keeps its previous plan), and a member-wise lexicographic pick (with or without an
+indifference band) let it drift off its path step by step. On ``paper`` (seeds 0-1) the
+composed decision keeps robot 1 within 6 mm of its path at 0.8-0.95 of its leader's speed and
+gives TV(omega) 68 rad/s and mean abs(du) 0.0039 m/s, against 96-101 and 0.0055-0.0058 for a
+member-wise lexicographic pick.
+
+Smoothness, measured (``paper``, one lap): the main sources of omega roughness were the member
+switching at the crossing and Coello's mutation, which in the first iterations re-draws one
+coordinate of nearly every particle over the whole box and so scatters the warm-started
+swarm; without mutation the symmetric ("right-hand") controller's TV(omega) drops from about
+117 to 89 rad/s. With the prioritized decision the mutation matters little for smoothness (TV
+65 vs 68 rad/s) but helps tracking (yielding robot's settled RMSE 0.12 vs 0.13 m), so the
+default keeps Coello's rate 0.5. PSO-NMPC (also prioritized) remains smoother (TV about 56,
+mean abs(du) 0.0034): its yielding robot has a swarm of its own, while here its sub-plans come
+from a repository shaped by the trade-off.
 
 Defaults: 40 particles x 40 iterations (Coello's inertia 0.4, c1 = c2 = 1.25, mutation rate 0.5,
 repository of 30, 30 grid divisions) on blocks of 2, 3 and 5 steps; the fused loop keeps this
@@ -54,7 +85,9 @@ class MOPSONMPC(MPCController):
         iterations: MOPSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
         decision: decision rule, one of :data:`DECISIONS`.
-        decision_tolerance: score band of the ``"stable"`` rule (normalised objectives).
+        decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
+        coordination: ``"priority"`` or ``"right-hand"`` (see the module docstring).
+        priority: one rank per robot, the higher has right of way (default: the index).
         objective_weights: weights of the ``"weighted"`` rule (default equal).
         repository_size: MOPSO repository limit.
         n_div: grid divisions per objective.
@@ -80,7 +113,7 @@ class MOPSONMPC(MPCController):
         n_particles: int = 40,
         iterations: int = 40,
         weights: MPCWeights | None = None,
-        coordination: str = "right-hand",
+        coordination: str = "priority",
         priority: Sequence[float] | None = None,
         decision: str = "stable",
         decision_tolerance: float = 0.1,
@@ -143,22 +176,72 @@ class MOPSONMPC(MPCController):
         warm = prob.to_blocks(prev)
         seeds = np.stack([warm, np.zeros(prob.n_dims)])
         res = self.solver.solve(seeds, self._rng)
-        G = res.G
-        eligible = np.flatnonzero(G <= G.min())
-        k = eligible[self._pick(res.F[eligible], res.X[eligible], warm)]
-        plans = prob.expand(res.X[k])
+        F, X, G = res.F, res.X, res.G
+        if self.decision == "stable" and self.coordination == "priority" and len(F) > 1:
+            F, X, G, k = self._compose(F, X, G, warm)
+        else:
+            eligible = np.flatnonzero(G <= G.min())
+            k = int(eligible[self._pick(F[eligible], X[eligible], warm)])
+        plans = prob.expand(X[k])
         rec = {
-            "objectives": res.F[k].copy(),
+            "objectives": F[k].copy(),
             "iterations": res.n_iter,
             "evaluations": res.n_evals,
-            "front_F": res.F,
-            "front_X": res.X,
-            "chosen": int(k),
+            "front_F": F,
+            "front_X": X,
+            "chosen": k,
             "extra": {"violation": float(G[k]), "front_G": G},
         }
         if G[k] > 0:
             rec["status"] = "infeasible"
         return plans, rec
+
+    def _compose(
+        self, F: np.ndarray, X: np.ndarray, G: np.ndarray, warm: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The ``"stable"`` decision under prioritized coordination (see the module docstring).
+
+        Candidates are the repository members and the shifted previous plan. Robots are taken
+        by decreasing rank: the robots of a rank try the sub-plans of every candidate, with the
+        sub-plans already fixed for the robots of higher rank (and the candidate's own for the
+        lower ones, which their objectives do not depend on); among the least violating, a
+        robot alone on its rank takes the best objective, a group of equal rank the stable
+        compromise of its objectives. Returns ``F, X, G`` of the front with the applied plan
+        as a member (members it dominates are dropped) and the applied plan's index.
+        """
+        prob = self.problem
+        C = prob.n_ctrl
+        Fw, Gw = prob.evaluate(warm[None, None])
+        Fa, Ga = np.vstack([F, Fw[0]]), np.append(G, Gw[0].sum())
+        parts = np.vstack([X, warm]).reshape(len(Fa), C, -1)
+        prev = warm.reshape(C, -1)
+        ranks = np.asarray(self.priority, dtype=np.float64)
+        fixed = np.zeros(C, dtype=bool)
+        cand, cF, cG, chosen, k = parts, Fa, Ga, parts[-1], len(Fa) - 1
+        for level in np.unique(ranks)[::-1]:
+            group = np.flatnonzero(ranks == level)
+            if fixed.any():
+                cand = parts.copy()
+                cand[:, fixed] = chosen[fixed]
+                Fe, Ge = prob.evaluate(cand.reshape(1, len(cand), -1))
+                cF, cG = Fe[0], Ge[0].sum(axis=1)
+            ok = np.flatnonzero(cG <= cG.min())
+            if len(group) == 1:
+                k = int(ok[np.argmin(cF[ok, group[0]])])
+            else:
+                score = np.linalg.norm(pareto.normalize(cF[np.ix_(ok, group)]), axis=1)
+                ok = ok[score <= score.min() + self.decision_tolerance]
+                dist = np.sum((cand[ok][:, group] - prev[group]) ** 2, axis=(1, 2))
+                k = int(ok[np.argmin(dist)])
+            chosen = cand[k]
+            fixed[group] = True
+        x, f, g = chosen.reshape(-1), cF[k], cG[k]
+        same = np.flatnonzero(np.all(X == x, axis=1))
+        if len(same):
+            return F, X, G, int(same[0])
+        keep = ~np.asarray(pareto.dominates(f, F, g, G), dtype=bool)
+        return (np.vstack([F[keep], f]), np.vstack([X[keep], x]), np.append(G[keep], g),
+                int(keep.sum()))
 
     def _pick(self, F: np.ndarray, X: np.ndarray, warm: np.ndarray) -> int:
         if len(F) == 1:
@@ -170,3 +253,4 @@ class MOPSONMPC(MPCController):
         if self.decision == "knee":
             return pareto.knee(F)
         return pareto.weighted(F, self.objective_weights)
+

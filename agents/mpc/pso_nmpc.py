@@ -5,8 +5,19 @@ Communication model: at every step each robot broadcasts its chosen wheel plan o
 (from the env's observations) and predicts robot ``j`` by rolling out ``j``'s last broadcast plan
 shifted by one step (the last step held) from that pose. Before the first broadcast, ``j`` is
 assumed to keep its observed velocity. Nothing else is exchanged: there is no negotiation, and
-each robot's problem treats the others' predictions as fixed. The right-hand rule of
-:mod:`agents.mpc.problem` lets the robots pass each other head-on without deadlock.
+each robot's problem treats the others' predictions as fixed.
+
+Coordination (:mod:`agents.mpc.problem`). Default ``"priority"``: classic prioritized planning.
+The robot of highest rank (by default the higher index) tracks its leader and ignores the others
+in its soft cost, so its broadcast plan is simply its tracking plan; a robot of lower rank keeps
+the soft distance (and the right-hand rule, which picks its side) against the broadcast plans
+of higher-ranked robots. At the paper's head-on crossing robot 1 continues at its leader's
+speed while robot 0 backs off and steps aside, as the paper reports for PSO-NMPC; the hard
+safety distance still binds both. Measured on ``paper`` (seeds 0-2): robot 1's settled RMSE
+0.082 m, robot 0's 0.117-0.122 m (it makes the whole 0.3 m detour; under ``"right-hand"`` both
+robots deviate about 0.15 m and settle at 0.093-0.096 m); TV(omega) about 56 rad/s and mean
+abs(du) 0.0034 m/s against 82 and 0.0071 with the right-hand rule. ``"right-hand"`` (both robots
+avoid each other and keep right) is still available and passes head-on without deadlock too.
 
 The robots' problems are independent given the broadcasts, so all of them are solved in one
 batched PSO call (:class:`agents.mpc.swarm.SwarmPSO`).
@@ -44,6 +55,9 @@ class PSONMPC(MPCController):
         n_particles: swarm size per robot.
         iterations: PSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
+        coordination: ``"priority"`` (robots give way to robots of higher rank; the paper's
+            crossing) or ``"right-hand"`` (symmetric); see :mod:`agents.mpc.problem`.
+        priority: one rank per robot, the higher has right of way (default: the index).
         inertia: PSO inertia, a constant or ``(start, end)`` decreasing linearly.
         c1: cognitive coefficient.
         c2: social coefficient.
@@ -75,10 +89,8 @@ class PSONMPC(MPCController):
         warm_fraction: float = 0.8,
         warm_spread: float = 0.01,
         backend: str = "fused",
-
         seed: int | None = None,
     ):
-
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,

@@ -3,7 +3,10 @@
 The decision vector holds every robot's wheel plan; each candidate is rolled out for all robots
 together, so the proximity terms see the candidate's own joint motion (no broadcast or
 prediction of the others is needed). The scalar objective is ``sum_i w_i (J_i + hard G_i)``
-with equal weights ``w_i = 1 / n`` by default, as in the paper.
+with equal weights ``w_i = 1 / n`` by default, as in the paper. The coordination defaults to the
+symmetric ``"right-hand"`` rule of :mod:`agents.mpc.problem`: every robot's cost holds its
+proximity to every other, and at the head-on crossing both robots deviate, as the paper reports
+for WS-MOMPC (``coordination="priority"`` is available).
 
 Defaults: 48 particles x 36 iterations on blocks of 2, 3 and 5 steps, with the PSO settings of
 :mod:`agents.mpc.pso_nmpc`. (Finer blocks, 1-1-2-3-3, tracked 4 % better on ``paper`` but
@@ -36,6 +39,9 @@ class WSMOMPC(MPCController):
         n_particles: swarm size.
         iterations: PSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
+        coordination: ``"right-hand"`` (symmetric, the paper's WS-MOMPC: both robots deviate)
+            or ``"priority"``; see :mod:`agents.mpc.problem`.
+        priority: one rank per robot with ``"priority"`` (default: the index).
         objective_weights: ``w_i`` of the robots' costs, non-negative, normalised to sum 1
             (default equal).
         inertia: PSO inertia, a constant or ``(start, end)`` decreasing linearly.

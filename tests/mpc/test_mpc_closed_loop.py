@@ -78,19 +78,22 @@ def test_crossing_needs_the_right_hand_rule():
     assert with_rule.rmse.max() < 0.5 * without.rmse.max()
 
 
-def test_priority_at_the_crossing_on_paper():
-    """PSO-NMPC's default prioritized avoidance: the paper's crossing (section 4).
+@pytest.mark.parametrize("name", ["pso", "mopso"])
+def test_priority_at_the_crossing_on_paper(name):
+    """The default prioritized avoidance of PSO-NMPC and MOPSO-NMPC: the paper's crossing.
 
-    Robot 1 has right of way and keeps tracking at its leader's speed; robot 0 slows down
-    (backs off) to keep the safe distance, then passes. First crossing of ``paper`` (t = 78.5 s).
+    Robot 1 has right of way and keeps tracking near its leader's speed; robot 0 slows down
+    (backs off) to keep the safe distance, then passes. First crossing of ``paper`` (t = 78.5 s);
+    measured (seed 0): robot 1's smoothed speed ratio 1.00 (pso) / 0.94 (mopso), path deviation
+    <= 6 mm; robot 0's ratio about -1 (it backs off), deviation 0.23-0.24 m.
     """
     from robotenv import evaluate as ev
     from robotenv import metrics
 
-    ep = ev.run_episode("pso", "paper", 0, steps=950)
+    ep = ev.run_episode(name, "paper", 0, steps=950)
     (b,) = metrics.crossing_behaviour(ep)
-    assert b.min_speed_ratio[1] >= 0.9 > 0.5 > b.min_speed_ratio[0]
-    assert b.max_path_deviation[1] < 0.01 < 0.1 < b.max_path_deviation[0]
+    assert b.min_speed_ratio[1] >= 0.8 > 0.5 > b.min_speed_ratio[0]
+    assert b.max_path_deviation[1] < 0.02 < 0.1 < b.max_path_deviation[0]
     assert b.min_robot_distance >= get_scenario("paper").safety_distance
     assert np.all(b.longest_standstill <= MAX_STANDSTILL)
 

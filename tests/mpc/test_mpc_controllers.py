@@ -205,10 +205,25 @@ def test_infeasible_plan_falls_back_to_the_least_violating(name, monkeypatch):
 
 
 def test_stable_decision_prefers_the_member_near_the_previous_plan():
-    stable = agents.make("mopso", "paper-fast", **SMALL)
+    stable = agents.make("mopso", "paper-fast", coordination="right-hand", **SMALL)
     plain = agents.make("mopso", "paper-fast", decision="compromise", **SMALL)
     F = np.array([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5], [0.52, 0.5]])
     X = np.array([[0.0], [1.0], [2.0], [3.0]])
     assert plain._pick(F, X, np.array([3.1])) == 2  # the compromise
     assert stable._pick(F, X, np.array([3.1])) == 3  # near-compromise and nearest the plan
     assert stable._pick(F, X, np.array([0.1])) == 2  # member 0 is not near the compromise
+
+
+def test_prioritized_decision_gives_right_of_way():
+    """Under priority the applied plan is on the front and best for the robot of highest rank."""
+    ctrl = agents.make("mopso", "paper", seed=0, n_particles=12, iterations=5)
+    assert ctrl.coordination == "priority"
+    for _, res in _steps(ctrl, "paper", 8):
+        G = res.extra["front_G"]
+        feasible = G <= G.min()
+        np.testing.assert_array_equal(res.front_F[res.chosen], res.objectives)
+        assert G[res.chosen] == G.min()
+        assert res.objectives[1] == res.front_F[feasible, 1].min()
+        # the applied plan is not dominated by any member of the front
+        from agents.optim import pareto
+        assert not np.any(pareto.dominates(res.front_F, res.objectives, G, G[res.chosen]))
