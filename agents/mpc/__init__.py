@@ -1,7 +1,9 @@
 """NMPC controllers of the paper: PSO-NMPC, WS-MOMPC and MOPSO-NMPC.
 
 * :mod:`agents.mpc.problem` -- the NMPC problem (eqs. (5)/(7)): batched compiled rollout and
-  cost over candidate plans, :class:`MPCWeights`, move blocking, warm start by shifting.
+  cost over candidate plans, :class:`MPCWeights`, move blocking, warm start by shifting, and
+  the coordination at encounters (``"priority"``: prioritized avoidance, the default of ``pso``
+  and ``mopso``; ``"right-hand"``: symmetric, the default of ``ws``).
 * :mod:`agents.mpc.swarm` -- :mod:`agents.optim` 's PSO and MOPSO applied to the problem,
   generic or fused into one compiled loop (bit-identical results).
 * :mod:`agents.mpc.pso_nmpc`, :mod:`agents.mpc.ws_mompc`, :mod:`agents.mpc.mopso_nmpc` -- the

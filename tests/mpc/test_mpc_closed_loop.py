@@ -5,10 +5,13 @@ Fast tests: one full lap of ``paper-fast`` per controller. Slow tests (``-m slow
 
 Tolerances, from the runs of the committed defaults on this machine (see the numbers printed by
 ``pytest -m slow -s tests/mpc``): tracking RMSE per robot after the start transient (first 10 %
-of the lap) measured 0.09-0.11 m on both scenarios -- most of it is the unavoidable detour
-around the two obstacles that sit on the leaders' path, and the passing manoeuvre at the
-crossing -- so the tests require <= 0.13 m; over the whole lap (with the 0.75 m start offset of
-robot 0) <= 0.18 m; mean error over the last 5 % of the lap <= 0.05 m (back with the leader).
+of the lap) -- most of it is the unavoidable detour around the two obstacles that sit on the
+leaders' path, and the passing manoeuvre at the crossing. With the symmetric right-hand rule
+(WS-MOMPC) both robots measured 0.10-0.11 m; with the prioritized avoidance of PSO-NMPC and
+MOPSO-NMPC the robot of right of way measured 0.08-0.09 m and the yielding robot, which makes
+the whole detour at the crossing, 0.117-0.129 m. The tests require <= 0.14 m; over the whole lap
+(with the 0.75 m start offset of robot 0) <= 0.18 m (measured up to 0.172 m); mean error over
+the last 5 % of the lap <= 0.05 m (back with the leader).
 """
 
 import numpy as np
@@ -19,7 +22,7 @@ from agents.mpc.episode import EpisodeStats, run_episode
 from robotenv.scenario import get_scenario
 
 NAMES = ["pso", "ws", "mopso"]
-RMSE_SETTLED = 0.13
+RMSE_SETTLED = 0.14
 RMSE_FULL = 0.18
 FINAL_ERROR = 0.05
 MAX_STANDSTILL = 3.0  # [s] at the crossing
