@@ -31,8 +31,9 @@ Layout conventions (all float64 unless noted):
 * ``x0 (n, 3)`` current poses of all robots; ``ref (n, N, 4)`` each robot's reference
   position and direction of motion (x, y, cos, sin) after steps ``1..N``; ``u_prev (n, 2)``
   wheels applied in the last env step; ``fixed (n, N, 2)`` predicted positions of robots that
-  a sub-problem does not control; ``avoid (n, n)`` the weight of robot ``i``'s soft
-  proximity and right-hand terms against robot ``j`` (1 or 0: the coordination).
+  a sub-problem does not control; ``pair (n, n, 2)`` for robot ``i`` against robot ``j``: the
+  weight of its soft proximity and right-hand terms (1 or 0: the coordination) and the range of
+  its right-hand rule [m] (at least the soft distance).
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
@@ -70,7 +71,7 @@ P_W_PROX = 11  # soft robot proximity weight
 P_D_PROX = 12  # soft robot distance [m] (safety + buffer)
 P_D_HARD = 13  # hard robot distance [m] (safety)
 P_W_SIDE = 14  # right-hand rule weight
-P_SIDE_RANGE = 15  # right-hand rule range [m]
+P_SIDE_RANGE = 15  # right-hand rule range [m] (symmetric pairs; per pair: ``pair``)
 P_W_HARD = 16  # penalty per metre of hard violation (PSO scalarization)
 P_W_HEAD = 17  # heading alignment weight
 N_PRM = 18
@@ -201,7 +202,7 @@ def safe_actions(wheels, wheel_base, vmax, omax, out):
 
 @njit(cache=True, fastmath=FASTMATH)
 def _eval_swarm(
-    X, b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, F, G
+    X, b, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, pos, F, G
 ):
     """Objectives ``F[p, c]`` and hard violations ``G[p, c]`` of candidates ``X (P, D)``.
 
@@ -293,16 +294,16 @@ def _eval_swarm(
             F[p, c] = track + w_head * head + r_u * eff + r_du * rate + w_obs * obs
             G[p, c] = hard
     if n > 1:
-        _pair_costs(b, ctrl, ref, fixed, avoid, prm, pos, F, G)
+        _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G)
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _pair_costs(b, ctrl, ref, fixed, avoid, prm, pos, F, G):
+def _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G):
     """Add robot-robot proximity, right-hand rule and hard distance terms to ``F`` and ``G``.
 
     The soft terms (proximity, right-hand rule) of robot ``i`` against ``j`` are scaled by
-    ``avoid[i, j]`` (the coordination of :class:`agents.mpc.problem.NMPCProblem`); the hard
-    distance violation counts for every pair.
+    ``pair[i, j, 0]`` and the right-hand rule acts below ``pair[i, j, 1]`` (the coordination of
+    :class:`agents.mpc.problem.NMPCProblem`); the hard distance violation counts for every pair.
     """
     P = pos.shape[0]
     C = ctrl.shape[1]
@@ -312,14 +313,14 @@ def _pair_costs(b, ctrl, ref, fixed, avoid, prm, pos, F, G):
     d_prox = prm[P_D_PROX]
     d_hard = prm[P_D_HARD]
     w_side = prm[P_W_SIDE]
-    side_range = prm[P_SIDE_RANGE]
-    r2 = side_range * side_range
     for c in range(C):
         i = ctrl[b, c]
         for j in range(n):
             if j == i:
                 continue
-            soft = avoid[i, j]
+            soft = pair[i, j, 0]
+            side_range = pair[i, j, 1]
+            r2 = side_range * side_range
             cj = -1
             for c2 in range(C):
                 if ctrl[b, c2] == j:
@@ -376,7 +377,7 @@ def _cos_sin(x0):
 
 
 @njit(cache=True)
-def evaluate(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm):
+def evaluate(X, ctrl, x0, ref, u_prev, fixed, pair, obst, blk, nblk, prm):
     """Objectives ``F (B, P, C)`` and violations ``G (B, P, C)`` of candidates ``X (B, P, D)``."""
     B, P = X.shape[0], X.shape[1]
     C = ctrl.shape[1]
@@ -386,7 +387,7 @@ def evaluate(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm):
     pos = np.empty((P, C, N, 2))
     cs0 = _cos_sin(x0)
     for b in range(B):
-        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm,
+        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm,
                     pos, F[b], G[b])
     return F, G
 
@@ -402,7 +403,7 @@ def _scalarize(Fb, Gb, w, w_hard, out):
 
 
 @njit(cache=True)
-def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, objw):
+def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, objw):
     """``F (B, P)``: the scalarised objective of :func:`pso_fused` (no repair)."""
     B, P = X.shape[0], X.shape[1]
     C = ctrl.shape[1]
@@ -413,7 +414,7 @@ def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm
     F = np.empty((B, P))
     cs0 = _cos_sin(x0)
     for b in range(B):
-        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm,
+        _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm,
                     pos, Fc, Gc)
         _scalarize(Fc, Gc, objw[b], prm[P_W_HARD], F[b])
     return F
@@ -423,7 +424,7 @@ def evaluate_scalar(X, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm
 @njit(cache=True)
 def pso_fused(
     X, V, PX, PF, PG, GX, GF, GG, F, G, raw, R, inertia, c1, c2, vmax, lower, upper, bounce,
-    ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, objw,
+    ctrl, x0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, objw,
 ):
     """:class:`agents.optim.PSO` 's iterations with the NMPC evaluation, in one compiled call.
 
@@ -449,7 +450,7 @@ def pso_fused(
                          c2, vmax, lower, upper, 0.0, bounce, True, True)
         repair(X, wb, vm, om)
         for b in range(B):
-            _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk,
+            _eval_swarm(X[b], b, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk,
                         prm, pos, Fc, Gc)
             _scalarize(Fc, Gc, objw[b], wh, F[b])
     opt.pso_step(X, V, F, G, PX, PF, PG, GX, GF, GG, raw[0], R, 0.0, c1, c2, vmax, lower,
@@ -458,11 +459,11 @@ def pso_fused(
 
 @njit(cache=True)
 def _eval_multi(
-    X, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, Fc, Gc, F, G
+    X, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, pos, Fc, Gc, F, G
 ):
     """Repair ``X (P, D)`` in place; per-robot objectives ``F (P, C)``, summed violation ``G``."""
     repair(X, prm[P_WHEEL_BASE], prm[P_VMAX], prm[P_OMAX])
-    _eval_swarm(X, 0, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, Fc, Gc)
+    _eval_swarm(X, 0, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, pos, Fc, Gc)
     for p in range(X.shape[0]):
         g = 0.0
         for c in range(Fc.shape[1]):
@@ -475,7 +476,7 @@ def _eval_multi(
 def mopso_fused(
     X, V, PX, PF, PG, RX, RFt, RG, rids, lo, hi, n_div, inflation, cap, raw, R, U, order,
     starts, counts, removed, code, newidx, leaders, w, c1, c2, vmax, lower, upper, mut, bounce,
-    F, G, ctrl, x0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm,
+    F, G, ctrl, x0, ref, u_prev, fixed, pair, obst, blk, nblk, prm,
 ):
     """:class:`agents.optim.MOPSO` 's iterations with the NMPC evaluation, in one compiled call.
 
@@ -493,7 +494,7 @@ def mopso_fused(
     Fc = np.empty((P, C))
     Gc = np.empty((P, C))
     cs0 = _cos_sin(x0)
-    _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos, Fc, Gc,
+    _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, pos, Fc, Gc,
                 F, G)
     T = mut.shape[0] - 1
     n_rep = 0
@@ -505,7 +506,7 @@ def mopso_fused(
             w, c1, c2, vmax, lower, upper, mut[t], move, bounce,
         )
         if move:
-            _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, avoid, obst, blk, nblk, prm, pos,
+            _eval_multi(X, ctrl, x0, cs0, ref, u_prev, fixed, pair, obst, blk, nblk, prm, pos,
                         Fc, Gc, F, G)
     return n_rep
 

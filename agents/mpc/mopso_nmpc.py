@@ -32,24 +32,29 @@ the robots' objectives are independent, so the true front is a single point and 
 repository's spread is optimizer noise: normalising it stretches differences of 1e-5 in cost
 over [0, 1], and any pick among the members mixes a good sub-plan of one robot with a mediocre
 one of the other. At the crossing the repository is full of members in which the robot of right
-of way helps the other a little (the grid truncation of the repository even drops the member
-that keeps its previous plan), and a member-wise lexicographic pick (with or without an
-indifference band) let it drift off its path step by step. On ``paper`` (seeds 0-1) the
-composed decision keeps robot 1 within 6 mm of its path at 0.8-0.95 of its leader's speed and
-gives TV(omega) 68 rad/s and mean abs(du) 0.0039 m/s, against 96-101 and 0.0055-0.0058 for a
-member-wise lexicographic pick.
+of way helps the other a little (its grid truncation even drops the member that keeps the
+previous plan), and a member-wise lexicographic pick, with or without an indifference band, let
+it drift off its path step by step (on ``paper``, seeds 0-1: speed ratio down to 0.0-0.5,
+TV(omega) 96-101 rad/s against 68 for the composed decision at the same settings).
 
-Smoothness, measured (``paper``, one lap): the main sources of omega roughness were the member
-switching at the crossing and Coello's mutation, which in the first iterations re-draws one
-coordinate of nearly every particle over the whole box and so scatters the warm-started
-swarm; without mutation the symmetric ("right-hand") controller's TV(omega) drops from about
-117 to 89 rad/s. With the prioritized decision the mutation matters little for smoothness (TV
-65 vs 68 rad/s) but helps tracking (yielding robot's settled RMSE 0.12 vs 0.13 m), so the
-default keeps Coello's rate 0.5. PSO-NMPC (also prioritized) remains smoother (TV about 56,
-mean abs(du) 0.0034): its yielding robot has a swarm of its own, while here its sub-plans come
-from a repository shaped by the trade-off.
+Smoothness, measured (``paper``, one lap, seeds 0-4, mean over seeds, as
+``scripts/reproduce_paper.py`` reports it). Before this design (right-hand rule, member-wise
+stable pick, mutation rate 0.5) MOPSO-NMPC had the lower mean abs(du) (0.0065 vs 0.0073 m/s)
+but the higher TV(omega) (117 vs 83 rad/s) than PSO-NMPC. The sources: (1) Coello's mutation,
+which in the first half of the iterations re-draws one coordinate of nearly every particle over
+the whole box and scatters the warm-started swarm (without it the right-hand controller's TV
+drops to 89 rad/s on seeds 0-1); (2) the member switching at the crossing, where the front is a
+real trade-off; (3) the member-wise picks above. The stable rule's tolerance hardly matters (0.3
+or 1.5 instead of 0.1: within 5 %). With the prioritized decision, the shorter right-hand range
+of the yielding robot (``MPCWeights.yield_range``) and no mutation: TV(omega) 52.1 vs 54.4 rad/s
+and mean abs(du) 0.0031 vs 0.0033 m/s against PSO-NMPC (also prioritized) -- smoother on both,
+by 4 % and 7 %; settled RMSE 0.095 m (worst robot 0.107 m) against 0.105 (0.110) before.
+Without mutation the exploration comes from the fifth of the swarm started uniformly over the
+box (``warm_fraction``) and from the warm start itself; with Coello's rate 0.5 the prioritized
+controller measured TV 55 rad/s and a worst settled RMSE of 0.113 m (seeds 0-1), so mutation is
+off by default (``mutation_rate=0.5`` restores it).
 
-Defaults: 40 particles x 40 iterations (Coello's inertia 0.4, c1 = c2 = 1.25, mutation rate 0.5,
+Defaults: 40 particles x 40 iterations (Coello's inertia 0.4, c1 = c2 = 1.25, no mutation,
 repository of 30, 30 grid divisions) on blocks of 2, 3 and 5 steps; the fused loop keeps this
 within the time budget (1.1 ms per env step).
 """
@@ -94,7 +99,7 @@ class MOPSONMPC(MPCController):
         inertia: MOPSO inertia weight (constant, as in Coello et al.).
         c1: cognitive coefficient.
         c2: social coefficient.
-        mutation_rate: Coello's mutation rate p_M.
+        mutation_rate: Coello's mutation rate p_M (default 0: off, see the module docstring).
         warm_fraction: fraction of the swarm started at and around the shifted plan and
             standstill (the rest uniform over the box).
         warm_spread: std of that cloud as a fraction of the box width.
@@ -123,7 +128,7 @@ class MOPSONMPC(MPCController):
         inertia: float = 0.4,
         c1: float = 1.25,
         c2: float = 1.25,
-        mutation_rate: float = 0.5,
+        mutation_rate: float = 0.0,
         warm_fraction: float = 0.8,
         warm_spread: float = 0.01,
         backend: str = "fused",

@@ -70,8 +70,18 @@ Coordination (``coordination=``, who gives way to whom at an encounter):
   twice 0.15 m), so its tracking error at the crossing is larger than under the right-hand
   rule.
 
-The weights ``avoid[i, j]`` (:func:`avoidance`) scale robot ``i``'s soft pair terms against
-``j`` in the kernels.
+The yielding robot's right-hand rule acts below ``MPCWeights.yield_range`` (0.6 m) instead of
+``right_hand_range`` (1 m). The long range serves the symmetric rule, where both robots have
+to start shifting early; a robot that gives way to one that does not shift only has to pick its
+side and clear the other's path, and over 1 m the fading term made it back away for about 3 s
+before the encounter. Measured on ``paper`` (seeds 0-1, prioritized PSO-NMPC / MOPSO-NMPC with
+mutation rate 0.5): the yielding robot's settled RMSE 0.109 / 0.106-0.113 m at 0.6 m against
+0.117-0.122 / 0.119-0.121 m at 1 m, TV(omega) 54 / 55 against 56 / 68 rad/s (0.45 m: PSO about
+the same, MOPSO's yielding robot 0.135 m). (Under the symmetric rule a
+0.6 m range deadlocks WS-MOMPC for 11-12 s at the crossing, so ``right_hand_range`` stays 1 m.)
+
+``avoidance`` gives the weights of robot ``i``'s soft pair terms against ``j``; the kernels read
+them with the right-hand ranges as ``NMPCProblem.pair``.
 """
 
 from __future__ import annotations
@@ -120,7 +130,10 @@ class MPCWeights:
     right_hand: float = 1.0
     """w_side: weight of the right-hand rule (0 disables it)."""
     right_hand_range: float = 1.0
-    """Distance below which the right-hand rule acts [m]."""
+    """Distance below which the right-hand rule acts between robots that avoid each other [m]."""
+    yield_range: float = 0.6
+    """Distance below which the right-hand rule acts for a robot that gives way to one of higher
+    priority (``coordination="priority"``) [m]."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
 
@@ -131,10 +144,9 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{f.name} must be a finite number, got {v!r}")
             if v < 0:
                 raise ValueError(f"MPCWeights.{f.name} must be >= 0, got {v!r}")
-        if self.right_hand_range <= 0:
-            raise ValueError(
-                f"MPCWeights.right_hand_range must be > 0, got {self.right_hand_range!r}"
-            )
+        for name in ("right_hand_range", "yield_range"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
 
 
 COORDINATIONS = ("priority", "right-hand")
@@ -269,7 +281,7 @@ class NMPCProblem:
         self.scenario = scenario
         self.weights = weights
         self.coordination, self.priority = check_coordination(coordination, priority, n)
-        self.avoid = avoidance(self.coordination, self.priority)
+        self.pair = self._pairs()
         self.ctrl = np.array(ctrl, dtype=np.int64)
         self.blk = make_blocks(horizon, move_blocking)
         self.horizon = horizon
@@ -339,6 +351,17 @@ class NMPCProblem:
         p[K.P_W_HARD] = w.hard
         p[K.P_W_HEAD] = w.heading
         return p
+
+    def _pairs(self) -> np.ndarray:
+        """``(n, n, 2)``: soft-term weight and right-hand range of robot ``i`` against ``j``."""
+        w, sc = self.weights, self.scenario
+        d_prox = sc.safety_distance + w.proximity_buffer
+        rank = np.asarray(self.priority)
+        yields = (self.coordination == "priority") & (rank[None, :] > rank[:, None])
+        out = np.empty((sc.n_robots, sc.n_robots, 2))
+        out[..., 0] = avoidance(self.coordination, self.priority)
+        out[..., 1] = np.where(yields, max(w.yield_range, d_prox), max(w.right_hand_range, d_prox))
+        return out
 
     # --- per step ------------------------------------------------------------------------------
     def update(
@@ -418,7 +441,7 @@ class NMPCProblem:
                 f"X must have shape (B={self.n_batch}, P, n_dims={self.n_dims}), got {X.shape}"
             )
         return K.evaluate(
-            X, self.ctrl, self.x0, self.ref, self.u_prev, self.fixed, self.avoid, self.obst,
+            X, self.ctrl, self.x0, self.ref, self.u_prev, self.fixed, self.pair, self.obst,
             self.blk, self.n_blocks, self.prm,
         )
 

@@ -13,10 +13,13 @@ in its soft cost, so its broadcast plan is simply its tracking plan; a robot of 
 the soft distance (and the right-hand rule, which picks its side) against the broadcast plans
 of higher-ranked robots. At the paper's head-on crossing robot 1 continues at its leader's
 speed while robot 0 backs off and steps aside, as the paper reports for PSO-NMPC; the hard
-safety distance still binds both. Measured on ``paper`` (seeds 0-2): robot 1's settled RMSE
-0.082 m, robot 0's 0.117-0.122 m (it makes the whole 0.3 m detour; under ``"right-hand"`` both
-robots deviate about 0.15 m and settle at 0.093-0.096 m); TV(omega) about 56 rad/s and mean
-abs(du) 0.0034 m/s against 82 and 0.0071 with the right-hand rule. ``"right-hand"`` (both robots
+safety distance still binds both. Measured on ``paper`` (one lap, seeds 0-4, as
+``scripts/reproduce_paper.py`` reports it): all 10 crossings so, robot 1 at its leader's speed
+(smoothed ratio 1.00), robot 0 backing off (ratio -1.5..-1.0), never closer than 0.328 m;
+settled RMSE 0.097 m over both robots (0.095 before, under the right-hand rule), of which the
+yielding robot 0.109-0.116 m (it makes the whole 0.3 m detour at the crossing; the robot of right of
+way 0.082 m); TV(omega) 54 rad/s and mean abs(du) 0.0033 m/s against 83 and 0.0073 under the
+right-hand rule, where both robots hesitate and deviate. ``"right-hand"`` (both robots
 avoid each other and keep right) is still available and passes head-on without deadlock too.
 
 The robots' problems are independent given the broadcasts, so all of them are solved in one

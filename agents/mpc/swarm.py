@@ -63,7 +63,7 @@ class ScalarNMPC:
         p = self.problem
         return K.evaluate_scalar(
             np.ascontiguousarray(X, dtype=np.float64), p.ctrl, p.x0, p.ref, p.u_prev, p.fixed,
-            p.avoid, p.obst, p.blk, p.n_blocks, p.prm, self.objw,
+            p.pair, p.obst, p.blk, p.n_blocks, p.prm, self.objw,
         )
 
     def repair(self, X: np.ndarray) -> np.ndarray:
@@ -151,7 +151,7 @@ class SwarmPSO:
         K.pso_fused(
             ws["X"], ws["V"], ws["PX"], ws["PF"], ws["PG"], ws["GX"], ws["GF"], ws["GG"],
             ws["F"], ws["G"], raw, ws["R"], self._inertia, float(o.c1), float(o.c2), self._vmax,
-            self._lo, self._hi, self._bounce, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.avoid,
+            self._lo, self._hi, self._bounce, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.pair,
             p.obst, p.blk, p.n_blocks, p.prm, sp.objw,
         )  # fmt: skip
         return ws["GX"].copy(), ws["GF"].copy()
@@ -254,7 +254,7 @@ class SwarmMOPSO:
             o.n_div, float(o.grid_inflation), cap, raw, ws.R, ws.U, ws.order, ws.starts,
             ws.counts, ws.removed, ws.code, ws.newidx, ws.leaders, float(o.w), float(o.c1),
             float(o.c2), self._vmax, self._lo2[0], self._hi2[0], self._mut, self._bounce,
-            ws.F, ws.G, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.avoid, p.obst, p.blk,
+            ws.F, ws.G, p.ctrl, p.x0, p.ref, p.u_prev, p.fixed, p.pair, p.obst, p.blk,
             p.n_blocks, p.prm,
         )  # fmt: skip
         return MOPSOResult(

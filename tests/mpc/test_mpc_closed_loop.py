@@ -9,9 +9,9 @@ of the lap) -- most of it is the unavoidable detour around the two obstacles tha
 leaders' path, and the passing manoeuvre at the crossing. With the symmetric right-hand rule
 (WS-MOMPC) both robots measured 0.10-0.11 m; with the prioritized avoidance of PSO-NMPC and
 MOPSO-NMPC the robot of right of way measured 0.08-0.09 m and the yielding robot, which makes
-the whole detour at the crossing, 0.117-0.129 m. The tests require <= 0.14 m; over the whole lap
-(with the 0.75 m start offset of robot 0) <= 0.18 m (measured up to 0.172 m); mean error over
-the last 5 % of the lap <= 0.05 m (back with the leader).
+the whole detour at the crossing, 0.105-0.129 m (paper-fast: 0.122-0.129 m). The tests require
+<= 0.14 m; over the whole lap (with the 0.75 m start offset of robot 0) <= 0.18 m (measured up
+to 0.172 m); mean error over the last 5 % of the lap <= 0.05 m (back with the leader).
 """
 
 import numpy as np
