@@ -87,8 +87,8 @@ def test_priority_at_the_crossing_on_paper(name):
 
     Robot 1 has right of way and keeps tracking near its leader's speed; robot 0 slows down
     (backs off) to keep the safe distance, then passes. First crossing of ``paper`` (t = 78.5 s);
-    measured (seed 0): robot 1's smoothed speed ratio 1.00 (pso) / 0.94 (mopso), path deviation
-    <= 6 mm; robot 0's ratio about -1 (it backs off), deviation 0.23-0.24 m.
+    measured (seed 0): robot 1's smoothed speed ratio 1.00 (pso) / 0.97 (mopso), path deviation
+    1 mm; robot 0's ratio -1.4 / -1.5 (it backs off), deviation 0.30 m; distance >= 0.348 m.
     """
     from robotenv import evaluate as ev
     from robotenv import metrics

@@ -108,6 +108,8 @@ def test_weights_validation():
         MPCWeights(rate=-1.0)
     with pytest.raises(ValueError, match="MPCWeights.tracking"):
         MPCWeights(tracking=float("nan"))
+    with pytest.raises(ValueError, match="MPCWeights.yield_range"):
+        MPCWeights(yield_range=0.0)
     with pytest.raises(ValueError, match="controlled"):
         NMPCProblem(get_scenario("paper"), [(0,), (0, 1)])
     with pytest.raises(ValueError, match="robot indices"):
@@ -196,6 +198,22 @@ def test_avoidance_matrix():
     np.testing.assert_array_equal(avoidance("priority", (0, 1, 2)), np.triu(np.ones((3, 3)), 1))
     np.testing.assert_array_equal(avoidance("priority", (2, 0, 2)),
                                   [[0, 0, 1], [1, 0, 1], [1, 0, 0]])  # equal ranks: mutual
+
+
+def test_pair_parameters():
+    """Soft-term weights and right-hand ranges per ordered pair (i gives way to j)."""
+    sc = get_scenario("ring-3")
+    w = MPCWeights(right_hand_range=1.0, yield_range=0.6)
+    rh = NMPCProblem(sc, [(0,), (1,), (2,)], weights=w).pair
+    np.testing.assert_array_equal(rh[..., 0], 1 - np.eye(3))
+    assert np.all(rh[..., 1] == 1.0)
+    pr = NMPCProblem(sc, [(0,), (1,), (2,)], weights=w, coordination="priority",
+                     priority=(0, 1, 1)).pair
+    np.testing.assert_array_equal(pr[..., 0], [[0, 1, 1], [0, 0, 1], [0, 1, 0]])
+    np.testing.assert_array_equal(pr[..., 1], [[1.0, 0.6, 0.6], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
+    # the range never falls below the soft distance
+    short = NMPCProblem(sc, [(0,)], weights=MPCWeights(yield_range=0.1), coordination="priority")
+    assert short.pair[0, 1, 1] == pytest.approx(sc.safety_distance + w.proximity_buffer)
 
 
 @pytest.mark.parametrize(
