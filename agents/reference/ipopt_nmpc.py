@@ -34,6 +34,7 @@ CasADi is an optional dependency: ``pip install "robotenv[mpc-ref]"``.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -58,24 +59,30 @@ def _casadi():
 
 
 class _GroupNLP:
-    """One NLP: the robots ``group`` choose their controls; the others follow fixed predictions."""
+    """One NLP: the robots ``group`` choose their controls; the others follow fixed predictions.
+
+    The cost is :func:`agents.mpc._kernels._eval_swarm` + ``_pair_costs`` term by term, with
+    the elastic slacks in place of the hard violations ``G``.
+    """
 
     def __init__(self, problem: NMPCProblem, group: tuple[int, ...], opts: dict[str, Any]):
         ca = _casadi()
+        from agents.mpc import _kernels as K
+
         sc = problem.scenario
         rb = sc.robot
         w = problem.weights
         prm = problem.prm
-        from agents.mpc import _kernels as K
-
+        pair = problem.pair  # (n, n, 2): soft weight and right-hand range of i against j
         n, N, C = sc.n_robots, problem.horizon, len(group)
         dt, b = sc.dt, rb.wheel_base
-        self.group, self.N, self.C = group, N, C
+        self.group, self.N, self.C, self.n = group, N, C, n
         u = [ca.SX.sym(f"u{c}", 2, N) for c in range(C)]
         x = [ca.SX.sym(f"x{c}", 3, N) for c in range(C)]
-        # parameters: x0 (n*3), ref of the group (C*N*2), u_prev of the group (C*2), fixed (n*N*2)
+        # parameters: poses (3, n), references (4, N) per robot (position, direction of
+        # motion), last wheels of the group (2, C), fixed predictions (2, N) per robot
         p_x0 = ca.SX.sym("x0", 3, n)
-        p_ref = [ca.SX.sym(f"ref{c}", 2, N) for c in range(C)]
+        p_ref = [ca.SX.sym(f"ref{j}", 4, N) for j in range(n)]
         p_up = ca.SX.sym("uprev", 2, C)
         p_fix = [ca.SX.sym(f"fix{j}", 2, N) for j in range(n)]
         params = ca.vertcat(
@@ -83,22 +90,33 @@ class _GroupNLP:
         )
 
         def sinc(h):
-            return ca.if_else(
-                ca.fabs(h) < 1e-3, 1 - h**2 / 6 + h**4 / 120, ca.sin(h) / (h + 1e-300)
-            )
+            return ca.if_else(ca.fabs(h) < 1e-3, 1 - h**2 / 6 + h**4 / 120, ca.sin(h) / h)
 
-        g, lbg, ubg = [], [], []
-        slacks = []
-        cost = 0
-        pos = []  # per c: list of (x_k, y_k, cos, sin) after step k
+        def dist(dx, dy):
+            return ca.sqrt(dx * dx + dy * dy + 1e-18)
+
+        g, lbg, ubg, slacks = [], [], [], []
+
+        slack_rows = []
+
+        def elastic(expr, lower, name):
+            # expr + s >= lower with s >= 0 priced at w.hard: the exact penalty of hard * G
+            s = ca.SX.sym(name)
+            slacks.append(s)
+            slack_rows.append(sum(int(e.numel()) for e in g))
+            g.append(expr + s)
+            lbg.append(lower)
+            ubg.append(ca.inf)
+            return w.hard * s
+
+        pos = []  # per c: (x_k, y_k, cos theta_k, sin theta_k) after step k
         for c, i in enumerate(group):
             prev = p_x0[:, i]
             pk = []
             for k in range(N):
                 vr, vl = u[c][0, k], u[c][1, k]
-                v = 0.5 * (vr + vl)
                 h = 0.5 * (vr - vl) / b * dt
-                chord = v * dt * sinc(h)
+                chord = 0.5 * (vr + vl) * dt * sinc(h)
                 mid = prev[2] + h
                 nxt = ca.vertcat(
                     prev[0] + chord * ca.cos(mid), prev[1] + chord * ca.sin(mid), prev[2] + 2 * h
@@ -106,8 +124,7 @@ class _GroupNLP:
                 g.append(x[c][:, k] - nxt)
                 lbg += [0.0] * 3
                 ubg += [0.0] * 3
-                # angular-rate limit (16) as a linear constraint
-                g.append(vr - vl)
+                g.append(vr - vl)  # angular-rate limit (16), linear
                 lbg.append(-rb.max_angular_rate * b)
                 ubg.append(rb.max_angular_rate * b)
                 prev = x[c][:, k]
@@ -117,57 +134,55 @@ class _GroupNLP:
         obst = problem.obst
         r_obs, h_obs = prm[K.P_R_OBS], prm[K.P_H_OBS]
         d_prox, d_hard = prm[K.P_D_PROX], prm[K.P_D_HARD]
-        side_range = prm[K.P_SIDE_RANGE]
-
-        def dist(dx, dy):
-            return ca.sqrt(dx * dx + dy * dy + 1e-18)
-
+        cost = 0
         for c, i in enumerate(group):
             up = p_up[:, c]
+            ref = p_ref[i]
             for k in range(N):
                 px, py, cc, ss = pos[c][k]
-                ex, ey = px - p_ref[c][0, k], py - p_ref[c][1, k]
+                ex, ey = px - ref[0, k], py - ref[1, k]
                 cost += (w.terminal if k == N - 1 else w.tracking) * (ex * ex + ey * ey)
+                cost += w.heading * (1 - (cc * ref[2, k] + ss * ref[3, k]))
                 uk = u[c][:, k]
                 cost += w.effort * ca.sumsqr(uk) + w.rate * ca.sumsqr(uk - up)
                 up = uk
                 for m in range(obst.shape[0]):
                     d = dist(px - obst[m, 0], py - obst[m, 1])
                     cost += w.obstacle * ca.fmax(0, obst[m, 2] + r_obs - d) ** 2
-                    s = ca.SX.sym(f"so{c}_{k}_{m}")
-                    slacks.append(s)
-                    g.append(d + s)
-                    lbg.append(obst[m, 2] + h_obs)
-                    ubg.append(ca.inf)
-                    cost += w.hard * s
+                    cost += elastic(d, obst[m, 2] + h_obs, f"so{c}_{k}_{m}")
                 for j in range(n):
                     if j == i:
                         continue
                     if j in group:
-                        cj = group.index(j)
-                        jx, jy = pos[cj][k][0], pos[cj][k][1]
+                        jx, jy = pos[group.index(j)][k][:2]
                     else:
                         jx, jy = p_fix[j][0, k], p_fix[j][1, k]
                     dx, dy = jx - px, jy - py
                     d = dist(dx, dy)
-                    cost += w.proximity * ca.fmax(0, d_prox - d) ** 2
-                    s = ca.SX.sym(f"sr{c}_{k}_{j}")
-                    slacks.append(s)
-                    g.append(d + s)
-                    lbg.append(d_hard)
-                    ubg.append(ca.inf)
-                    cost += w.hard * s
+                    cost += elastic(d, d_hard, f"sr{c}_{k}_{j}")
+                    soft, side_range = pair[i, j]
+                    if soft == 0:
+                        continue
+                    prox = ca.fmax(0, d_prox - d) ** 2
+                    side = 0
                     if w.right_hand > 0:
-                        lon = cc * dx + ss * dy
-                        lat = -ss * dx + cc * dy
+                        # right-hand rule in the frame of the own reference direction
+                        rc, rs_ = ref[2, k], ref[3, k]
+                        onc = -(rc * p_ref[j][2, k] + rs_ * p_ref[j][3, k])
+                        lon = rc * dx + rs_ * dy
+                        lat = -rs_ * dx + rc * dy
+                        e = ca.fmax(0, (d_prox - lat) / d_prox)
                         fade = ca.fmax(0, 1 - d / side_range)
-                        cost += w.right_hand * fade * ca.fmax(0, lon) / d * (0.5 - 0.5 * lat / d)
+                        side = fade * ca.fmax(0, onc) * ca.fmax(0, lon) / d * e * e
+                    cost += soft * ca.if_else(
+                        d < side_range, w.proximity * prox + w.right_hand * side, 0
+                    )
 
         wvec = ca.vertcat(*[ca.vec(uc) for uc in u], *[ca.vec(xc) for xc in x], *slacks)
-        self.n_u = 2 * N * C
-        self.n_x = 3 * N * C
-        self.n_s = len(slacks)
+        self.n_u, self.n_x, self.n_s = 2 * N * C, 3 * N * C, len(slacks)
         nlp = {"x": wvec, "p": params, "f": cost, "g": ca.vertcat(*g)}
+        self._fg = ca.Function("fg", [wvec, params], [cost, nlp["g"]])
+        self._slack_rows = np.array(slack_rows, dtype=np.int64)
         self.solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         vmax = rb.max_wheel_speed
         self.lbx = np.concatenate(
@@ -178,27 +193,38 @@ class _GroupNLP:
         )
         self.lbg = np.array(lbg, float)
         self.ubg = np.array(ubg, float)
-        self.n = n
 
-    def solve(self, x0, ref, u_prev, fixed, plan_guess, pose_guess):
-        """Solve from the guesses; return plans ``(C, N, 2)``, poses, f, iterations, status."""
-        grp = list(self.group)
+    def _pack(self, x0, ref, u_prev, fixed, plans, poses):
         # CasADi's vec() stacks columns, so a (k, N) symbol matches a row-major (N, k) array
+        grp = list(self.group)
         p = np.concatenate(
             [
                 x0.ravel(),
-                *[ref[i].ravel() for i in grp],
+                *[ref[j].ravel() for j in range(self.n)],
                 u_prev[grp].ravel(),
                 *[fixed[j].ravel() for j in range(self.n)],
             ]
         )
         w0 = np.concatenate(
             [
-                *[plan_guess[c].ravel() for c in range(self.C)],
-                *[pose_guess[c].ravel() for c in range(self.C)],
+                *[plans[c].ravel() for c in range(self.C)],
+                *[poses[c].ravel() for c in range(self.C)],
                 np.zeros(self.n_s),
             ]
         )
+        return w0, p
+
+    def cost(self, x0, ref, u_prev, fixed, plans, poses) -> float:
+        """NLP objective of plans ``(C, N, 2)`` with their poses, slacks at their optimum."""
+        w0, p = self._pack(x0, ref, u_prev, fixed, plans, poses)
+        g = np.asarray(self._fg(w0, p)[1]).ravel()
+        s = np.maximum(self.lbg[self._slack_rows] - g[self._slack_rows], 0.0)
+        w0[self.n_u + self.n_x :] = s
+        return float(np.asarray(self._fg(w0, p)[0]).item())
+
+    def solve(self, x0, ref, u_prev, fixed, plan_guess, pose_guess):
+        """Solve from the guesses; return plans ``(C, N, 2)``, poses, f, iterations, status."""
+        w0, p = self._pack(x0, ref, u_prev, fixed, plan_guess, pose_guess)
         sol = self.solver(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         st = self.solver.stats()
         wv = np.asarray(sol["x"]).ravel()
@@ -232,11 +258,16 @@ class IpoptNMPC(Controller):
         max_iter: IPOPT iteration limit per solve.
         max_cpu_time: IPOPT time limit per solve [s].
         tol: IPOPT convergence tolerance.
+        coordination: ``"priority"`` or ``"right-hand"`` (see :mod:`agents.mpc.problem`);
+            default as the PSO agent of the same structure: ``"priority"`` like ``pso`` for
+            ``ipopt``, ``"right-hand"`` like ``ws`` for ``ipopt-central``.
+        priority: one rank per robot with ``"priority"`` (default: the index).
         seed: unused (IPOPT is deterministic); accepted for a uniform interface.
     """
 
     name = "ipopt"
     _central = False
+    _coordination = "priority"
 
     def __init__(
         self,
@@ -247,6 +278,8 @@ class IpoptNMPC(Controller):
         max_iter: int = 100,
         max_cpu_time: float = 0.1,
         tol: float = 1e-6,
+        coordination: str | None = None,
+        priority: Sequence[float] | None = None,
         seed: int | None = None,
     ):
         super().__init__(scenario)
@@ -262,7 +295,15 @@ class IpoptNMPC(Controller):
             )
         n = self.scenario.n_robots
         groups = [tuple(range(n))] if self._central else [(i,) for i in range(n)]
-        self.problem = NMPCProblem(self.scenario, groups, horizon=self.horizon, weights=weights)
+        coordination = self._coordination if coordination is None else coordination
+        self.problem = NMPCProblem(
+            self.scenario,
+            groups,
+            horizon=self.horizon,
+            weights=weights,
+            coordination=coordination,
+            priority=priority,
+        )
         opts = {
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
@@ -297,7 +338,7 @@ class IpoptNMPC(Controller):
         for nlp in self._nlps:
             grp = list(nlp.group)
             pl, _, f, it, status, ok = nlp.solve(
-                prob.x0, prob.ref[..., :2], prob.u_prev, fixed, prev[grp], prev_poses[grp]
+                prob.x0, prob.ref, prob.u_prev, fixed, prev[grp], prev_poses[grp]
             )
             iters += it
             objs.append(f)
@@ -338,3 +379,4 @@ class CentralIpoptNMPC(IpoptNMPC):
 
     name = "ipopt-central"
     _central = True
+    _coordination = "right-hand"

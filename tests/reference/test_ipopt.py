@@ -78,3 +78,43 @@ def test_ipopt_record():
 def test_bad_options(options, match):
     with pytest.raises(ValueError, match=match):
         agents.make("ipopt", "paper-fast", **options)
+
+
+@pytest.mark.parametrize(
+    "name,scenario", [("ipopt", "paper-fast"), ("ipopt-central", "paper-fast"), ("ipopt", "ring-3")]
+)
+def test_nlp_cost_equals_the_pso_problem(name, scenario):
+    # the same plans cost the same in the IPOPT NLP and in NMPCProblem.evaluate (F + hard * G)
+    from agents.base import read_world
+
+    ctrl = agents.make(name, scenario)
+    env = robotenv.parallel_env(scenario=scenario)
+    sc = env.scenario
+    obs, infos = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    # drive the robots close together so the pair and obstacle terms are active
+    for _ in range(3):
+        obs, _, _, _, infos = env.step({a: rng.uniform(-0.7, 0.7, 2) for a in env.agents})
+    prob = ctrl.problem
+    prob.update(read_world(obs, infos, sc, ctrl.layout))
+    prob.x0[1, :2] = prob.x0[0, :2] + [0.2, 0.05]  # robots closer than the safety distance
+    prob.x0[0, :2] = [0.55, 0.95]  # robot 0 inside the first obstacle's soft zone
+    n, N = sc.n_robots, prob.horizon
+    fixed = prob.predict(prob.hold())[..., :2]
+    prob.fixed = fixed
+    active = []
+    for _ in range(5):
+        plans = prob.repair(rng.uniform(-0.7, 0.7, (n, N, 2)))
+        poses = prob.predict(plans)
+        for nlp in ctrl._nlps:
+            grp = list(nlp.group)
+            got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
+            X = prob.to_blocks(plans[grp][None])  # one sub-problem's decision vector
+            b = ctrl._nlps.index(nlp)
+            Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
+            Xb[b, 0] = X
+            F, G = prob.evaluate(Xb)
+            want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
+            assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
+            active.append(G[b, 0].sum() > 0)
+    assert any(active)  # the hard terms were exercised
