@@ -97,8 +97,9 @@ def test_nlp_cost_equals_the_pso_problem(name, scenario):
         obs, _, _, _, infos = env.step({a: rng.uniform(-0.7, 0.7, 2) for a in env.agents})
     prob = ctrl.problem
     prob.update(read_world(obs, infos, sc, ctrl.layout))
-    prob.x0[1, :2] = prob.x0[0, :2] + [0.2, 0.05]  # robots closer than the safety distance
-    prob.x0[0, :2] = [0.55, 0.95]  # robot 0 inside the first obstacle's soft zone
+    # robot 0 inside the first paper obstacle's hard zone, robot 1 0.21 m from robot 0
+    prob.x0[0, :2] = [0.55, 0.95]
+    prob.x0[1, :2] = [0.75, 1.0]
     n, N = sc.n_robots, prob.horizon
     fixed = prob.predict(prob.hold())[..., :2]
     prob.fixed = fixed
