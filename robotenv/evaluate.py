@@ -69,7 +69,7 @@ __all__ = [
     "write_results",
 ]
 
-RL_AGENTS = ("ppo", "sac")
+RL_AGENTS = ("ppo", "sac", "td3")
 """Agents that need a saved model (``--model``); left out of ``--agent all`` without one."""
 OUTPUTS = (
     "summary.json",
@@ -817,7 +817,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     )
     p.add_argument("--agent", nargs="+", required=True, metavar="NAME",
                    help=f"one or more of: {', '.join(names)}; or 'all' (every agent that can "
-                   "be built; ppo/sac only with --model NAME=PATH)")
+                   "be built; ppo/sac/td3 only with --model NAME=PATH)")
     p.add_argument("--scenario", default="paper",
                    help=f"preset ({', '.join(preset_names())}) or a .toml file")
     p.add_argument("--seeds", default="0", help="seeds: '0-19', '0,3,5' or '0-3,7'")
