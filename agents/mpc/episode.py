@@ -15,6 +15,7 @@ import numpy as np
 from agents.base import Controller
 from robotenv.env import RobotTrackingEnv
 from robotenv.leaders import LeaderParams, reference
+from robotenv.metrics import DEFAULT_CROSSING_FACTOR
 from robotenv.scenario import Scenario
 
 __all__ = ["STANDSTILL_SPEED", "EpisodeStats", "longest_run", "run_episode"]
@@ -52,7 +53,8 @@ class EpisodeStats:
     smoothness: float
     """Mean |u_k - u_{k-1}| over steps, robots and wheels [m/s]."""
     crossing_standstill: float
-    """Longest standstill of a robot while another is within 1 m [s]."""
+    """Longest standstill of a robot while another robot or its leader is near [s]: robots within
+    1 m, or robots or leaders closer than the crossing windows of robotenv.metrics."""
     obstacle_recovery: float
     """Longest time from a leader leaving an obstacle's blocked zone until its robot is back
     within 0.1 m of it [s] (inf if it never is; 0 without obstacles)."""
@@ -136,7 +138,13 @@ def run_episode(
     if n > 1:
         d = np.linalg.norm(xy[1:, :, None, :] - xy[1:, None, :, :], axis=-1)
         d[:, np.arange(n), np.arange(n)] = np.inf
-        near = d.min(axis=2) < ENCOUNTER_DISTANCE
+        # an encounter as robotenv.metrics.crossing_windows sees one: robots or their leaders
+        # closer than DEFAULT_CROSSING_FACTOR safety distances
+        limit = DEFAULT_CROSSING_FACTOR * sc.safety_distance
+        ref, _, _ = reference(leaders, (sc.dt * np.arange(1, T + 1))[:, None])
+        dl = np.linalg.norm(ref[:, :, None, :] - ref[:, None, :, :], axis=-1)
+        dl[:, np.arange(n), np.arange(n)] = np.inf
+        near = (d.min(axis=2) < max(ENCOUNTER_DISTANCE, limit)) | (dl.min(axis=2) < limit)
         crossing = max(longest_run((speed[:, i] < STANDSTILL_SPEED) & near[:, i])
                        for i in range(n))
     return EpisodeStats(

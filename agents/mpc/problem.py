@@ -57,6 +57,13 @@ Coordination (``coordination=``, who gives way to whom at an encounter):
 * ``"right-hand"``: symmetric; every robot keeps the soft distance (proximity term) to every
   other and follows the right-hand rule, so at the head-on crossing both robots shift right and
   both deviate (what the paper reports for WS-MOMPC).
+* ``"lanes"``: symmetric like ``"right-hand"``, but the side is chosen in the reference, not by
+  a penalty: while a leader comes the other way and the two leaders are near, each robot's
+  reference moves half a lane (``(safety_distance + proximity_buffer) / 2``) to the right of its
+  direction of motion (``NMPCProblem._lane_offsets``) and the right-hand term is off. The shift
+  depends on the leaders only, so it puts no barrier in the robots' way (the right-hand penalty
+  grows as the robots approach, and in the centralized WS-MOMPC both robots waited at the edge of
+  its range on ``paper``). Default of WS-MOMPC.
 * ``"priority"``: prioritized avoidance. Each robot has a rank (``priority=``, default its
   index: the higher index has right of way, the paper's "the second robot continues its
   tracking while the first avoids it by decreasing its velocity"). Robot ``i``'s proximity and
@@ -149,7 +156,7 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-COORDINATIONS = ("priority", "right-hand")
+COORDINATIONS = ("priority", "right-hand", "lanes")
 """How robots share the road at an encounter (``coordination=``); see the module docstring."""
 
 
@@ -186,7 +193,7 @@ def avoidance(coordination: str, priority: Sequence[float]) -> np.ndarray:
     else 0. The diagonal is 0.
     """
     rank = np.asarray(priority, dtype=np.float64)
-    if coordination == "right-hand":
+    if coordination in ("right-hand", "lanes"):
         out = np.ones((len(rank), len(rank)))
     else:
         out = (rank[None, :] >= rank[:, None]).astype(np.float64)
@@ -346,7 +353,8 @@ class NMPCProblem:
         p[K.P_W_PROX] = w.proximity
         p[K.P_D_PROX] = sc.safety_distance + w.proximity_buffer
         p[K.P_D_HARD] = sc.safety_distance
-        p[K.P_W_SIDE] = w.right_hand
+        # under "lanes" the side is chosen in the reference (see _reference_at), not by a term
+        p[K.P_W_SIDE] = 0.0 if self.coordination == "lanes" else w.right_hand
         p[K.P_SIDE_RANGE] = max(w.right_hand_range, sc.safety_distance + w.proximity_buffer)
         p[K.P_W_HARD] = w.hard
         p[K.P_W_HEAD] = w.heading
@@ -424,7 +432,36 @@ class NMPCProblem:
         safe = np.where(speed > 0, speed, 1.0)
         ref[..., 2] = np.where(speed > 0, vel[..., 0].T / safe, 1.0)  # heading of the velocity
         ref[..., 3] = np.where(speed > 0, vel[..., 1].T / safe, 0.0)
+        if self.coordination == "lanes":
+            ref[..., :2] += self._lane_offsets(ref)
         return ref
+
+    def _lane_offsets(self, ref: np.ndarray) -> np.ndarray:
+        """``(n, T, 2)`` shift of each reference to the right of its direction of motion.
+
+        Robot ``i``'s reference moves ``lane = (safety_distance + proximity_buffer) / 2`` to the
+        right while a leader comes the other way (``onc = -dir_i . dir_j > 0``) and the two
+        leaders are closer than ``right_hand_range + 2 lane``, ramping in smoothly from there to
+        full width at ``2 lane``. Two oncoming robots then pass left side to left side in lanes
+        ``2 lane`` apart. The shift depends on the leaders only (known in advance), so unlike a
+        penalty on the robots' relative position it puts no barrier in the robots' way.
+        """
+        w, sc = self.weights, self.scenario
+        lane = 0.5 * (sc.safety_distance + w.proximity_buffer)
+        r_in, r_out = 2.0 * lane, 2.0 * lane + w.right_hand_range
+        n = ref.shape[0]
+        amount = np.zeros(ref.shape[:2])
+        for i in range(n):
+            for j in range(n):
+                if i == j:
+                    continue
+                onc = -(ref[i, :, 2] * ref[j, :, 2] + ref[i, :, 3] * ref[j, :, 3])
+                dist = np.hypot(ref[i, :, 0] - ref[j, :, 0], ref[i, :, 1] - ref[j, :, 1])
+                x = np.clip((r_out - dist) / (r_out - r_in), 0.0, 1.0)
+                ramp = x * x * (3.0 - 2.0 * x)  # smoothstep
+                amount[i] = np.maximum(amount[i], np.maximum(onc, 0.0) * ramp)
+        right = np.stack([ref[..., 3], -ref[..., 2]], axis=-1)  # direction turned by -90 deg
+        return lane * amount[..., None] * right
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objectives and hard violations of candidates.

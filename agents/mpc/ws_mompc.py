@@ -4,9 +4,13 @@ The decision vector holds every robot's wheel plan; each candidate is rolled out
 together, so the proximity terms see the candidate's own joint motion (no broadcast or
 prediction of the others is needed). The scalar objective is ``sum_i w_i (J_i + hard G_i)``
 with equal weights ``w_i = 1 / n`` by default, as in the paper. The coordination defaults to the
-symmetric ``"right-hand"`` rule of :mod:`agents.mpc.problem`: every robot's cost holds its
-proximity to every other, and at the head-on crossing both robots deviate, as the paper reports
-for WS-MOMPC (``coordination="priority"`` is available).
+symmetric ``"lanes"`` of :mod:`agents.mpc.problem`: every robot's cost holds its proximity to
+every other, and while an oncoming leader approaches each robot's reference moves half a lane to
+the right, so at the head-on crossing both robots deviate, as the paper reports for WS-MOMPC.
+(The penalty form, ``"right-hand"``, made both robots wait about 1 m apart for 10 s at the slow
+``paper`` crossing -- a barrier at the edge of the rule's range in the joint cost -- measured
+with :func:`robotenv.metrics.crossing_behaviour`; ``"lanes"`` passes with standstills of at most
+1.6 s on seeds 0-1, both robots 0.16-0.19 m off their paths.)
 
 Defaults: 48 particles x 36 iterations on blocks of 2, 3 and 5 steps, with the PSO settings of
 :mod:`agents.mpc.pso_nmpc`. (Finer blocks, 1-1-2-3-3, tracked 4 % better on ``paper`` but
@@ -39,8 +43,8 @@ class WSMOMPC(MPCController):
         n_particles: swarm size.
         iterations: PSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
-        coordination: ``"right-hand"`` (symmetric, the paper's WS-MOMPC: both robots deviate)
-            or ``"priority"``; see :mod:`agents.mpc.problem`.
+        coordination: ``"lanes"`` (symmetric, the paper's WS-MOMPC: both robots deviate),
+            ``"right-hand"`` or ``"priority"``; see :mod:`agents.mpc.problem`.
         priority: one rank per robot with ``"priority"`` (default: the index).
         objective_weights: ``w_i`` of the robots' costs, non-negative, normalised to sum 1
             (default equal).
@@ -66,7 +70,7 @@ class WSMOMPC(MPCController):
         n_particles: int = 48,
         iterations: int = 36,
         weights: MPCWeights | None = None,
-        coordination: str = "right-hand",
+        coordination: str = "lanes",
         priority: Sequence[float] | None = None,
         objective_weights: Sequence[float] | None = None,
         inertia: float | tuple[float, float] = 0.5,

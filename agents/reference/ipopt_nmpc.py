@@ -165,7 +165,8 @@ class _GroupNLP:
                         continue
                     prox = ca.fmax(0, d_prox - d) ** 2
                     side = 0
-                    if w.right_hand > 0:
+                    w_side = prm[K.P_W_SIDE]  # 0 under "lanes"
+                    if w_side > 0:
                         # right-hand rule in the frame of the own reference direction
                         rc, rs_ = ref[2, k], ref[3, k]
                         onc = -(rc * p_ref[j][2, k] + rs_ * p_ref[j][3, k])
@@ -258,9 +259,10 @@ class IpoptNMPC(Controller):
         max_iter: IPOPT iteration limit per solve.
         max_cpu_time: IPOPT time limit per solve [s].
         tol: IPOPT convergence tolerance.
-        coordination: ``"priority"`` or ``"right-hand"`` (see :mod:`agents.mpc.problem`);
+        coordination: ``"priority"``, ``"right-hand"`` or ``"lanes"`` (see
+            :mod:`agents.mpc.problem`);
             default as the PSO agent of the same structure: ``"priority"`` like ``pso`` for
-            ``ipopt``, ``"right-hand"`` like ``ws`` for ``ipopt-central``.
+            ``ipopt``, ``"lanes"`` like ``ws`` for ``ipopt-central``.
         priority: one rank per robot with ``"priority"`` (default: the index).
         seed: unused (IPOPT is deterministic); accepted for a uniform interface.
     """
@@ -379,4 +381,4 @@ class CentralIpoptNMPC(IpoptNMPC):
 
     name = "ipopt-central"
     _central = True
-    _coordination = "right-hand"
+    _coordination = "lanes"

@@ -74,11 +74,30 @@ def test_crossing_needs_the_right_hand_rule():
     from agents.mpc.problem import MPCWeights
 
     sc = get_scenario("paper-fast")
-    without = run_episode(agents.make("ws", sc, seed=0, weights=MPCWeights(right_hand=0.0)),
+    without = run_episode(agents.make("ws", sc, seed=0, coordination="right-hand",
+                                      weights=MPCWeights(right_hand=0.0)),
                           sc, seed=0, max_steps=120)
     with_rule = run_episode(agents.make("ws", sc, seed=0), sc, seed=0, max_steps=120)
     assert with_rule.crossing_standstill == 0.0 < without.crossing_standstill
     assert with_rule.rmse.max() < 0.5 * without.rmse.max()
+
+
+def test_ws_lanes_pass_the_slow_crossing_without_waiting():
+    """On ``paper`` (seed 0) the right-hand penalty made both WS robots wait ~1 m apart for 10 s
+    (the barrier at the edge of its range); the default lanes pass with both deviating.
+
+    Measured with robotenv.metrics: lanes 1.0-1.3 s longest standstill, both 0.17-0.19 m off
+    their paths; right-hand 10.4-10.5 s.
+    """
+    from robotenv import evaluate as ev
+    from robotenv import metrics
+
+    lanes = metrics.crossing_behaviour(ev.run_episode("ws", "paper", 0, steps=950))[0]
+    assert lanes.longest_standstill.max() <= 3.0
+    assert lanes.max_path_deviation.min() > 0.1 and lanes.min_robot_distance >= 0.3
+    penalty = metrics.crossing_behaviour(
+        ev.run_episode("ws", "paper", 0, steps=950, options={"coordination": "right-hand"}))[0]
+    assert penalty.longest_standstill.max() > 3.0
 
 
 @pytest.mark.parametrize("name", ["pso", "mopso"])
