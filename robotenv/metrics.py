@@ -377,6 +377,45 @@ def unforced_tracking_rmse(ep: Episode, after: float = 0.0) -> np.ndarray:
     return np.sqrt(np.mean(e * e, axis=0))
 
 
+def final_tracking_error(ep: Episode, fraction: float = 0.05) -> np.ndarray:
+    """Mean tracking error of each robot over the last ``fraction`` of the samples, ``(n,)`` [m].
+
+    Says whether the robots are back with their leaders at the end of the episode.
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
+    e = tracking_errors(ep)[1:]
+    k = max(int(round(fraction * len(e))), 1)
+    return e[-k:].mean(axis=0)
+
+
+def obstacle_recovery_time(ep: Episode, recovered: float = 0.1) -> float:
+    """Longest delay from a leader leaving an obstacle's blocked disk to its robot's return [s].
+
+    The blocked disk of an obstacle is its radius plus the body radius plus the obstacle margin:
+    while the leader is inside, the robot cannot be on it. After every exit, the delay is the
+    time until the robot's tracking error drops below ``recovered``; ``inf`` if it never does,
+    unless the episode ends within 10 s of the exit (nothing to judge). 0 without obstacles.
+    """
+    if not len(ep.obstacles):
+        return 0.0
+    err = tracking_errors(ep)
+    ref = ep.references
+    worst = 0.0
+    n_samples = len(ep.times)
+    for ox, oy, r in ep.obstacles:
+        blocked = r + ep.robot_radius + ep.obstacle_margin
+        inside = np.hypot(ref[..., 0] - ox, ref[..., 1] - oy) < blocked  # (T + 1, n)
+        for i in range(ep.n_robots):
+            for k in np.flatnonzero(inside[:-1, i] & ~inside[1:, i]) + 1:
+                ok = np.flatnonzero(err[k:, i] < recovered)
+                if len(ok):
+                    worst = max(worst, float(ok[0] * ep.dt))
+                elif (n_samples - k) * ep.dt >= 10.0:
+                    worst = math.inf
+    return worst
+
+
 # --- safety --------------------------------------------------------------------------------
 def _pair_distances(ep: Episode) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Centre distances ``(T + 1, n_pairs)`` for every robot pair ``i < j``."""

@@ -3,13 +3,15 @@
 * :mod:`agents.mpc.problem` -- the NMPC problem (eqs. (5)/(7)): batched compiled rollout and
   cost over candidate plans, :class:`MPCWeights`, move blocking, warm start by shifting, and
   the coordination at encounters (``"priority"``: prioritized avoidance, the default of ``pso``
-  and ``mopso``; ``"right-hand"``: symmetric, the default of ``ws``).
+  and ``mopso``; ``"lanes"``: symmetric, the default of ``ws``; ``"right-hand"``: symmetric,
+  as a penalty).
 * :mod:`agents.mpc.swarm` -- :mod:`agents.optim` 's PSO and MOPSO applied to the problem,
   generic or fused into one compiled loop (bit-identical results).
 * :mod:`agents.mpc.pso_nmpc`, :mod:`agents.mpc.ws_mompc`, :mod:`agents.mpc.mopso_nmpc` -- the
   controllers (``agents.make("pso" | "ws" | "mopso", scenario, **options)``).
-* :mod:`agents.mpc.episode` -- closed-loop runs and the behaviour measures used by the tests and
-  ``scripts/benchmark.py mpc``.
+
+Closed-loop runs and their measures are :func:`robotenv.evaluate.run_episode` and
+:mod:`robotenv.metrics`, as for every other controller.
 """
 
 from agents.mpc.mopso_nmpc import MOPSONMPC

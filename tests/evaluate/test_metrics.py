@@ -316,3 +316,22 @@ def test_forced_error_from_the_other_robot():
     np.testing.assert_allclose(f[:, 0], sc.safety_distance)
     np.testing.assert_allclose(f[:, 1], 0.0)
     np.testing.assert_allclose(metrics.unforced_tracking_rmse(ep)[0], 0.5 - sc.safety_distance)
+
+
+def test_final_error_and_obstacle_recovery():
+    # leader parked at an obstacle for steps 0-4, then 1 m away; the robot arrives 2 steps later
+    sc = one_robot(obstacles=(Obstacle(0.5, 1.0, 0.1),))
+    refs = np.tile([[[0.5, 1.0]]], (11, 1, 1))
+    refs[5:] = [[1.0, 0.0]]
+    poses = still_poses(10, [[0.5, 0.0]])
+    poses[7:, 0, :2] = [1.0, 0.0]
+    ep = episode(sc, poses, references=refs)
+    assert metrics.obstacle_recovery_time(ep) == pytest.approx(2 * DT)
+    np.testing.assert_allclose(metrics.final_tracking_error(ep, 0.1), 0.0)
+    e = np.hypot(0.5 - 0.5, 0.0 - 1.0)  # robot at (0.5, 0) while the leader is at the obstacle
+    # samples 1-10 (sample 0 is the start): 4 at the obstacle, 2 at 0.5 m, 4 on the leader
+    np.testing.assert_allclose(metrics.final_tracking_error(ep, 1.0), (4 * e + 2 * 0.5) / 10)
+    never = episode(sc, still_poses(10, [[0.5, 0.0]]), references=refs)
+    assert metrics.obstacle_recovery_time(never) == 0.0  # the episode ends < 10 s after the exit
+    no_obstacles = episode(one_robot(), poses, references=refs)
+    assert metrics.obstacle_recovery_time(no_obstacles) == 0.0

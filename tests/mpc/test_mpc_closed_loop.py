@@ -17,8 +17,9 @@ to 0.172 m); mean error over the last 5 % of the lap <= 0.05 m (back with the le
 import numpy as np
 import pytest
 
-import agents
-from agents.mpc.episode import EpisodeStats, run_episode
+from robotenv import metrics
+from robotenv.evaluate import run_episode
+from robotenv.metrics import Episode
 from robotenv.scenario import get_scenario
 
 NAMES = ["pso", "ws", "mopso"]
@@ -29,39 +30,52 @@ MAX_STANDSTILL = 3.0  # [s] at the crossing
 MAX_RECOVERY = 10.0  # [s] from a leader leaving an obstacle's zone to its robot being back
 
 
-def check(stats: EpisodeStats, scenario_name: str) -> None:
+def crossing_standstill(ep: Episode) -> float:
+    """Longest standstill of any robot in any crossing window [s] (robotenv.metrics)."""
+    return max((float(c.longest_standstill.max()) for c in metrics.crossing_behaviour(ep)),
+               default=0.0)
+
+
+def check(ep: Episode, scenario_name: str) -> None:
     sc = get_scenario(scenario_name)
-    assert stats.robot_collisions == 0
-    assert stats.obstacle_collisions == 0
-    assert stats.constraint_violations == 0
-    assert stats.min_robot_distance >= sc.safety_distance
-    assert stats.min_obstacle_clearance >= sc.obstacle_margin
-    assert stats.crossing_standstill <= MAX_STANDSTILL
-    assert stats.obstacle_recovery <= MAX_RECOVERY
-    assert np.all(stats.rmse_settled <= RMSE_SETTLED), stats.rmse_settled
-    assert np.all(stats.rmse <= RMSE_FULL), stats.rmse
-    assert np.all(stats.final_error <= FINAL_ERROR), stats.final_error
-    assert stats.statuses.get("fallback", 0) == 0
+    m = metrics.episode_metrics(ep)
+    robots = m["robots"].values()
+    assert m["robot_collisions"] == 0
+    assert m["obstacle_collisions"] == 0
+    assert m["constraint_violations"] == 0 and m["applied_violations"] == 0
+    assert m["min_robot_distance_m"] >= sc.safety_distance
+    assert m["min_obstacle_clearance_m"] >= sc.obstacle_margin
+    assert crossing_standstill(ep) <= MAX_STANDSTILL
+    assert metrics.obstacle_recovery_time(ep) <= MAX_RECOVERY
+    assert all(r["rmse_settled_m"] <= RMSE_SETTLED for r in robots), m["robots"]
+    assert all(r["rmse_m"] <= RMSE_FULL for r in robots), m["robots"]
+    final = metrics.final_tracking_error(ep)
+    assert np.all(final <= FINAL_ERROR), final
+    assert "fallback" not in ep.status
 
 
-def summary(name, scenario, seed, s: EpisodeStats) -> str:
+def summary(name, scenario, seed, ep: Episode) -> str:
+    m = metrics.episode_metrics(ep)
+    rm = [round(r["rmse_m"], 4) for r in m["robots"].values()]
+    rs = [round(r["rmse_settled_m"], 4) for r in m["robots"].values()]
     return (
-        f"{name} {scenario} seed={seed} rmse={np.round(s.rmse, 4)} settled="
-        f"{np.round(s.rmse_settled, 4)} final={np.round(s.final_error, 4)} "
-        f"d_min={s.min_robot_distance:.3f} clearance_min={s.min_obstacle_clearance:.3f} "
-        f"collisions={s.robot_collisions}+{s.obstacle_collisions} "
-        f"violations={s.constraint_violations} smooth={s.smoothness:.4f} "
-        f"crossing_standstill={s.crossing_standstill:.1f}s recovery={s.obstacle_recovery:.1f}s"
+        f"{name} {scenario} seed={seed} rmse={rm} settled={rs} "
+        f"final={np.round(metrics.final_tracking_error(ep), 4)} "
+        f"d_min={m['min_robot_distance_m']:.3f} "
+        f"clearance_min={m['min_obstacle_clearance_m']:.3f} collisions={m['collisions']} "
+        f"violations={m['constraint_violations']} smooth={m['smoothness']:.4f} "
+        f"crossing_standstill={crossing_standstill(ep):.1f}s "
+        f"recovery={metrics.obstacle_recovery_time(ep):.1f}s"
     )
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_one_lap_paper_fast(name):
     sc = get_scenario("paper-fast")
-    stats = run_episode(agents.make(name, sc, seed=0), sc, seed=0)
-    print(summary(name, "paper-fast", 0, stats))
-    assert stats.steps == sc.max_steps
-    check(stats, "paper-fast")
+    ep = run_episode(name, sc, 0, options={"seed": 0})
+    print(summary(name, "paper-fast", 0, ep))
+    assert ep.n_steps == sc.max_steps
+    check(ep, "paper-fast")
 
 
 def test_crossing_needs_the_right_hand_rule():
@@ -73,13 +87,11 @@ def test_crossing_needs_the_right_hand_rule():
     """
     from agents.mpc.problem import MPCWeights
 
-    sc = get_scenario("paper-fast")
-    without = run_episode(agents.make("ws", sc, seed=0, coordination="right-hand",
-                                      weights=MPCWeights(right_hand=0.0)),
-                          sc, seed=0, max_steps=120)
-    with_rule = run_episode(agents.make("ws", sc, seed=0), sc, seed=0, max_steps=120)
-    assert with_rule.crossing_standstill == 0.0 < without.crossing_standstill
-    assert with_rule.rmse.max() < 0.5 * without.rmse.max()
+    opts = {"seed": 0, "coordination": "right-hand", "weights": MPCWeights(right_hand=0.0)}
+    without = run_episode("ws", "paper-fast", 0, steps=120, options=opts)
+    with_rule = run_episode("ws", "paper-fast", 0, steps=120, options={"seed": 0})
+    assert crossing_standstill(with_rule) == 0.0 < crossing_standstill(without)
+    assert metrics.tracking_rmse(with_rule).max() < 0.5 * metrics.tracking_rmse(without).max()
 
 
 def test_ws_lanes_pass_the_slow_crossing_without_waiting():
@@ -89,14 +101,11 @@ def test_ws_lanes_pass_the_slow_crossing_without_waiting():
     Measured with robotenv.metrics: lanes 1.0-1.3 s longest standstill, both 0.17-0.19 m off
     their paths; right-hand 10.4-10.5 s.
     """
-    from robotenv import evaluate as ev
-    from robotenv import metrics
-
-    lanes = metrics.crossing_behaviour(ev.run_episode("ws", "paper", 0, steps=950))[0]
+    lanes = metrics.crossing_behaviour(run_episode("ws", "paper", 0, steps=950))[0]
     assert lanes.longest_standstill.max() <= 3.0
     assert lanes.max_path_deviation.min() > 0.1 and lanes.min_robot_distance >= 0.3
     penalty = metrics.crossing_behaviour(
-        ev.run_episode("ws", "paper", 0, steps=950, options={"coordination": "right-hand"}))[0]
+        run_episode("ws", "paper", 0, steps=950, options={"coordination": "right-hand"}))[0]
     assert penalty.longest_standstill.max() > 3.0
 
 
@@ -109,10 +118,7 @@ def test_priority_at_the_crossing_on_paper(name):
     measured (seed 0): robot 1's smoothed speed ratio 1.00 (pso) / 0.97 (mopso), path deviation
     1 mm; robot 0's ratio -1.4 / -1.5 (it backs off), deviation 0.30 m; distance >= 0.348 m.
     """
-    from robotenv import evaluate as ev
-    from robotenv import metrics
-
-    ep = ev.run_episode(name, "paper", 0, steps=950)
+    ep = run_episode(name, "paper", 0, steps=950)
     (b,) = metrics.crossing_behaviour(ep)
     assert b.min_speed_ratio[1] >= 0.8 > 0.5 > b.min_speed_ratio[0]
     assert b.max_path_deviation[1] < 0.02 < 0.1 < b.max_path_deviation[0]
@@ -127,19 +133,17 @@ NOISE = {"start_noise": 0.02, "heading_noise": 0.1}
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("seed", range(10))
 def test_requirement_paper_fast(name, seed):
-    sc = get_scenario("paper-fast")
-    stats = run_episode(agents.make(name, sc, seed=seed), sc, seed=seed,
-                        reset_options=NOISE if seed else None)
-    print(summary(name, "paper-fast", seed, stats))
-    check(stats, "paper-fast")
+    ep = run_episode(name, "paper-fast", seed, options={"seed": seed},
+                     reset_options=NOISE if seed else None)
+    print(summary(name, "paper-fast", seed, ep))
+    check(ep, "paper-fast")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("seed", range(3))
 def test_requirement_paper(name, seed):
-    sc = get_scenario("paper")
-    stats = run_episode(agents.make(name, sc, seed=seed), sc, seed=seed,
-                        reset_options=NOISE if seed else None)
-    print(summary(name, "paper", seed, stats))
-    check(stats, "paper")
+    ep = run_episode(name, "paper", seed, options={"seed": seed},
+                     reset_options=NOISE if seed else None)
+    print(summary(name, "paper", seed, ep))
+    check(ep, "paper")
