@@ -743,6 +743,22 @@ def evaluate(
 
 
 # --- command line --------------------------------------------------------------------------
+def check_run_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[int]:
+    """Check ``--seeds``, ``--steps`` and ``--workers`` (shared with ``robotenv.paper``).
+
+    Returns the seeds; a bad value ends the program through ``parser.error``.
+    """
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.steps is not None and args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    return seeds
+
+
 def parse_seeds(text: str) -> list[int]:
     """Parse ``"0-19"``, ``"0,3,5"`` or a mix (``"0-3,7"``) into sorted unique seeds >= 0."""
     seeds: set[int] = set()
@@ -872,14 +888,7 @@ def _plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> _Plan:
         sc = get_scenario(args.scenario)
     except ValueError as exc:
         parser.error(str(exc))
-    try:
-        seeds = parse_seeds(args.seeds)
-    except ValueError as exc:
-        parser.error(str(exc))
-    if args.steps is not None and args.steps < 1:
-        parser.error(f"--steps must be >= 1, got {args.steps}")
-    if args.workers < 1:
-        parser.error(f"--workers must be >= 1, got {args.workers}")
+    seeds = check_run_args(parser, args)
     if args.settling_time is not None and not (
         math.isfinite(args.settling_time) and args.settling_time >= 0
     ):

@@ -394,7 +394,7 @@ def reproduce(
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Command line of ``scripts/reproduce_paper.py``."""
-    from robotenv.evaluate import parse_seeds
+    from robotenv.evaluate import check_run_args
 
     p = argparse.ArgumentParser(
         prog=prog, description=__doc__.split("\n\n")[0],
@@ -414,14 +414,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     bad = [a for a in args.agents if a not in agents.available()]
     if bad:
         p.error(f"unknown agent(s) {bad}; valid: {', '.join(agents.available())}")
-    try:
-        seeds = parse_seeds(args.seeds)
-    except ValueError as exc:
-        p.error(str(exc))
-    if args.steps is not None and args.steps < 1:
-        p.error(f"--steps must be >= 1, got {args.steps}")
-    if args.workers < 1:
-        p.error(f"--workers must be >= 1, got {args.workers}")
+    seeds = check_run_args(p, args)
     summary, checks = reproduce(
         args.out, seeds=seeds, steps=args.steps, workers=args.workers, agents_=args.agents,
         progress=not args.quiet and sys.stderr.isatty(),
