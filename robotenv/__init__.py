@@ -23,6 +23,7 @@ from robotenv.scenario import (
     load_scenario,
     preset_names,
 )
+from robotenv.vector import VectorRobotEnv, vector_env
 
 __version__ = "0.1.0"
 
@@ -34,6 +35,7 @@ __all__ = [
     "RewardWeights",
     "RobotSpec",
     "RobotTrackingEnv",
+    "VectorRobotEnv",
     "Scenario",
     "env",
     "get_scenario",
@@ -41,6 +43,7 @@ __all__ = [
     "parallel_env",
     "preset_names",
     "raw_env",
+    "vector_env",
 ]
 
 ENV_ID = "robotenv/RobotTracking-v0"

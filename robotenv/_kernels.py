@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["env_step_kernel", "integrate_one", "saturate_one"]
+__all__ = ["env_step_kernel", "integrate_one", "saturate_one", "world_step"]
 
 
 @njit(cache=True, inline="always")
@@ -48,30 +48,36 @@ def integrate_one(x, y, th, v, om, dt):
 
 
 @njit(cache=True)
-def env_step_kernel(
-    pose, req, do_step, t, lead, look_t, obs_c, obs_r, robot, weights, n_obs_slots, obs_size
+def world_step(
+    pose,
+    req,
+    do_step,
+    t,
+    lead,
+    look_t,
+    obs_c,
+    obs_r,
+    robot,
+    weights,
+    n_obs_slots,
+    new,
+    wheels,
+    excess,
+    vel,
+    obs,
+    terms,
+    scal,
+    ref,
+    trig,
 ):
-    """Advance (if ``do_step``) and observe.
+    """One world's step and observation, written into the given output arrays.
 
-    Args:
-        pose: ``(n, 3)`` poses before the step.
-        req: ``(n, 2)`` requested wheel speeds (ignored when ``do_step`` is False).
-        do_step: integrate one step (False at reset: only observe).
-        t: time after the step [s].
-        lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
-        look_t: ``(K,)`` look-ahead offsets [s].
-        obs_c: obstacle centres ``(m, 2)``.
-        obs_r: obstacle radii ``(m,)``.
-        robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
-        weights: ``[tracking, effort, proximity, collision]``.
-        n_obs_slots: obstacles in the observation.
-        obs_size: observation length.
-
-    Returns:
-        new pose ``(n, 3)``, applied wheels ``(n, 2)``, excess ``(n, 2)`` (wheel, omega),
-        obs ``(n, obs_size)`` float32, weighted reward terms ``(n, 4)``, scalars ``(n, 5)``
-        (tracking error, nearest robot distance, min obstacle clearance, robot contact,
-        obstacle contact) and the leader points ``(n, 2)``.
+    The single definition of a step: :func:`env_step_kernel` (one world) and
+    :func:`robotenv._vkernels.vec_step_kernel` (a batch of worlds) both call it, so they cannot
+    disagree. Inputs as in :func:`env_step_kernel`; outputs (overwritten, zeros where nothing is
+    written): ``new (n, 3)``, ``wheels (n, 2)``, ``excess (n, 2)``, ``vel (n, 2)`` (v, omega),
+    ``obs (n, obs_size)``, ``terms (n, 4)``, ``scal (n, 5)``, ``ref (n, 2)``; ``trig (n, 2)`` is
+    scratch (cos, sin of the new headings).
     """
     n = pose.shape[0]
     m = obs_r.shape[0]
@@ -85,10 +91,6 @@ def env_step_kernel(
         robot[5],
         robot[6],
     )
-    new = np.empty((n, 3))
-    wheels = np.zeros((n, 2))
-    excess = np.zeros((n, 2))
-    vel = np.zeros((n, 2))  # v, omega
     for i in range(n):
         if do_step:
             cr, cl, wex, oex = saturate_one(req[i, 0], req[i, 1], b, vmax, omax)
@@ -105,15 +107,18 @@ def env_step_kernel(
             new[i, 1] = y
             new[i, 2] = th
         else:
+            wheels[i, 0] = 0.0
+            wheels[i, 1] = 0.0
+            excess[i, 0] = 0.0
+            excess[i, 1] = 0.0
+            vel[i, 0] = 0.0
+            vel[i, 1] = 0.0
             new[i, 0] = pose[i, 0]
             new[i, 1] = pose[i, 1]
             new[i, 2] = pose[i, 2]
-    obs = np.zeros((n, obs_size), dtype=np.float32)
-    terms = np.zeros((n, 4))
-    scal = np.zeros((n, 5))
-    ref = np.empty((n, 2))
-    cos_t = np.cos(new[:, 2])
-    sin_t = np.sin(new[:, 2])
+        trig[i, 0] = math.cos(new[i, 2])
+        trig[i, 1] = math.sin(new[i, 2])
+    obs[:, :] = 0.0
     for i in range(n):
         x = new[i, 0]
         y = new[i, 1]
@@ -161,8 +166,8 @@ def env_step_kernel(
         o = obs[i]
         o[0] = x
         o[1] = y
-        o[2] = cos_t[i]
-        o[3] = sin_t[i]
+        o[2] = trig[i, 0]
+        o[3] = trig[i, 1]
         o[4] = vel[i, 0]
         o[5] = vel[i, 1]
         o[6] = t
@@ -182,10 +187,10 @@ def env_step_kernel(
             if j != i:
                 o[p] = new[j, 0] - x
                 o[p + 1] = new[j, 1] - y
-                o[p + 2] = cos_t[j]
-                o[p + 3] = sin_t[j]
-                o[p + 4] = vel[j, 0] * cos_t[j]
-                o[p + 5] = vel[j, 0] * sin_t[j]
+                o[p + 2] = trig[j, 0]
+                o[p + 3] = trig[j, 1]
+                o[p + 4] = vel[j, 0] * trig[j, 0]
+                o[p + 5] = vel[j, 0] * trig[j, 1]
                 p += 6
         # nearest obstacles by clearance (selection; m is small)
         n_slots = min(n_obs_slots, m)
@@ -216,4 +221,64 @@ def env_step_kernel(
         scal[i, 2] = cmin
         scal[i, 3] = 1.0 if robot_hit else 0.0
         scal[i, 4] = 1.0 if obst_hit else 0.0
+
+
+@njit(cache=True)
+def env_step_kernel(
+    pose, req, do_step, t, lead, look_t, obs_c, obs_r, robot, weights, n_obs_slots, obs_size
+):
+    """Advance (if ``do_step``) and observe.
+
+    Args:
+        pose: ``(n, 3)`` poses before the step.
+        req: ``(n, 2)`` requested wheel speeds (ignored when ``do_step`` is False).
+        do_step: integrate one step (False at reset: only observe).
+        t: time after the step [s].
+        lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
+        look_t: ``(K,)`` look-ahead offsets [s].
+        obs_c: obstacle centres ``(m, 2)``.
+        obs_r: obstacle radii ``(m,)``.
+        robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
+        weights: ``[tracking, effort, proximity, collision]``.
+        n_obs_slots: obstacles in the observation.
+        obs_size: observation length.
+
+    Returns:
+        new pose ``(n, 3)``, applied wheels ``(n, 2)``, excess ``(n, 2)`` (wheel, omega),
+        obs ``(n, obs_size)`` float32, weighted reward terms ``(n, 4)``, scalars ``(n, 5)``
+        (tracking error, nearest robot distance, min obstacle clearance, robot contact,
+        obstacle contact) and the leader points ``(n, 2)``.
+    """
+    n = pose.shape[0]
+    new = np.empty((n, 3))
+    wheels = np.empty((n, 2))
+    excess = np.empty((n, 2))
+    vel = np.empty((n, 2))
+    obs = np.empty((n, obs_size), dtype=np.float32)
+    terms = np.empty((n, 4))
+    scal = np.empty((n, 5))
+    ref = np.empty((n, 2))
+    trig = np.empty((n, 2))
+    world_step(
+        pose,
+        req,
+        do_step,
+        t,
+        lead,
+        look_t,
+        obs_c,
+        obs_r,
+        robot,
+        weights,
+        n_obs_slots,
+        new,
+        wheels,
+        excess,
+        vel,
+        obs,
+        terms,
+        scal,
+        ref,
+        trig,
+    )
     return new, wheels, excess, obs, terms, scal, ref

@@ -14,10 +14,66 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["RobotTrackingEnv"]
+__all__ = ["RESET_OPTIONS", "RobotTrackingEnv", "check_reset_options", "draw_reset"]
 
 REWARD_TERMS = ("tracking", "effort", "proximity", "collision")
 COLLISION_MODES = ("terminate", "continue")
+
+
+RESET_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
+"""Reset options of the env (and of :class:`robotenv.vector.VectorRobotEnv`)."""
+
+
+def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
+    """Validated noise levels of :data:`RESET_OPTIONS` (0 when absent); unknown keys warn."""
+    opts = dict(options or {})
+    unknown = set(opts) - set(RESET_OPTIONS)
+    if unknown:
+        # a warning, not an error: PettingZoo's own API checkers pass arbitrary options
+        import gymnasium
+
+        gymnasium.logger.warn(
+            f"ignoring unknown reset option(s) {sorted(unknown)}; allowed: {RESET_OPTIONS}"
+        )
+    noise = {}
+    for k in RESET_OPTIONS:
+        v = opts.get(k, 0.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
+        noise[k] = v
+    return noise
+
+
+def draw_reset(
+    scenario: Scenario, rng: np.random.Generator, noise: dict[str, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw an episode's start poses ``(n, 3)`` and leader phases ``(n,)`` from ``rng``.
+
+    The one definition of the random part of a reset, shared by :class:`RobotTrackingEnv` and
+    :class:`robotenv.vector.VectorRobotEnv` so that a world of the vector env seeded like the
+    env is the same episode. ``noise`` comes from :func:`check_reset_options`. Start poses are
+    redrawn (up to 1000 times) until no two bodies and no body and obstacle touch.
+    """
+    sc = scenario
+    n = sc.n_robots
+    starts = np.array(sc.starts, dtype=np.float64)
+    phases = np.array([lead.phase for lead in sc.leaders], dtype=np.float64)
+    if noise["start_noise"] > 0 or noise["heading_noise"] > 0:
+        for _ in range(1000):
+            cand = starts.copy()
+            cand[:, :2] += rng.normal(0.0, noise["start_noise"], (n, 2))
+            cand[:, 2] += rng.uniform(-1, 1, n) * noise["heading_noise"]
+            try:
+                sc.check_poses(cand[:, :2].tolist(), what="starts")
+            except ValueError:
+                continue
+            starts = cand
+            break
+        else:
+            raise RuntimeError("could not draw start poses free of contact in 1000 tries")
+    if noise["phase_noise"] > 0:
+        phases = phases + rng.uniform(-1, 1, n) * noise["phase_noise"]
+    return starts, phases
 
 
 class RobotTrackingEnv(ParallelEnv):
@@ -166,47 +222,12 @@ class RobotTrackingEnv(ParallelEnv):
         if seed is not None or self._np_random is None:
             self._np_random = np.random.default_rng(seed)
             self._np_random_seed = seed
-        opts = dict(options or {})
-        allowed = ("start_noise", "heading_noise", "phase_noise")
-        unknown = set(opts) - set(allowed)
-        if unknown:
-            # a warning, not an error: PettingZoo's own API checkers pass arbitrary options
-            import gymnasium
-
-            gymnasium.logger.warn(
-                f"ignoring unknown reset option(s) {sorted(unknown)}; allowed: {allowed}"
-            )
-        noise = {}
-        for k in allowed:
-            v = opts.get(k, 0.0)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or v < 0
-            ):
-                raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
-            noise[k] = v
+        noise = check_reset_options(options)
         sc = self.scenario
         n = sc.n_robots
-        starts = np.array(sc.starts, dtype=np.float64)
-        phases = np.array([lead.phase for lead in sc.leaders], dtype=np.float64)
-        rng = self._np_random
-        if noise["start_noise"] > 0 or noise["heading_noise"] > 0:
-            for _ in range(1000):
-                cand = starts.copy()
-                cand[:, :2] += rng.normal(0.0, noise["start_noise"], (n, 2))
-                cand[:, 2] += rng.uniform(-1, 1, n) * noise["heading_noise"]
-                try:
-                    sc.check_poses(cand[:, :2].tolist(), what="starts")
-                except ValueError:
-                    continue
-                starts = cand
-                break
-            else:
-                raise RuntimeError("could not draw start poses free of contact in 1000 tries")
-        if noise["phase_noise"] > 0:
-            phases = phases + rng.uniform(-1, 1, n) * noise["phase_noise"]
+        starts, phases = draw_reset(sc, self._np_random, noise)
+        # Disturbances (robotenv.scenario.Disturbances, issue 8) are drawn here, after the
+        # starts and from the same generator, inside draw_reset so the vector env shares them.
         self._leaders = LeaderParams(sc.leaders)
         self._leaders.phase = phases
         self._pose = starts

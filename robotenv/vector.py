@@ -1,0 +1,312 @@
+"""E worlds of one scenario stepped by one compiled call: the batched twin of the parallel env.
+
+:func:`vector_env` builds a :class:`VectorRobotEnv`. World ``k`` seeded with ``seed + k`` is
+bit for bit the episode of ``robotenv.parallel_env()`` reset with ``seed + k`` under the same
+actions (observations, rewards, infos), because both draw their resets with
+:func:`robotenv.env.draw_reset` and step with :func:`robotenv._kernels.world_step`.
+
+Arrays, with ``E = num_envs``, ``n`` robots and ``d = ObservationLayout(scenario).size``:
+
+================  ===============  ==========================================================
+returned          shape, dtype     meaning
+================  ===============  ==========================================================
+``obs``           (E, n, d) f32    every robot's observation (layout of the single env)
+``rewards``       (E, n) f64       the env's reward per robot
+``terminated``    (E,) bool        a contact ended the world's episode (``"terminate"`` mode)
+``truncated``     (E,) bool        the world reached ``max_cycles`` steps
+``infos``         dict of arrays   the single env's info keys with a leading E axis (below)
+================  ===============  ==========================================================
+
+``infos`` keys: ``time (E,)``, ``pose (E, n, 3)``, ``reference (E, n, 2)``, ``leader_phase``,
+``tracking_error``, ``robot_distance``, ``obstacle_clearance`` ``(E, n)`` float,
+``robot_collision``, ``obstacle_collision`` ``(E, n)`` bool, ``wheels (E, n, 2)``,
+``saturation`` ``{"wheel_excess", "omega_excess"}`` and ``reward_terms`` ``{"tracking",
+"effort", "proximity", "collision"}`` of ``(E, n)`` arrays. The caller owns them (copies).
+
+Autoreset: Gymnasium 1.x's ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``). A world
+whose episode ends in ``step`` is reset in the same call: ``obs[k]`` and the infos of world k
+are those of its new episode, while ``infos["final_obs"]`` (an object array of E entries,
+``None`` for the worlds that did not end) and ``infos["final_info"]`` (the step's infos, all
+worlds) hold the last step; ``infos["_final_obs"]`` and ``infos["_final_info"]`` are the masks
+of the worlds that ended, as in ``gymnasium.vector.SyncVectorEnv``. The automatic reset draws
+from the world's own generator (as ``env.reset()`` without a seed would) with the options of
+the last :meth:`VectorRobotEnv.reset`.
+"""
+
+from __future__ import annotations
+
+import operator
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from robotenv._vkernels import vec_step_kernel
+from robotenv.env import RobotTrackingEnv, check_reset_options, draw_reset
+from robotenv.scenario import Scenario
+
+__all__ = ["VectorRobotEnv", "vector_env"]
+
+try:  # Gymnasium >= 1.1 names the modes
+    from gymnasium.vector import AutoresetMode
+
+    _SAME_STEP: Any = AutoresetMode.SAME_STEP
+except ImportError:  # pragma: no cover
+    _SAME_STEP = "SameStep"
+
+
+def _seed_value(seed: Any) -> int | None:
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
+    return int(seed)
+
+
+class VectorRobotEnv:
+    """``num_envs`` worlds of one scenario, stepped together (see the module docstring).
+
+    Args:
+        num_envs: number of worlds E (>= 1).
+        scenario: preset name, TOML path or :class:`~robotenv.scenario.Scenario` (default
+            ``"paper"``).
+        collision_mode: ``"terminate"`` (a contact ends that world's episode) or ``"continue"``.
+        max_cycles: overrides the episode length in steps.
+    """
+
+    metadata = {
+        "name": "robotenv_tracking_vector_v0",
+        "render_modes": [],
+        "autoreset_mode": _SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        scenario: str | Scenario | None = None,
+        collision_mode: str = "terminate",
+        max_cycles: int | None = None,
+    ):
+        if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, (int, np.integer)):
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        num_envs = operator.index(num_envs)
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if isinstance(max_cycles, np.integer) and not isinstance(max_cycles, np.bool_):
+            max_cycles = int(max_cycles)
+        # the single env validates the arguments and holds the constant model arrays
+        self._env = RobotTrackingEnv(
+            scenario=scenario, collision_mode=collision_mode, max_cycles=max_cycles
+        )
+        env = self._env
+        sc = env.scenario
+        self.scenario: Scenario = sc
+        self.collision_mode = collision_mode
+        self.layout = env.layout
+        self.num_envs: int = num_envs
+        self.n_robots: int = sc.n_robots
+        self.possible_agents = list(env.possible_agents)
+        n, d, e = sc.n_robots, env.layout.size, num_envs
+        vmax = sc.robot.max_wheel_speed
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (n, d), np.float32)
+        self.single_action_space = spaces.Box(-vmax, vmax, (n, 2), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (e, n, d), np.float32)
+        self.action_space = spaces.Box(-vmax, vmax, (e, n, 2), np.float32)
+        rows = ("w0", "phase", "ax", "ay", "ratio", "cx", "cy")
+        self._lead_base = np.array([[getattr(lead, k) for lead in sc.leaders] for k in rows], float)
+        # state and kernel buffers, one row per world
+        self._pose = np.zeros((e, n, 3))
+        self._req = np.zeros((e, n, 2))
+        self._lead = np.repeat(self._lead_base[None], e, axis=0)
+        self._steps = np.zeros(e, dtype=np.int64)
+        self._t = np.zeros(e)
+        self._wheels = np.zeros((e, n, 2))
+        self._excess = np.zeros((e, n, 2))
+        self._vel = np.zeros((e, n, 2))
+        self._obs = np.zeros((e, n, d), dtype=np.float32)
+        self._terms = np.zeros((e, n, 4))
+        self._scal = np.zeros((e, n, 5))
+        self._ref = np.zeros((e, n, 2))
+        self._trig = np.zeros((e, n, 2))
+        self._all = np.arange(e, dtype=np.int64)
+        self._rngs: list[np.random.Generator] | None = None
+        self._noise = check_reset_options(None)
+        self._reset_done = False
+
+    # --- episode ---------------------------------------------------------------------------
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every world: world ``k`` from ``seed + k`` (``None``: continue, or entropy).
+
+        ``options`` are the single env's reset options (``start_noise``, ``heading_noise``,
+        ``phase_noise``); they also apply to every automatic reset until the next call.
+        """
+        seed = _seed_value(seed)
+        noise = check_reset_options(options)
+        if seed is not None:
+            self._rngs = [np.random.default_rng(seed + k) for k in range(self.num_envs)]
+        elif self._rngs is None:
+            root = np.random.SeedSequence()
+            self._rngs = [np.random.default_rng(s) for s in root.spawn(self.num_envs)]
+        self._noise = noise
+        self._reset_worlds(self._all)
+        self._reset_done = True
+        return self._obs.copy(), self._infos()
+
+    def _reset_worlds(self, idx: np.ndarray) -> None:
+        """Draw new episodes for the worlds ``idx`` and observe them."""
+        assert self._rngs is not None
+        for k in idx.tolist():
+            starts, phases = draw_reset(self.scenario, self._rngs[k], self._noise)
+            self._pose[k] = starts
+            self._lead[k, 1] = phases
+        self._steps[idx] = 0
+        self._t[idx] = 0.0
+        self._kernel(idx, False)
+
+    def _kernel(self, idx: np.ndarray, do_step: bool) -> None:
+        env = self._env
+        vec_step_kernel(
+            idx,
+            do_step,
+            self._pose,
+            self._req,
+            self._t,
+            self._lead,
+            env._look_t,
+            env._obs_c,
+            env._obs_r,
+            env._robot_row,
+            env._weight_row,
+            self.scenario.n_obstacle_obs,
+            self._pose,
+            self._wheels,
+            self._excess,
+            self._vel,
+            self._obs,
+            self._terms,
+            self._scal,
+            self._ref,
+            self._trig,
+        )
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Apply wheel speeds ``(E, n, 2)`` (v_r, v_l) [m/s] to every world for one step."""
+        if not self._reset_done:
+            raise RuntimeError("step() called before reset(): call venv.reset(seed=...) first")
+        self._req[...] = self._check_actions(actions)
+        # Disturbances (robotenv.scenario.Disturbances, issue 8) go here: drawn per world from
+        # self._rngs[k] in the single env's order, applied to self._req / the observations.
+        sc = self.scenario
+        self._steps += 1
+        np.multiply(self._steps, sc.dt, out=self._t)
+        self._kernel(self._all, True)
+        rewards = -self._terms.sum(axis=2)
+        collided = ((self._scal[..., 3] + self._scal[..., 4]) > 0).any(axis=1)
+        if self.collision_mode == "terminate":
+            terminated = collided
+        else:
+            terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = (self._steps >= sc.max_steps) & ~terminated
+        done = terminated | truncated
+        if not done.any():
+            return self._obs.copy(), rewards, terminated, truncated, self._infos()
+        ended = np.flatnonzero(done)
+        final_info = self._infos()
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for k in ended.tolist():
+            final_obs[k] = self._obs[k].copy()
+        self._reset_worlds(ended)
+        infos = self._infos()
+        infos["final_obs"] = final_obs
+        infos["_final_obs"] = done.copy()
+        infos["final_info"] = final_info
+        infos["_final_info"] = done.copy()
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        shape = (self.num_envs, self.n_robots, 2)
+        try:
+            arr = np.asarray(actions)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(
+                f"actions must be a numeric array of shape {shape} (worlds, robots, (v_r, v_l)) "
+                f"[m/s]: {exc}"
+            ) from None
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(
+                f"actions must be a real numeric array of shape {shape} (worlds, robots, "
+                f"(v_r, v_l)) [m/s], got dtype {arr.dtype}"
+            )
+        if arr.shape != shape:
+            raise ValueError(
+                f"actions must have shape {shape} (worlds, robots, (v_r, v_l)), got {arr.shape}"
+            )
+        arr = arr.astype(np.float64, copy=False)
+        finite = np.isfinite(arr)
+        if not finite.all():
+            k, i, _ = np.argwhere(~finite)[0]
+            raise ValueError(
+                f"action of robot_{i} in world {k} is not finite: {arr[k, i].tolist()!r}"
+            )
+        return arr
+
+    def _infos(self) -> dict[str, Any]:
+        """The single env's infos as arrays with a leading world axis (copies)."""
+        scal, terms, ex = self._scal, self._terms, self._excess
+        return {
+            "time": self._t.copy(),
+            "pose": self._pose.copy(),
+            "reference": self._ref.copy(),
+            "leader_phase": self._lead[:, 1].copy(),
+            "tracking_error": scal[..., 0].copy(),
+            "robot_distance": scal[..., 1].copy(),
+            "obstacle_clearance": scal[..., 2].copy(),
+            "robot_collision": scal[..., 3] > 0,
+            "obstacle_collision": scal[..., 4] > 0,
+            "wheels": self._wheels.copy(),
+            "saturation": {"wheel_excess": ex[..., 0].copy(), "omega_excess": ex[..., 1].copy()},
+            "reward_terms": {
+                "tracking": terms[..., 0].copy(),
+                "effort": terms[..., 1].copy(),
+                "proximity": terms[..., 2].copy(),
+                "collision": terms[..., 3].copy(),
+            },
+        }
+
+    @property
+    def time(self) -> np.ndarray:
+        """Time since each world's reset ``(E,)`` [s]."""
+        return self._t.copy()
+
+    def decode_observation(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Split observations ``(..., d)`` into their named fields (see the layout)."""
+        return self.layout.decode(obs)
+
+    def close(self) -> None:
+        """Nothing to release (no renderer); kept for the Gymnasium interface."""
+
+    def __repr__(self) -> str:
+        return (
+            f"VectorRobotEnv(num_envs={self.num_envs}, scenario={self.scenario.name!r}, "
+            f"collision_mode={self.collision_mode!r}, max_cycles={self.scenario.max_steps})"
+        )
+
+
+def vector_env(
+    num_envs: int,
+    *,
+    scenario: str | Scenario | None = None,
+    collision_mode: str = "terminate",
+    max_cycles: int | None = None,
+) -> VectorRobotEnv:
+    """Build ``num_envs`` worlds of one scenario stepped together (:class:`VectorRobotEnv`)."""
+    return VectorRobotEnv(
+        num_envs, scenario=scenario, collision_mode=collision_mode, max_cycles=max_cycles
+    )

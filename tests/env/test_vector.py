@@ -1,0 +1,205 @@
+"""The batched env: each world is the single env bit for bit; SAME_STEP autoreset; bad input."""
+
+import numpy as np
+import pytest
+
+import robotenv
+from robotenv import Lissajous, Obstacle, Scenario
+from robotenv.vector import VectorRobotEnv, vector_env
+
+NOISE = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
+
+
+def tight_scenario():
+    """Two robots close together between obstacles: random actions collide often."""
+    return Scenario(
+        name="tight",
+        leaders=(Lissajous(w0=0.2), Lissajous(w0=0.2, phase=np.pi)),
+        starts=((0.5, 0.0, np.pi / 2), (-0.5, 0.0, -np.pi / 2)),
+        obstacles=(Obstacle(0.0, 0.0, 0.2), Obstacle(0.8, 0.4, 0.1), Obstacle(-0.8, -0.4, 0.1)),
+        max_steps=60,
+    )
+
+
+def _flat(infos, prefix=""):
+    out = {}
+    for key, value in infos.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, prefix + key + "."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def _assert_world_equals(vinfo, k, single_infos, agents):
+    """World k of vector infos equals the single env's per-agent infos, bit for bit."""
+    flat_v = _flat({key: v for key, v in vinfo.items() if not key.startswith(("final", "_"))})
+    for i, a in enumerate(agents):
+        flat_s = _flat(single_infos[a])
+        assert set(flat_s) == set(flat_v)
+        for key, sv in flat_s.items():
+            vv = flat_v[key][k] if key == "time" else flat_v[key][k, i]
+            np.testing.assert_array_equal(np.asarray(vv), np.asarray(sv), err_msg=key)
+            assert np.asarray(vv).dtype.kind == np.asarray(sv).dtype.kind or key == "time", key
+
+
+@pytest.mark.parametrize(
+    "scenario, mode, steps",
+    [("paper-fast", "continue", 400), ("tight", "terminate", 300), ("tight", "continue", 300)],
+)
+def test_every_world_is_the_single_env_bit_for_bit(scenario, mode, steps):
+    sc = tight_scenario() if scenario == "tight" else robotenv.get_scenario(scenario)
+    sc = sc.replace(max_steps=min(sc.max_steps, 120))
+    E, seed = 4, 11
+    venv = vector_env(E, scenario=sc, collision_mode=mode)
+    singles = [robotenv.parallel_env(scenario=sc, collision_mode=mode) for _ in range(E)]
+    agents = singles[0].possible_agents
+    vobs, vinfo = venv.reset(seed=seed, options=NOISE)
+    for k, env in enumerate(singles):
+        obs, infos = env.reset(seed=seed + k, options=NOISE)
+        np.testing.assert_array_equal(vobs[k], np.stack([obs[a] for a in agents]))
+        _assert_world_equals(vinfo, k, infos, agents)
+    rng = np.random.default_rng(0)
+    n_end = {"terminated": 0, "truncated": 0}
+    for _ in range(steps):
+        act = rng.uniform(-0.9, 0.9, (E, sc.n_robots, 2))
+        vobs, vrew, vterm, vtrunc, vinfo = venv.step(act)
+        assert vobs.dtype == np.float32 and vrew.shape == (E, sc.n_robots)
+        for k, env in enumerate(singles):
+            obs, rew, term, trunc, infos = env.step({a: act[k, i] for i, a in enumerate(agents)})
+            assert bool(vterm[k]) == term[agents[0]] and bool(vtrunc[k]) == trunc[agents[0]]
+            np.testing.assert_array_equal(vrew[k], [rew[a] for a in agents])
+            stacked = np.stack([obs[a] for a in agents])
+            if vterm[k] or vtrunc[k]:
+                n_end["terminated" if vterm[k] else "truncated"] += 1
+                assert vinfo["_final_obs"][k] and vinfo["_final_info"][k]
+                np.testing.assert_array_equal(vinfo["final_obs"][k], stacked)
+                _assert_world_equals(vinfo["final_info"], k, infos, agents)
+                obs, infos = env.reset(options=NOISE)  # the env's generator goes on
+                stacked = np.stack([obs[a] for a in agents])
+            elif "final_obs" in vinfo:
+                assert vinfo["final_obs"][k] is None and not vinfo["_final_obs"][k]
+            np.testing.assert_array_equal(vobs[k], stacked)
+            _assert_world_equals(vinfo, k, infos, agents)
+    assert n_end["truncated"] > 0
+    if mode == "terminate":
+        assert n_end["terminated"] > 0
+
+
+def test_shapes_spaces_and_metadata():
+    venv = vector_env(3, scenario="paper-fast")
+    from gymnasium.vector import AutoresetMode
+
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    obs, infos = venv.reset(seed=0)
+    d = venv.layout.size
+    assert obs.shape == (3, 2, d) and obs.dtype == np.float32
+    assert venv.single_observation_space.shape == (2, d)
+    assert venv.action_space.shape == (3, 2, 2) and venv.observation_space.contains(obs)
+    assert infos["pose"].shape == (3, 2, 3) and infos["time"].shape == (3,)
+    assert infos["robot_collision"].dtype == bool
+    assert set(infos["reward_terms"]) == {"tracking", "effort", "proximity", "collision"}
+    obs, rew, term, trunc, infos = venv.step(np.zeros((3, 2, 2)))
+    assert rew.shape == (3, 2) and term.shape == (3,) and trunc.shape == (3,)
+    assert term.dtype == bool and trunc.dtype == bool and "final_obs" not in infos
+    np.testing.assert_allclose(infos["time"], 0.1)
+
+
+def test_infos_and_obs_are_owned_by_the_caller():
+    venv = vector_env(2, scenario="paper-fast")
+    obs, infos = venv.reset(seed=0)
+    infos["pose"] += 10.0
+    obs += 5.0
+    obs2, _, _, _, infos2 = venv.step(np.zeros((2, 2, 2)))
+    assert np.all(np.abs(infos2["pose"][..., :2]) < 3.0)
+    assert np.all(np.abs(obs2[..., :2]) < 3.0)
+
+
+def test_seeds_are_reproducible_and_worlds_differ():
+    a = vector_env(3, scenario="paper-fast")
+    b = vector_env(3, scenario="paper-fast")
+    oa, _ = a.reset(seed=5, options=NOISE)
+    ob, _ = b.reset(seed=5, options=NOISE)
+    np.testing.assert_array_equal(oa, ob)
+    assert not np.array_equal(oa[0], oa[1])
+    oc, _ = b.reset(seed=6, options=NOISE)
+    np.testing.assert_array_equal(oa[1], oc[0])  # world k of seed s is world k-1 of seed s+1
+    # without noise every world starts at the scenario's start poses
+    on, infos = a.reset(seed=1)
+    np.testing.assert_array_equal(on[0], on[2])
+    np.testing.assert_array_equal(infos["pose"][0], np.array(a.scenario.starts))
+
+
+def test_autoreset_applies_the_reset_options():
+    venv = vector_env(3, scenario="paper-fast", max_cycles=2)
+    venv.reset(seed=0, options={"phase_noise": 1.0})
+    venv.step(np.zeros((3, 2, 2)))
+    _, _, _, trunc, infos = venv.step(np.zeros((3, 2, 2)))
+    assert trunc.all() and infos["_final_obs"].all()
+    base = np.array([lead.phase for lead in venv.scenario.leaders])
+    phases = infos["leader_phase"]
+    assert np.all(np.abs(phases - base) <= 1.0) and not np.allclose(phases, base)
+    np.testing.assert_array_equal(infos["time"], 0.0)
+    np.testing.assert_array_equal(infos["final_info"]["time"], 0.2)
+
+
+def test_terminate_resets_only_the_world_in_contact():
+    sc = Scenario(
+        name="crash",
+        leaders=(Lissajous(w0=0.2),),
+        starts=((0.0, 0.0, 0.0),),
+        obstacles=(Obstacle(0.3, 0.0, 0.1),),
+        max_steps=50,
+    )
+    venv = vector_env(2, scenario=sc)
+    venv.reset(seed=0)
+    act = np.zeros((2, 1, 2))
+    act[0] = 0.7  # world 0 drives into the obstacle, world 1 stands still
+    for _ in range(10):
+        obs, _, term, trunc, infos = venv.step(act)
+        if term.any():
+            break
+    assert term.tolist() == [True, False] and not trunc.any()
+    assert infos["final_info"]["obstacle_collision"][0, 0]
+    np.testing.assert_array_equal(infos["pose"][0], np.array(sc.starts))
+    assert infos["time"][0] == 0.0 and infos["time"][1] > 0.0
+
+
+@pytest.mark.parametrize(
+    "actions, match",
+    [
+        (np.zeros((2, 2)), r"shape \(2, 2, 2\)"),
+        (np.zeros((2, 2, 3)), r"shape \(2, 2, 2\)"),
+        (np.full((2, 2, 2), np.nan), "robot_0 in world 0 is not finite"),
+        (np.array([[[0, 0], [0, np.inf]], [[0, 0], [0, 0]]]), "robot_1 in world 0"),
+        (np.full((2, 2, 2), "a"), "real numeric"),
+        (np.ones((2, 2, 2), dtype=bool), "real numeric"),
+        (np.ones((2, 2, 2), dtype=complex), "real numeric"),
+        ([[[0, 0], [0]], [[0, 0], [0, 0]]], "numeric array"),
+        (None, "real numeric"),
+    ],
+)
+def test_bad_actions(actions, match):
+    venv = vector_env(2, scenario="paper-fast")
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        venv.step(actions)
+
+
+def test_step_before_reset_and_bad_arguments():
+    venv = vector_env(2, scenario="paper-fast")
+    with pytest.raises(RuntimeError, match="before reset"):
+        venv.step(np.zeros((2, 2, 2)))
+    for bad in (0, -1, 2.0, True, "4"):
+        with pytest.raises(ValueError, match="num_envs"):
+            VectorRobotEnv(bad, scenario="paper-fast")
+    with pytest.raises(ValueError, match="collision_mode"):
+        vector_env(2, scenario="paper-fast", collision_mode="bounce")
+    with pytest.raises(ValueError, match="max_cycles"):
+        vector_env(2, scenario="paper-fast", max_cycles=0)
+    assert vector_env(np.int64(2), scenario="paper-fast", max_cycles=np.int64(5)).num_envs == 2
+    for seed in (-1, True, 1.5, [1, 2]):
+        with pytest.raises(ValueError, match="seed"):
+            venv.reset(seed=seed)
+    with pytest.raises(ValueError, match="start_noise"):
+        venv.reset(seed=0, options={"start_noise": -1.0})
