@@ -76,6 +76,9 @@ class VectorRobotEnv:
         max_cycles: overrides the episode length in steps.
     """
 
+    render_mode = None
+    """No rendering (one figure per world would defeat the purpose)."""
+
     metadata = {
         "name": "robotenv_tracking_vector_v0",
         "render_modes": [],
@@ -156,6 +159,10 @@ class VectorRobotEnv:
         self._reset_worlds(self._all)
         self._reset_done = True
         return self._obs.copy(), self._infos()
+
+    def set_autoreset_options(self, options: dict[str, Any] | None) -> None:
+        """Use ``options`` for the automatic resets from now on (:meth:`reset` sets its own)."""
+        self._noise = check_reset_options(options)
 
     def _reset_worlds(self, idx: np.ndarray) -> None:
         """Draw new episodes for the worlds ``idx`` and observe them."""

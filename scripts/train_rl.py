@@ -68,9 +68,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--collision-mode", choices=("terminate", "continue"), default=d.collision_mode)
     p.add_argument(
         "--route",
-        choices=("robotenv", "supersuit"),
+        choices=("vector", "robotenv", "supersuit"),
         default=d.route,
-        help="vector env: our SB3 VecEnv or SuperSuit's",
+        help="vector env: all copies in one compiled call (vector), one parallel env per copy "
+        "(robotenv) or SuperSuit's",
     )
     p.add_argument(
         "--hp",

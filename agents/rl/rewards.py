@@ -36,6 +36,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 __all__ = ["ShapedReward", "ShapedRewardWrapper"]
@@ -82,14 +83,47 @@ class ShapedReward:
         contact = 2.0 * robot_radius
         span = self.robot_buffer - contact
         i_rob = max(0.0, (self.robot_buffer - info["robot_distance"]) / span) if span > 0 else 0.0
+        i_obs = min(i_obs, 1.0)
+        i_rob = min(i_rob, 1.0)
         cost = (
             self.tracking * e * e
             + self.tracking_abs * e
             + self.effort * effort
-            + self.clearance * (min(i_obs, 1.0) ** 2 + min(i_rob, 1.0) ** 2)
+            + self.clearance * (i_obs * i_obs + i_rob * i_rob)
         )
         coll = info["robot_collision"] or info["obstacle_collision"]
         return self.alive_bonus - min(cost, self.alive_bonus) - self.collision * float(coll)
+
+    def batch(self, infos: dict[str, Any], robot_radius: float) -> np.ndarray:
+        """Training reward from arrays of infos (:class:`robotenv.vector.VectorRobotEnv`'s).
+
+        The arithmetic of :meth:`__call__` in the same order, on ``(E, n)`` arrays, so the two
+        give the same numbers (``tests/rl/test_rl_vector.py``).
+        """
+        e = np.minimum(infos["tracking_error"], self.error_cap)
+        wheels = infos["wheels"]
+        effort = wheels[..., 0] * wheels[..., 0] + wheels[..., 1] * wheels[..., 1]
+        i_obs = np.maximum(0.0, 1.0 - infos["obstacle_clearance"] / self.obstacle_buffer)
+        contact = 2.0 * robot_radius
+        span = self.robot_buffer - contact
+        if span > 0:
+            i_rob = np.maximum(0.0, (self.robot_buffer - infos["robot_distance"]) / span)
+        else:
+            i_rob = np.zeros_like(e)
+        i_obs = np.minimum(i_obs, 1.0)
+        i_rob = np.minimum(i_rob, 1.0)
+        cost = (
+            self.tracking * e * e
+            + self.tracking_abs * e
+            + self.effort * effort
+            + self.clearance * (i_obs * i_obs + i_rob * i_rob)
+        )
+        coll = infos["robot_collision"] | infos["obstacle_collision"]
+        return (
+            self.alive_bonus
+            - np.minimum(cost, self.alive_bonus)
+            - self.collision * coll.astype(np.float64)
+        )
 
 
 class ShapedRewardWrapper(BaseParallelWrapper):

@@ -115,8 +115,9 @@ class TrainConfig:
     """Policy input: ``"env"`` (the env's vector) or ``"body"`` (plus body-frame features)."""
     collision_mode: str = "terminate"
     """Env collision mode during training."""
-    route: str = "robotenv"
-    """Vector env: ``"robotenv"`` (our SB3 VecEnv) or ``"supersuit"``."""
+    route: str = "vector"
+    """Vector env: ``"vector"`` (all copies in one compiled call), ``"robotenv"`` (one parallel
+    env per copy) or ``"supersuit"`` (see :mod:`agents.rl.vec_env`)."""
     hyperparams: dict[str, Any] = field(default_factory=dict)
     """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
     lr_schedule: str = "linear"

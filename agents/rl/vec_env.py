@@ -5,18 +5,23 @@ Every robot of every copy of the parallel environment is one slot of an SB3 ``Ve
 ``k * n + i`` being robot ``i`` of copy ``k``, and one policy acts for all of them from each
 robot's own observation.
 
-Two routes build it (:func:`make_vec_env`):
+Three routes build it (:func:`make_vec_env`):
 
-* ``"robotenv"`` (default): :class:`ParallelVecEnv`, an SB3 ``VecEnv`` written for this
-  environment. It passes time-limit truncation as ``TimeLimit.truncated`` with the
-  ``terminal_observation`` (so SB3 bootstraps from it), seeds every copy, applies the reset
-  options (randomized starts) at every reset, including the automatic ones, and adds episode
-  metrics to the last step's infos.
+* ``"vector"`` (what ``scripts/train_rl.py`` uses by default):
+  :class:`agents.rl.vector.VectorVecEnv` over :class:`robotenv.vector.VectorRobotEnv`, all
+  copies stepped by one compiled call, with the same numbers as the next route (seeds,
+  options, features, shaped reward, metrics) but empty infos on the steps that do not end an
+  episode.
+* ``"robotenv"`` (the default of :func:`make_vec_env`): :class:`ParallelVecEnv`, an SB3
+  ``VecEnv`` over one parallel env per copy. It passes time-limit truncation as
+  ``TimeLimit.truncated`` with the ``terminal_observation`` (so SB3 bootstraps from it), seeds
+  every copy, applies the reset options (randomized starts) at every reset, including the
+  automatic ones, and adds episode metrics to the last step's infos.
 * ``"supersuit"``: SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, with
   a PettingZoo wrapper (:class:`SuperSuitBridge`) that supplies what SuperSuit 3.11 drops: its
   SB3 wrapper reports truncations as plain ``dones`` (no ``TimeLimit.truncated``), resets
   without options, fails on ``seed()`` (``ConcatVecEnv`` has none) and returns ``dones`` as
-  uint8. Kept for comparison; it steps at about half the speed of the first route.
+  uint8. Kept for comparison; it steps at about half the speed of the second route.
 
 The episode metrics, flat keys in the info of the step that ends an episode (one value per
 robot), are listed in :data:`EPISODE_METRICS`.
@@ -57,7 +62,7 @@ EPISODE_METRICS = (
 a contact, smallest distance to another robot and smallest obstacle clearance seen [m], return
 in the env's own reward, length in steps."""
 
-ROUTES = ("robotenv", "supersuit")
+ROUTES = ("vector", "robotenv", "supersuit")
 RESET_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
 """The env's reset options (the env only warns about others; training fails on them)."""
 
@@ -445,7 +450,8 @@ def make_vec_env(
         collision_mode: ``"terminate"`` or ``"continue"``.
         settle_time: start of the steady state for ``ep_steady_rmse`` [s] (default 10 % of
             the episode).
-        route: ``"robotenv"`` (:class:`ParallelVecEnv`) or ``"supersuit"``.
+        route: ``"vector"`` (:class:`agents.rl.vector.VectorVecEnv`), ``"robotenv"``
+            (:class:`ParallelVecEnv`) or ``"supersuit"``.
         monitor: wrap in SB3's ``VecMonitor`` (episode return and length, and the
             :data:`EPISODE_METRICS` in ``monitor_file`` if given).
         monitor_file: CSV file for ``VecMonitor`` (``None``: no file).
@@ -456,7 +462,20 @@ def make_vec_env(
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
     sc = get_scenario(scenario)
-    if route == "robotenv":
+    if route == "vector":
+        from agents.rl.vector import VectorVecEnv
+
+        venv = VectorVecEnv(
+            sc,
+            n_envs,
+            reset_options=reset_options,
+            shaping=shaping,
+            observation=observation,
+            collision_mode=collision_mode,
+            settle_time=settle_time,
+        )
+        venv.seed(seed)
+    elif route == "robotenv":
         venv = ParallelVecEnv(
             sc,
             n_envs,
