@@ -47,6 +47,34 @@ def integrate_one(x, y, th, v, om, dt):
     return x + chord * math.cos(mid), y + chord * math.sin(mid), th + 2.0 * half
 
 
+_SMALL_SORT = 15
+"""numba's ``np.argsort`` sorts up to this many values by a stable insertion sort."""
+
+
+@njit(cache=True, inline="always")
+def _insertion_argsort(values, order):
+    """``order[:] = np.argsort(values)`` without allocating, for ``len(values) <= 15``.
+
+    The insertion sort (and NaN-last comparison) numba's quicksort runs on arrays this short,
+    so the order, ties included, is the one ``np.argsort`` gave the env before.
+    """
+    m = values.shape[0]
+    for i in range(m):
+        order[i] = i
+    for i in range(1, m):
+        k = order[i]
+        v = values[k]
+        j = i
+        while j > 0:
+            w = values[order[j - 1]]
+            if v < w or (math.isnan(w) and not math.isnan(v)):
+                order[j] = order[j - 1]
+                j -= 1
+            else:
+                break
+        order[j] = k
+
+
 @njit(cache=True)
 def world_step(
     pose,
@@ -69,6 +97,8 @@ def world_step(
     scal,
     ref,
     trig,
+    clr,
+    order,
 ):
     """One world's step and observation, written into the given output arrays.
 
@@ -76,8 +106,8 @@ def world_step(
     :func:`robotenv._vkernels.vec_step_kernel` (a batch of worlds) both call it, so they cannot
     disagree. Inputs as in :func:`env_step_kernel`; outputs (overwritten, zeros where nothing is
     written): ``new (n, 3)``, ``wheels (n, 2)``, ``excess (n, 2)``, ``vel (n, 2)`` (v, omega),
-    ``obs (n, obs_size)``, ``terms (n, 4)``, ``scal (n, 5)``, ``ref (n, 2)``; ``trig (n, 2)`` is
-    scratch (cos, sin of the new headings).
+    ``obs (n, obs_size)``, ``terms (n, 4)``, ``scal (n, 5)``, ``ref (n, 2)``; ``trig (n, 2)``,
+    ``clr (m,)`` and ``order (m,)`` (int64) are scratch, so that a step allocates nothing.
     """
     n = pose.shape[0]
     m = obs_r.shape[0]
@@ -195,12 +225,14 @@ def world_step(
         # nearest obstacles by clearance (selection; m is small)
         n_slots = min(n_obs_slots, m)
         if n_slots > 0:
-            clr = np.empty(m)
             for k in range(m):
                 dx = obs_c[k, 0] - x
                 dy = obs_c[k, 1] - y
                 clr[k] = math.sqrt(dx * dx + dy * dy) - obs_r[k]
-            order = np.argsort(clr)
+            if m <= _SMALL_SORT:
+                _insertion_argsort(clr, order)
+            else:
+                order[:] = np.argsort(clr)
             for s in range(n_slots):
                 k = order[s]
                 o[p] = obs_c[k, 0] - x
@@ -259,6 +291,9 @@ def env_step_kernel(
     scal = np.empty((n, 5))
     ref = np.empty((n, 2))
     trig = np.empty((n, 2))
+    m = obs_r.shape[0]
+    clr = np.empty(m)
+    order = np.empty(m, dtype=np.int64)
     world_step(
         pose,
         req,
@@ -280,5 +315,7 @@ def env_step_kernel(
         scal,
         ref,
         trig,
+        clr,
+        order,
     )
     return new, wheels, excess, obs, terms, scal, ref

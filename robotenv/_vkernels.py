@@ -3,8 +3,8 @@
 It loops over the worlds and calls :func:`robotenv._kernels.world_step`, the same function the
 single env's kernel calls, on views of batched buffers: the physics, observation and reward are
 written once, so a world of :class:`robotenv.vector.VectorRobotEnv` is bit for bit the single
-env (``tests/env/test_vector.py`` checks it). Nothing is allocated per step but the obstacle
-ordering of ``world_step``.
+env (``tests/env/test_vector.py`` checks it). Nothing is allocated per step (up to 15
+obstacles).
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ def vec_step_kernel(  # noqa: D417
     scal,
     ref,
     trig,
+    clr,
+    order,
 ):
     """Advance (if ``do_step``) and observe the worlds ``idx``, writing their rows in place.
 
@@ -51,8 +53,9 @@ def vec_step_kernel(  # noqa: D417
         t: ``(E,)`` time of each world after the step [s].
         lead: ``(E, 7, n)`` leader rows per world (see ``env_step_kernel``).
         look_t, obs_c, obs_r, robot, weights, n_obs_slots: as in ``env_step_kernel``.
-        new, wheels, excess, vel, obs, terms, scal, ref, trig: ``(E, ...)`` outputs, one row per
-            world, of the shapes :func:`robotenv._kernels.world_step` writes.
+        new, wheels, excess, vel, obs, terms, scal, ref, trig, clr, order: ``(E, ...)``
+            outputs and scratch, one row per world, of the shapes
+            :func:`robotenv._kernels.world_step` takes.
     """
     for j in range(idx.shape[0]):
         k = idx[j]
@@ -77,4 +80,6 @@ def vec_step_kernel(  # noqa: D417
             scal[k],
             ref[k],
             trig[k],
+            clr[k],
+            order[k],
         )

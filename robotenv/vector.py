@@ -134,6 +134,9 @@ class VectorRobotEnv:
         self._scal = np.zeros((e, n, 5))
         self._ref = np.zeros((e, n, 2))
         self._trig = np.zeros((e, n, 2))
+        m = len(sc.obstacles)
+        self._clr = np.zeros((e, m))
+        self._order = np.zeros((e, m), dtype=np.int64)
         self._all = np.arange(e, dtype=np.int64)
         self._rngs: list[np.random.Generator] | None = None
         self._noise = check_reset_options(None)
@@ -199,6 +202,8 @@ class VectorRobotEnv:
             self._scal,
             self._ref,
             self._trig,
+            self._clr,
+            self._order,
         )
 
     def step(

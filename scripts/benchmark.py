@@ -1,6 +1,7 @@
 """Benchmarks that print figures (never timed assertions): ``python scripts/benchmark.py TARGET``.
 
-Targets: ``env`` (env step rate vs MPE2 simple_spread), ``optim`` (PSO vs pyswarms, MOPSO vs
+Targets: ``env`` (env step rate vs MPE2 simple_spread), ``vector`` (batched env vs VMAS
+against num_envs, PPO throughput of the vector route), ``optim`` (PSO vs pyswarms, MOPSO vs
 NSGA-II), ``mpc`` (controller time per step beside the paper's Table 1, with closed-loop
 quality), ``all``.
 """
@@ -13,7 +14,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-TARGETS = {"env": "_bench_env", "optim": "_bench_optim", "mpc": "_bench_mpc"}
+TARGETS = {
+    "env": "_bench_env",
+    "vector": "_bench_vector",
+    "optim": "_bench_optim",
+    "mpc": "_bench_mpc",
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -203,3 +203,27 @@ def test_step_before_reset_and_bad_arguments():
             venv.reset(seed=seed)
     with pytest.raises(ValueError, match="start_noise"):
         venv.reset(seed=0, options={"start_noise": -1.0})
+
+
+def test_obstacle_order_is_numbas_argsort_ties_and_nan_included():
+    """The allocation-free sort in world_step orders as np.argsort did (<= 15 obstacles)."""
+    from numba import njit
+
+    from robotenv._kernels import _insertion_argsort
+
+    @njit
+    def reference(values):
+        return np.argsort(values)
+
+    @njit
+    def ours(values):
+        order = np.empty(values.shape[0], dtype=np.int64)
+        _insertion_argsort(values, order)
+        return order
+
+    rng = np.random.default_rng(0)
+    for m in range(16):
+        for _ in range(30):
+            v = rng.integers(0, 4, m).astype(float)  # many ties
+            v[rng.random(m) < 0.2] = np.nan
+            np.testing.assert_array_equal(ours(v), reference(v))

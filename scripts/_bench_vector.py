@@ -1,0 +1,231 @@
+"""Batched env step rate against num_envs beside VMAS on CPU, and PPO training throughput.
+
+Run: ``python scripts/benchmark.py vector [--num-envs 1,4,...] [--seconds S] [--repeats R]
+[--ppo-timesteps T | --no-ppo]``.
+
+Step rate: robot-steps/s (worlds x robots x steps per second) of
+:func:`robotenv.vector_env` (``paper``, 2 robots, ``collision_mode="continue"``, automatic
+resets included) beside VMAS ``navigation`` (2 agents, ``device="cpu"``, continuous actions)
+with the same ``num_envs`` in the same process, and the single parallel env. Both get the
+same treatment: random actions drawn before the timed loop (a pool of 8 batches, cycled),
+only ``step`` timed, measurements alternated so machine noise hits both alike; the median of
+``--repeats`` is reported. Ours runs on one thread and so does VMAS by default
+(``--torch-threads``): on the loaded 2-core machine torch's 2 threads made VMAS ten times
+slower (14k against 155k robot-steps/s at 1,024 worlds), so one thread is its best here.
+
+PPO: end-to-end training throughput (robot-steps/s including rollouts and updates) of
+``agents.rl.train.train`` with the default PPO hyperparameters on the ``"robotenv"`` route (one
+parallel env per copy) and the ``"vector"`` route, same ``n_envs`` and everything else equal,
+alternated; no evaluation, checkpoints or progress bar. A third line runs the vector route
+with ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``: the same samples per
+update (``n_envs * n_robots * n_steps``) and every other hyperparameter equal, but fewer,
+wider policy calls per rollout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+
+import numpy as np
+
+POOL = 8
+
+
+def _timed(step, actions, seconds: float, robots_per_step: int) -> float:
+    """Robot-steps/s of ``step(actions[i % POOL])`` run for at least ``seconds``."""
+    done = 0
+    t0 = time.perf_counter()
+    while True:
+        for _ in range(8):
+            step(actions[done % POOL])
+            done += 1
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds:
+            return done * robots_per_step / elapsed
+
+
+def _ours(num_envs: int, seconds: float, seed: int):
+    import robotenv
+
+    venv = robotenv.vector_env(num_envs, scenario="paper", collision_mode="continue")
+    venv.reset(seed=seed)
+    n = venv.n_robots
+    vmax = venv.scenario.robot.max_wheel_speed
+    rng = np.random.default_rng(seed)
+    acts = [rng.uniform(-vmax, vmax, (num_envs, n, 2)) for _ in range(POOL)]
+    _timed(venv.step, acts, 0.05, n * num_envs)  # warm up
+    return lambda: _timed(venv.step, acts, seconds, n * num_envs)
+
+
+def _vmas(num_envs: int, seconds: float, seed: int):
+    import torch
+    import vmas
+
+    env = vmas.make_env(
+        scenario="navigation",
+        num_envs=num_envs,
+        device="cpu",
+        continuous_actions=True,
+        n_agents=2,
+        seed=seed,
+    )
+    env.reset()
+    gen = torch.Generator().manual_seed(seed)
+    acts = [
+        [torch.rand(num_envs, 2, generator=gen) * 2 - 1 for _ in range(env.n_agents)]
+        for _ in range(POOL)
+    ]
+    _timed(env.step, acts, 0.05, env.n_agents * num_envs)
+    return lambda: _timed(env.step, acts, seconds, env.n_agents * num_envs)
+
+
+def _single(seconds: float, seed: int):
+    import robotenv
+
+    env = robotenv.parallel_env(scenario="paper", collision_mode="continue")
+    env.reset(seed=seed)
+    agents = list(env.possible_agents)
+    vmax = env.scenario.robot.max_wheel_speed
+    rng = np.random.default_rng(seed)
+    acts = [{a: rng.uniform(-vmax, vmax, 2) for a in agents} for _ in range(POOL)]
+
+    def step(a):
+        if not env.agents:
+            env.reset()
+        env.step(a)
+
+    _timed(step, acts, 0.05, len(agents))
+    return lambda: _timed(step, acts, seconds, len(agents))
+
+
+def _ppo_rate(
+    route: str, timesteps: int, n_envs: int, seed: int, hyperparams: dict | None = None
+) -> float:
+    from agents.rl.train import TrainConfig, train
+
+    with tempfile.TemporaryDirectory() as out:
+        cfg = TrainConfig(
+            algo="ppo",
+            scenario="paper-fast",
+            timesteps=timesteps,
+            seed=seed,
+            out=out,
+            n_envs=n_envs,
+            route=route,
+            eval_freq=0,
+            checkpoint_freq=0,
+            progress_bar=False,
+            hyperparams=dict(hyperparams or {}),
+        )
+        return train(cfg).steps_per_second
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="benchmark.py vector", description=__doc__)
+    p.add_argument("--num-envs", default="1,4,16,64,256,1024,4096", help="comma-separated")
+    p.add_argument("--seconds", type=float, default=1.0, help="time per measurement [s]")
+    p.add_argument("--repeats", type=int, default=3, help="alternating measurements per env")
+    p.add_argument("--no-vmas", action="store_true", help="skip VMAS")
+    p.add_argument("--no-ppo", action="store_true", help="skip the PPO throughput")
+    p.add_argument("--ppo-timesteps", type=int, default=3 * 4096, help="timesteps per PPO run")
+    p.add_argument("--ppo-n-envs", type=int, default=4, help="env copies of both PPO routes")
+    p.add_argument("--ppo-repeats", type=int, default=2, help="alternating PPO runs per route")
+    p.add_argument(
+        "--ppo-wide", type=int, default=16, help="worlds factor of the wide vector run (1: skip)"
+    )
+    p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads of VMAS")
+    args = p.parse_args(argv)
+    try:
+        sizes = [int(s) for s in args.num_envs.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--num-envs takes comma-separated integers, got {args.num_envs!r}")
+    if not sizes or min(sizes) < 1:
+        p.error(f"--num-envs must list integers >= 1, got {args.num_envs!r}")
+    for name in (
+        "seconds",
+        "repeats",
+        "ppo_timesteps",
+        "ppo_n_envs",
+        "ppo_repeats",
+        "ppo_wide",
+        "torch_threads",
+    ):
+        if getattr(args, name) <= 0:
+            p.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+
+    use_vmas = not args.no_vmas
+    if use_vmas:
+        try:
+            import torch
+            import vmas  # noqa: F401
+        except ImportError:
+            print('vmas is not installed (pip install "robotenv[bench]"); VMAS column skipped')
+            use_vmas = False
+        else:
+            torch.set_num_threads(args.torch_threads)
+            print(
+                f"VMAS {vmas.__version__} on CPU, torch {torch.__version__} with "
+                f"{torch.get_num_threads()} threads; robotenv on 1 thread"
+            )
+
+    single = _single(args.seconds, 0)
+    r_single = statistics.median(single() for _ in range(args.repeats))
+    print(
+        f"\nrobot-steps/s against num_envs ({args.repeats} alternating runs of "
+        f"{args.seconds:g} s, median); single parallel env (paper): {r_single:,.0f}"
+    )
+    print(
+        f"{'num_envs':>8s} {'robotenv vector':>16s} {'VMAS navigation':>16s} {'ratio':>7s}"
+        f" {'vs single env':>13s}"
+    )
+    for e in sizes:
+        ours = _ours(e, args.seconds, 0)
+        theirs = _vmas(e, args.seconds, 0) if use_vmas else None
+        r_o, r_v = [], []
+        for _ in range(args.repeats):
+            r_o.append(ours())
+            if theirs is not None:
+                r_v.append(theirs())
+        mo = statistics.median(r_o)
+        mv = statistics.median(r_v) if r_v else float("nan")
+        ratio = f"{mo / mv:6.1f}x" if r_v else "    n/a"
+        vm = f"{mv:16,.0f}" if r_v else f"{'n/a':>16s}"
+        print(f"{e:8d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x", flush=True)
+    if use_vmas and 1024 in sizes:
+        print("target: robotenv vector >= 10x VMAS at 1,024 worlds")
+
+    if not args.no_ppo:
+        from agents.rl.train import DEFAULT_HYPERPARAMS
+
+        n_steps = DEFAULT_HYPERPARAMS["ppo"]["n_steps"]
+        wide = args.ppo_wide
+        runs = {
+            "robotenv": ("robotenv", args.ppo_n_envs, {}),
+            "vector": ("vector", args.ppo_n_envs, {}),
+        }
+        if wide > 1 and n_steps % wide == 0:
+            runs["vector wide"] = ("vector", args.ppo_n_envs * wide, {"n_steps": n_steps // wide})
+        rates: dict[str, list[float]] = {k: [] for k in runs}
+        for rep in range(args.ppo_repeats):
+            for key, (route, n_envs, hp) in runs.items():
+                rates[key].append(_ppo_rate(route, args.ppo_timesteps, n_envs, rep, hp))
+        med = {k: statistics.median(v) for k, v in rates.items()}
+        print(
+            f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
+            f"timesteps, {args.ppo_repeats} alternating runs, median), robot-steps/s including "
+            "updates:"
+        )
+        old = med["robotenv"]
+        for key, (route, n_envs, hp) in runs.items():
+            steps = hp.get("n_steps", n_steps)
+            label = f"route {route}, n_envs={n_envs}, n_steps={steps}"
+            print(f"  {label:42s} {med[key]:10,.0f}  {med[key] / old:5.2f}x")
+        print("  target: >= 3x the robotenv route")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
