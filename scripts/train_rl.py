@@ -6,6 +6,14 @@ Example:
 writes models/ppo_paper-fast_s0.zip (+ .vecnormalize.pkl, .json) and models/ppo_paper-fast_s0/
 (logs, TensorBoard, checkpoints, best model, learning_curve.png), prints the training throughput
 and, with --eval-episodes N, evaluates the saved model through ``agents.make``.
+
+Bad arguments (a negative seed, an unknown or out-of-range --hp, a non-finite shaping weight, an
+unknown device, an --out that cannot be written) give one line on stderr and exit code 2 before
+any training. Training stops at --timesteps (PPO learns from whole rollouts of
+n_envs * n_robots * n_steps timesteps: a last partial rollout is collected but not learned
+from). On SIGINT or SIGTERM the current model and its normalization statistics are saved and the
+script exits with 128 + the signal number. The progress bar shows on a terminal only unless
+--progress-bar / --no-progress-bar say otherwise.
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.rl.rewards import ShapedReward  # noqa: E402
-from agents.rl.train import ALGOS, TrainConfig  # noqa: E402
+from agents.rl.train import ALGOS, TrainConfig, check_output_dir  # noqa: E402
 
 
 def _hp(text: str) -> tuple[str, object]:
@@ -88,7 +96,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=float, default=d.max_minutes, help="wall-time limit")
     p.add_argument("--device", default=d.device)
     p.add_argument("--threads", type=int, default=d.n_threads, help="torch CPU threads")
-    p.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=d.progress_bar)
+    p.add_argument(
+        "--progress-bar",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="tqdm progress bar (default: only when stderr is a terminal)",
+    )
     p.add_argument("--verbose", type=int, default=d.verbose)
     p.add_argument(
         "--eval-episodes",
@@ -101,10 +114,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    shaping = ShapedReward(
-        **{f.name: getattr(a, f"shaping_{f.name}") for f in fields(ShapedReward)}
-    )
+    progress_bar = sys.stderr.isatty() if a.progress_bar is None else a.progress_bar
     try:
+        shaping = ShapedReward(
+            **{f.name: getattr(a, f"shaping_{f.name}") for f in fields(ShapedReward)}
+        )
         config = TrainConfig(
             algo=a.algo,
             scenario=a.scenario,
@@ -130,9 +144,12 @@ def main(argv: list[str] | None = None) -> int:
             max_minutes=a.max_minutes,
             device=a.device,
             n_threads=a.threads,
-            progress_bar=a.progress_bar,
+            progress_bar=progress_bar,
             verbose=a.verbose,
         )
+        if a.eval_episodes < 0:
+            raise ValueError(f"--eval-episodes must be >= 0, got {a.eval_episodes}")
+        check_output_dir(config.out)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -143,7 +160,27 @@ def main(argv: list[str] | None = None) -> int:
         f"training {config.name}: {config.timesteps} timesteps, {config.n_envs} env copies, "
         f"reward={config.reward}, randomize={config.randomize}, route={config.route}"
     )
+    if config.algo == "ppo":
+        import robotenv
+
+        n_rob = robotenv.get_scenario(config.scenario).n_robots
+        rollout = config.n_envs * n_rob * int(config.algo_kwargs["n_steps"])
+        if config.timesteps % rollout:
+            print(
+                f"note: PPO learns from whole rollouts of {rollout} timesteps; the last "
+                f"{config.timesteps % rollout} of {config.timesteps} are collected but not "
+                "learned from"
+            )
     result = train(config)
+    if result.interrupted:
+        print(
+            f"interrupted by {result.interrupted} after {result.timesteps} timesteps: saved "
+            f"{result.model_path}",
+            file=sys.stderr,
+        )
+        import signal
+
+        return 128 + int(getattr(signal, result.interrupted))
     print(
         f"saved {result.model_path}"
         + (f" (+ {result.vecnormalize_path.name})" if result.vecnormalize_path else "")

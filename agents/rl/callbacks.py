@@ -22,6 +22,8 @@ __all__ = [
     "MetricsEvalCallback",
     "ProgressBarCallback",
     "SaveVecNormalizeCallback",
+    "StopAtTimestepsCallback",
+    "StopFlagCallback",
     "WallTimeLimitCallback",
     "summarize_episodes",
 ]
@@ -149,6 +151,39 @@ class WallTimeLimitCallback(BaseCallback):
             return True
         self.stopped = True
         return False
+
+
+class StopAtTimestepsCallback(BaseCallback):
+    """Stop training once ``total`` timesteps are done, to within one vector step.
+
+    SB3's ``learn(total)`` finishes the rollout in progress, so PPO overshoots to a whole number
+    of rollouts (``n_envs * n_robots * n_steps`` timesteps each). This stops at ``total``
+    instead; an on-policy rollout that reaches ``total`` exactly at its last step still gets
+    its update, while the steps of a last partial rollout are collected but not learned from.
+    """
+
+    def __init__(self, total: int, verbose: int = 0):
+        super().__init__(verbose)
+        self.total = total
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps < self.total:
+            return True
+        n_steps, n_rollout = self.locals.get("n_steps"), self.locals.get("n_rollout_steps")
+        if n_steps is not None and n_rollout is not None and n_steps + 1 >= n_rollout:
+            return True  # last step of an on-policy rollout: let SB3 update and end
+        return False
+
+
+class StopFlagCallback(BaseCallback):
+    """Stop training at the next step once ``flag["signal"]`` is set (by a signal handler)."""
+
+    def __init__(self, flag: dict[str, Any], verbose: int = 0):
+        super().__init__(verbose)
+        self.flag = flag
+
+    def _on_step(self) -> bool:
+        return self.flag.get("signal") is None
 
 
 class ProgressBarCallback(BaseCallback):

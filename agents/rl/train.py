@@ -17,9 +17,15 @@ The training reward is :class:`~agents.rl.rewards.ShapedReward` unless ``reward=
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
+import os
+import re
 import shutil
+import signal
+import tempfile
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,6 +41,7 @@ __all__ = [
     "DEFAULT_HYPERPARAMS",
     "TrainConfig",
     "TrainResult",
+    "check_output_dir",
     "model_paths",
     "plot_learning_curve",
     "train",
@@ -79,6 +86,97 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     },
 }
 """SB3 keyword arguments per algorithm; :attr:`TrainConfig.hyperparams` overrides them."""
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+_HP_RULES: dict[str, tuple[str, Any]] = {
+    "learning_rate": ("a number > 0", lambda v: callable(v) or (_is_number(v) and v > 0)),
+    "n_steps": ("an int >= 1", lambda v: _is_int(v) and v >= 1),
+    "batch_size": ("an int >= 2", lambda v: _is_int(v) and v >= 2),
+    "n_epochs": ("an int >= 1", lambda v: _is_int(v) and v >= 1),
+    "gamma": ("a number in (0, 1]", lambda v: _is_number(v) and 0 < v <= 1),
+    "gae_lambda": ("a number in [0, 1]", lambda v: _is_number(v) and 0 <= v <= 1),
+    "clip_range": ("a number > 0", lambda v: callable(v) or (_is_number(v) and v > 0)),
+    "clip_range_vf": ("null or a number > 0", lambda v: v is None or (_is_number(v) and v > 0)),
+    "ent_coef": ("a number >= 0", lambda v: isinstance(v, str) or (_is_number(v) and v >= 0)),
+    "vf_coef": ("a number >= 0", lambda v: _is_number(v) and v >= 0),
+    "max_grad_norm": ("a number > 0", lambda v: _is_number(v) and v > 0),
+    "target_kl": ("null or a number > 0", lambda v: v is None or (_is_number(v) and v > 0)),
+    "buffer_size": ("an int >= 1", lambda v: _is_int(v) and v >= 1),
+    "learning_starts": ("an int >= 0", lambda v: _is_int(v) and v >= 0),
+    "tau": ("a number in (0, 1]", lambda v: _is_number(v) and 0 < v <= 1),
+    "train_freq": ("an int >= 1", lambda v: (_is_int(v) and v >= 1) or isinstance(v, list)),
+    "gradient_steps": ("an int >= 1 or -1", lambda v: _is_int(v) and (v >= 1 or v == -1)),
+    "policy_delay": ("an int >= 1", lambda v: _is_int(v) and v >= 1),
+    "policy_kwargs": ("a table (JSON object)", lambda v: v is None or isinstance(v, dict)),
+}
+"""Value checks of the common SB3 hyperparameters (others are only checked by name)."""
+
+_HP_SET_BY_TRAIN = ("policy", "env", "seed", "device", "verbose", "tensorboard_log")
+
+
+def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> None:
+    """Raise ``ValueError`` for an unknown SB3 keyword of ``algo`` or a value out of range."""
+    cls = _algo_class(algo)
+    known = set(inspect.signature(cls.__init__).parameters) - {"self", "_init_setup_model"}
+    for key, value in hyperparams.items():
+        if key in _HP_SET_BY_TRAIN:
+            raise ValueError(
+                f"TrainConfig.hyperparams[{key!r}]: set by train itself (use the config field)"
+            )
+        if key not in known:
+            raise ValueError(
+                f"TrainConfig.hyperparams: unknown {algo} hyperparameter {key!r}; known: "
+                f"{', '.join(sorted(known - set(_HP_SET_BY_TRAIN)))}"
+            )
+        rule = _HP_RULES.get(key)
+        if rule is not None and not rule[1](value):
+            raise ValueError(
+                f"TrainConfig.hyperparams[{key!r}] must be {rule[0]}, got {value!r}"
+            )
+
+
+def _check_device(device: Any) -> None:
+    if not isinstance(device, str) or not device:
+        raise ValueError(f"TrainConfig.device must be a torch device name, got {device!r}")
+    if device == "auto":
+        return
+    torch = require("torch")
+    try:
+        torch.device(device)
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(
+            f"TrainConfig.device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {device!r} "
+            f"({exc})"
+        ) from None
+
+
+def safe_stem(text: str) -> str:
+    """``text`` as one file name: no separators, no leading dot (``"/../x"`` -> ``"_.._x"``)."""
+    stem = re.sub(r"[^A-Za-z0-9._+-]", "_", text).lstrip(".")
+    return stem or "scenario"
+
+
+def check_output_dir(out: str | Path) -> Path:
+    """Create ``out`` if needed and check a file can be written there (``ValueError`` if not)."""
+    path = Path(out)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(
+            f"TrainConfig.out: cannot write to {str(path)!r} ({exc.strerror or exc})"
+        ) from None
+    return path
 
 
 @dataclass(frozen=True)
@@ -170,12 +268,23 @@ class TrainConfig:
             raise ValueError(
                 f"TrainConfig.max_minutes must be a number > 0 or None, got {self.max_minutes!r}"
             )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"TrainConfig.seed must be an int >= 0, got {self.seed!r}")
+        if self.route not in ("vector", "robotenv", "supersuit"):
+            raise ValueError(
+                "TrainConfig.route must be 'vector', 'robotenv' or 'supersuit', "
+                f"got {self.route!r}"
+            )
+        if not isinstance(self.hyperparams, dict):
+            raise ValueError(f"TrainConfig.hyperparams must be a dict, got {self.hyperparams!r}")
+        _check_device(self.device)
+        check_hyperparams(self.algo, self.hyperparams)
         get_scenario(self.scenario)  # fails on an unknown preset or file
 
     @property
     def name(self) -> str:
-        """File stem of the outputs."""
-        return f"{self.algo}_{get_scenario(self.scenario).name}_s{self.seed}"
+        """File stem of the outputs (the scenario name made safe: it stays inside ``out``)."""
+        return f"{self.algo}_{safe_stem(get_scenario(self.scenario).name)}_s{self.seed}"
 
     @property
     def reset_options(self) -> dict[str, float]:
@@ -221,6 +330,8 @@ class TrainResult(NamedTuple):
     """``timesteps / wall_time``."""
     env_steps_per_second: float
     """Parallel-env steps per second (``steps_per_second / n_robots``)."""
+    interrupted: str | None = None
+    """``"SIGINT"`` or ``"SIGTERM"`` if a signal stopped the run (the model was saved)."""
 
 
 def _algo_class(algo: str) -> Any:
@@ -252,7 +363,33 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
 
 
 def train(config: TrainConfig) -> TrainResult:
-    """Run one training and write its outputs (see the module docstring)."""
+    """Run one training and write its outputs (see the module docstring).
+
+    Training stops at ``config.timesteps`` (to within one vector step; see
+    :class:`~agents.rl.callbacks.StopAtTimestepsCallback`), at ``max_minutes``, or at the first
+    SIGINT or SIGTERM: in every case the model reached so far and its ``VecNormalize``
+    statistics are saved, and a signal is reported in :attr:`TrainResult.interrupted` (a second
+    signal acts as it would without this handler). Signals are caught only when called from the
+    main thread.
+    """
+    flag: dict[str, Any] = {"signal": None}
+    previous: dict[int, Any] = {}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        flag["signal"] = signum
+        signal.signal(signum, previous.get(signum, signal.SIG_DFL))
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        return _train(config, flag)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     torch = require("torch")
     require("stable_baselines3")
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
@@ -264,6 +401,8 @@ def train(config: TrainConfig) -> TrainResult:
         MetricsEvalCallback,
         ProgressBarCallback,
         SaveVecNormalizeCallback,
+        StopAtTimestepsCallback,
+        StopFlagCallback,
         WallTimeLimitCallback,
     )
     from agents.rl.vec_env import make_vec_env
@@ -272,6 +411,8 @@ def train(config: TrainConfig) -> TrainResult:
     sc = get_scenario(config.scenario)
     out = Path(config.out)
     run_dir = out / config.name
+    if run_dir.resolve().parent != out.resolve():
+        raise ValueError(f"output {str(run_dir)!r} would not be inside {str(out)!r}")
     run_dir.mkdir(parents=True, exist_ok=True)
     model_path, vn_path, json_path = model_paths(out / config.name)
     shaping = config.shaping if config.reward == "shaped" else None
@@ -296,7 +437,11 @@ def train(config: TrainConfig) -> TrainResult:
         configure(str(run_dir), ["csv", "tensorboard"] + (["stdout"] if config.verbose else []))
     )
 
-    callbacks: list[Any] = [EpisodeMetricsCallback()]
+    callbacks: list[Any] = [
+        StopFlagCallback(flag),
+        StopAtTimestepsCallback(config.timesteps),
+        EpisodeMetricsCallback(),
+    ]
     best_dir = run_dir / "best"
     if config.eval_freq:
         eval_env = make_vec_env(
@@ -345,6 +490,8 @@ def train(config: TrainConfig) -> TrainResult:
     model.learn(config.timesteps, callback=CallbackList(callbacks))
     wall = time.perf_counter() - t0
     done = int(model.num_timesteps)
+    signum = flag["signal"]
+    interrupted = signal.Signals(signum).name if signum is not None else None
 
     model.save(str(model_path))
     if config.normalize:
@@ -362,6 +509,7 @@ def train(config: TrainConfig) -> TrainResult:
         timesteps=done,
         steps_per_second=sps,
         env_steps_per_second=sps / sc.n_robots,
+        interrupted=interrupted,
     )
     meta = {
         "config": config.to_dict(),
@@ -374,6 +522,7 @@ def train(config: TrainConfig) -> TrainResult:
         "steps_per_second": sps,
         "env_steps_per_second": result.env_steps_per_second,
         "best_model": str(result.best_model_path) if result.best_model_path else None,
+        "interrupted": interrupted,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     json_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
