@@ -4,6 +4,7 @@ Everything here needs the ``rl`` extra (``pip install "robotenv[rl]"``); it is i
 so ``import agents.rl`` works without it and the first use names what to install.
 
 * :mod:`agents.rl.vec_env`: the parameter-sharing vector env (one slot per robot).
+* :mod:`agents.rl.vector`: its ``"vector"`` route, all copies in one compiled call.
 * :mod:`agents.rl.rewards`: the shaped training reward (a PettingZoo wrapper).
 * :mod:`agents.rl.callbacks`: episode metrics to SB3's logger, evaluation, progress bar.
 * :mod:`agents.rl.train`: :class:`TrainConfig` and :func:`train`.
@@ -23,6 +24,7 @@ __all__ = [
     "ShapedReward",
     "TD3Policy",
     "TrainConfig",
+    "VectorVecEnv",
     "make_vec_env",
     "train",
 ]
@@ -37,6 +39,7 @@ _LAZY = {
     "TrainConfig": "agents.rl.train",
     "train": "agents.rl.train",
     "make_vec_env": "agents.rl.vec_env",
+    "VectorVecEnv": "agents.rl.vector",
 }
 
 
