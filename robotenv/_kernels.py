@@ -75,7 +75,7 @@ def _insertion_argsort(values, order):
         order[j] = k
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def world_step(
     pose,
     req,
