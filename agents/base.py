@@ -17,7 +17,7 @@ import numpy as np
 from robotenv.observations import ObservationLayout
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["Controller", "StepResult", "WorldView", "read_world"]
+__all__ = ["Controller", "StepResult", "WorldView", "check_inputs", "read_world"]
 
 
 @dataclass(frozen=True)
@@ -64,18 +64,117 @@ class WorldView:
     """``(n,)`` leader phases in use (the scenario's, unless randomized at reset)."""
 
 
+# info fields that are +inf by definition when there is nothing to measure (one robot alone,
+# no obstacle): every other number in infos must be finite
+_INF_ALLOWED = frozenset({"robot_distance", "obstacle_clearance"})
+
+
+def _non_finite(value: Any) -> str | None:
+    """``"NaN"``, ``"inf"`` or ``"-inf"`` if ``value`` (a number or a numeric array) holds one."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
+        return None
+    if isinstance(value, (int, float, np.number)):
+        v = float(value)
+        if math.isfinite(v):
+            return None
+        return "NaN" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fc" or arr.size == 0:
+        return None
+    bad = arr[~np.isfinite(arr)]
+    if bad.size == 0:
+        return None
+    b = complex(bad.flat[0]) if arr.dtype.kind == "c" else float(bad.flat[0])
+    return "NaN" if np.isnan(b) else ("inf" if np.real(b) > 0 else "-inf")
+
+
+def _check_info(agent: str, info: Any, path: str) -> None:
+    """Raise if a number in ``info`` (recursing into sub-dicts) is non-finite."""
+    if not isinstance(info, dict):
+        return
+    for key, value in info.items():
+        where = f'{path}["{key}"]'
+        if isinstance(value, dict):
+            _check_info(agent, value, where)
+            continue
+        bad = _non_finite(value)
+        if bad is None or (bad == "inf" and key in _INF_ALLOWED):
+            continue
+        raise ValueError(f"{agent}: {where} contains {bad}: {value!r}")
+
+
+def check_inputs(
+    observations: dict[str, np.ndarray],
+    infos: dict[str, dict[str, Any]] | None,
+    agents: list[str],
+    layout: ObservationLayout,
+) -> None:
+    """Refuse what no controller can act on, naming the robot and the field.
+
+    The observations must hold exactly ``agents`` (a missing or an extra agent is an error,
+    since acting for a world other than the scenario's is silently wrong), each of the layout's
+    length and finite; every number in ``infos[agent]`` (sub-dicts included, whatever fields
+    are present) must be finite, except the distance fields that are ``+inf`` when there is
+    nothing to measure (``robot_distance`` with one robot, ``obstacle_clearance`` without
+    obstacles).
+    """
+    if not isinstance(observations, dict):
+        raise ValueError(
+            f"observations must be a dict {{agent: array}}, got {type(observations).__name__}"
+        )
+    missing = [a for a in agents if a not in observations]
+    if missing:
+        raise ValueError(f"observations lack agent(s) {missing}; expected {agents}")
+    extra = [a for a in observations if a not in agents]
+    if extra:
+        raise ValueError(
+            f"observations have agent(s) {extra} that the scenario does not have; expected "
+            f"exactly {agents}"
+        )
+    for a in agents:
+        try:
+            obs = np.asarray(observations[a], dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{a}: observations[{a!r}] is not numeric: {exc}") from None
+        if obs.shape != (layout.size,):
+            raise ValueError(
+                f"{a}: observations[{a!r}] has shape {obs.shape}, expected ({layout.size},)"
+            )
+        if not np.all(np.isfinite(obs)):
+            for name, sl in layout.slices.items():
+                bad = _non_finite(obs[sl])
+                if bad is not None:
+                    raise ValueError(f'{a}: observations["{name}"] contains {bad}: {obs[sl]!r}')
+    if infos is None:
+        return
+    if not isinstance(infos, dict):
+        raise ValueError(
+            f"infos must be a dict {{agent: dict}} or None, got {type(infos).__name__}"
+        )
+    extra = [a for a in infos if a not in agents]
+    if extra:
+        raise ValueError(
+            f"infos have agent(s) {extra} that the scenario does not have; expected {agents}"
+        )
+    for a in agents:
+        if a in infos:
+            _check_info(a, infos[a], "infos")
+
+
 def read_world(
     observations: dict[str, np.ndarray],
     infos: dict[str, dict[str, Any]] | None,
     scenario: Scenario,
     layout: ObservationLayout | None = None,
 ) -> WorldView:
-    """Decode the robots' poses, velocities, time and leader phases from one env step."""
+    """Decode the robots' poses, velocities, time and leader phases from one env step.
+
+    The inputs are checked first with :func:`check_inputs` (``ValueError`` naming the robot
+    and the field for a non-finite number, a missing or an extra agent).
+    """
     layout = layout or ObservationLayout(scenario)
     agents = [f"robot_{i}" for i in range(scenario.n_robots)]
-    missing = [a for a in agents if a not in observations]
-    if missing:
-        raise ValueError(f"observations lack agent(s) {missing}; expected {agents}")
+    check_inputs(observations, infos, agents, layout)
     obs = np.stack([np.asarray(observations[a], dtype=np.float64) for a in agents])
     f = layout.decode(obs)
     pose = np.column_stack(
@@ -115,6 +214,12 @@ class Controller(abc.ABC):
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None = None
     ) -> dict[str, np.ndarray]:
         """Return ``{agent: (v_r, v_l)}`` for every robot; set :attr:`last_result`."""
+
+    def check_inputs(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None
+    ) -> None:
+        """Run :func:`check_inputs` for this controller's agents (``act`` without read_world)."""
+        check_inputs(observations, infos, self.agents, self.layout)
 
     def _actions_dict(self, actions: np.ndarray) -> dict[str, np.ndarray]:
         a = np.asarray(actions, dtype=np.float32)

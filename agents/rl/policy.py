@@ -161,9 +161,7 @@ class RLPolicy(Controller):
     ) -> dict[str, np.ndarray]:
         """One action per robot from its own observation, through the shared policy."""
         t0 = time.perf_counter()
-        missing = [a for a in self.agents if a not in observations]
-        if missing:
-            raise ValueError(f"observations lack agent(s) {missing}; expected {self.agents}")
+        self.check_inputs(observations, infos)
         obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
         if self.observation == "body":
             obs = add_body_frame(obs, self.layout)
