@@ -14,6 +14,10 @@ import math
 import numpy as np
 from numba import njit
 
+from robotenv._numba import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the first @njit(cache=True)
+
 __all__ = ["env_step_kernel", "integrate_one", "saturate_one"]
 
 

@@ -24,6 +24,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from robotenv._numba import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the first @njit(cache=True)
+
 _HI = np.uint64(32)
 _MASK32 = np.uint64(0xFFFFFFFF)
 _MASK16 = np.uint64(0xFFFF)
