@@ -2,21 +2,29 @@
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# the tested versions (scripts/lock.py writes it; `make lock` after changing pyproject.toml)
+CONSTRAINTS ?= constraints.txt
+PIP_INSTALL := $(BIN)/pip install -q -c $(CONSTRAINTS)
+# must match torch's pin in $(CONSTRAINTS)
 TORCH_VERSION ?= 2.13.0
 
-.PHONY: setup setup-rl evaluate test test-slow lint bench clean
+.PHONY: setup setup-rl lock evaluate test test-slow lint bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
 setup: $(BIN)/python
-	$(BIN)/pip install -q -e ".[dev,bench,mpc-ref]"
+	$(PIP_INSTALL) -e ".[dev,bench,mpc-ref]"
 
 # torch first, from this machine's CPU wheel, so stable-baselines3 does not pull a CUDA build
 setup-rl: setup
-	$(BIN)/pip install -q "torch==$(TORCH_VERSION)"
-	$(BIN)/pip install -q -e ".[dev,bench,mpc-ref,rl]"
+	$(PIP_INSTALL) "torch==$(TORCH_VERSION)"
+	$(PIP_INSTALL) -e ".[dev,bench,mpc-ref,rl]"
+
+# rewrite constraints.txt from what setup-rl installed (run after changing pyproject.toml)
+lock:
+	$(BIN)/python scripts/lock.py --out $(CONSTRAINTS)
 
 # the main job: the paper's three controllers on the paper scenario -> results/paper/
 evaluate: setup
