@@ -36,6 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from _bench_cli import ArgumentParser, UserError, positive_int, run  # noqa: E402
+
 PAPER_MS = {"pso": "< 4", "mopso": "<= 11", "ws": "< 12"}
 TARGET_MS = {"pso": 0.4, "mopso": 1.1, "ws": 1.2}
 REFERENCE = {"n_particles": 40, "iterations": 40, "horizon": 10}
@@ -85,21 +87,32 @@ def _run(name, sc, seed, steps, opts):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print the tables; returns 0."""
-    ap = argparse.ArgumentParser(prog="benchmark.py mpc", description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="paper", help="scenario preset (default: paper)")
-    ap.add_argument("--steps", type=int, default=None, help="env steps per run (default: a lap)")
-    ap.add_argument("--seed", type=int, default=0, help="env and controller seed")
+    ap = ArgumentParser(prog="benchmark.py mpc", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper",
+                    help="scenario: preset name or TOML file (default: paper)")
+    ap.add_argument("--steps", type=positive_int, default=None,
+                    help="env steps per run (default: a lap)")
+    ap.add_argument("--seed", type=_seed, default=0, help="env and controller seed (>= 0)")
     ap.add_argument("--controllers", default="pso,ws,mopso", help="comma-separated names")
     ap.add_argument("--no-reference", action="store_true", help="skip the 40x40 references")
     ap.add_argument("--no-ipopt", action="store_true", help="skip the IPOPT references")
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process timing")
+    ap.add_argument("--smoke", action="store_true",
+                    help="3 steps, defaults only, no fresh process: checks it runs, not its speed")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.steps, args.no_reference, args.no_cold = 3, True, True
 
     from robotenv.scenario import get_scenario
 
-    sc = get_scenario(args.scenario)
+    try:
+        sc = get_scenario(args.scenario)
+    except (ValueError, OSError) as exc:
+        raise UserError(f"--scenario {args.scenario!r}: {exc}") from None
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     unknown = [n for n in names if n not in PAPER_MS]
+    if not names:
+        ap.error(f"--controllers: name at least one of {', '.join(PAPER_MS)}")
     if unknown:
         ap.error(f"--controllers: unknown {unknown}; choose from {', '.join(PAPER_MS)}")
     configs = CONFIGS[:1] if args.no_reference else CONFIGS
@@ -193,5 +206,15 @@ def _evals(name: str, label: str, sc) -> int:
     return per * (c.problem.n_batch)
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run("benchmark.py mpc", main, None))

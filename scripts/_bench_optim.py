@@ -1,6 +1,6 @@
 """agents.optim beside pymoo's NSGA-II and pyswarms' GlobalBestPSO, plus our own overhead.
 
-Run: ``python scripts/benchmark.py optim [--seeds N] [--quick]`` or
+Run: ``python scripts/benchmark.py optim [--seeds N] [--quick | --smoke]`` or
 ``python scripts/_bench_optim.py``. Prints, in one run on this machine:
 
 1. MOPSO vs NSGA-II (pymoo) on ZDT1/2/3 (30 variables) at the same evaluation budget: median
@@ -19,6 +19,7 @@ issue 3 (HV within 2 % of NSGA-II on ZDT1 and ZDT2; PSO >= 5x faster per iterati
 from __future__ import annotations
 
 import argparse
+import importlib
 import statistics
 import sys
 import time
@@ -29,6 +30,9 @@ import numpy as np
 
 if __package__ in (None, ""):  # run as a file: make the repository importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _bench_cli import ArgumentParser, UserError, positive_int  # noqa: E402
+from _bench_cli import run as run_cli  # noqa: E402
 
 from agents.optim import (  # noqa: E402
     MOPSO,
@@ -113,11 +117,12 @@ def bench_mopso(seeds: int, budgets: list[int]) -> list[dict]:
             ref_hv = statistics.median(results["NSGA-II (pymoo)"][0])
             for label, (hv, ts, ev) in results.items():
                 med = statistics.median(hv)
+                rel = med / ref_hv if ref_hv > 0 else float("nan")  # tiny budgets: HV 0
                 rows.append({"problem": name, "budget": budget, "algo": label, "hv": med,
-                             "frac": med / hv_true, "rel": med / ref_hv,
+                             "frac": med / hv_true, "rel": rel,
                              "time": statistics.median(ts)})
                 print(f"{name:8} {budget:7d} {label:24} {int(statistics.median(ev)):7d} "
-                      f"{med:8.4f} {med / hv_true:8.4f} {med / ref_hv - 1:+10.2%} "
+                      f"{med:8.4f} {med / hv_true:8.4f} {rel - 1:+10.2%} "
                       f"{statistics.median(ts):9.3f}")
     return rows
 
@@ -193,8 +198,7 @@ def bench_pso(seeds: int, iters: int, repeats: int) -> list[dict]:
 # ---------------------------------------------------------------------------------------------
 
 
-def bench_overhead(repeats: int) -> None:
-    iters = 100
+def bench_overhead(repeats: int, iters: int = 100) -> None:
     print(f"\n[3] Optimizer overhead per iteration, trivial objective, {iters} iterations, "
           f"median (min) over {repeats} solves")
     print(f"{'case':58} {'us/iter':>16} {'objective us':>13}")
@@ -260,30 +264,42 @@ def bench_overhead(repeats: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="benchmark.py optim", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=5, help="seeds per configuration (medians)")
-    p.add_argument("--pso-iters", type=int, default=200, help="PSO iterations")
-    p.add_argument("--repeats", type=int, default=20, help="timing repeats")
-    p.add_argument("--budgets", type=int, nargs="+", default=[10_000, 20_000],
-                   help="MOPSO / NSGA-II evaluation budgets (multiples of 100)")
-    p.add_argument("--quick", action="store_true", help="2 seeds, 10,000 evaluations only")
+    """Run the benchmark and print the tables; returns 0."""
+    p = ArgumentParser(prog="benchmark.py optim", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=positive_int, default=5,
+                   help="seeds per configuration (medians)")
+    p.add_argument("--pso-iters", type=positive_int, default=200, help="PSO iterations")
+    p.add_argument("--repeats", type=positive_int, default=20, help="timing repeats")
+    p.add_argument("--budgets", type=positive_int, nargs="+", default=[10_000, 20_000],
+                   help="MOPSO / NSGA-II evaluation budgets (multiples of 100, >= 200)")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="2 seeds, 10,000 evaluations only")
+    size.add_argument("--smoke", action="store_true",
+                      help="a second or two of work: checks it runs, the figures mean nothing")
     args = p.parse_args(argv)
+    overhead_iters = 100
     if args.quick:
         args.seeds, args.budgets, args.repeats = 2, [10_000], 5
-    if any(b % 100 or b < 200 for b in args.budgets):
-        p.error("--budgets must be multiples of 100 and >= 200")
-    try:
-        import pymoo  # noqa: F401
-        import pyswarms  # noqa: F401
-    except ImportError as e:
-        print(f'{e.name} is not installed: pip install "robotenv[bench]"')
-        return 1
+    if args.smoke:
+        args.seeds, args.budgets, args.repeats, args.pso_iters = 1, [200], 1, 5
+        overhead_iters = 5
+    bad = [b for b in args.budgets if b % 100 or b < 200]
+    if bad:
+        p.error(f"--budgets must be multiples of 100 and >= 200, got {bad}")
+    for name in ("pymoo", "pyswarms"):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            raise UserError(f'{name} is not installed: pip install "robotenv[bench]"') from None
 
     mo = bench_mopso(args.seeds, args.budgets)
     so = bench_pso(args.seeds, args.pso_iters, args.repeats)
-    bench_overhead(args.repeats)
+    bench_overhead(args.repeats, overhead_iters)
 
+    if args.smoke:
+        print("\nSmoke run: the sizes are too small for the figures to mean anything.")
+        return 0
     print("\nTargets (issue 3):")
     for r in mo:
         if r["algo"] == "MOPSO (defaults)" and r["problem"] in ("zdt1", "zdt2"):
@@ -300,4 +316,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli("benchmark.py optim", main, None))
