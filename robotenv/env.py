@@ -12,9 +12,22 @@ from pettingzoo import ParallelEnv
 from robotenv._kernels import env_step_kernel
 from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
-from robotenv.scenario import Scenario, get_scenario
+from robotenv.scenario import Scenario, get_scenario, is_int, is_real
 
 __all__ = ["RobotTrackingEnv"]
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi) (pi itself maps to -pi)."""
+    w = np.mod(np.asarray(theta, dtype=np.float64) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(w >= math.pi, w - 2.0 * math.pi, w)
+
+
+def _real_action(x: Any) -> bool:
+    """True for a real numeric array or a list / tuple of real numbers (no bool, str, complex)."""
+    if isinstance(x, np.ndarray):
+        return x.dtype.kind in "fiu"
+    return isinstance(x, (list, tuple)) and all(is_real(v) for v in x)
 
 REWARD_TERMS = ("tracking", "effort", "proximity", "collision")
 COLLISION_MODES = ("terminate", "continue")
@@ -60,6 +73,15 @@ class RobotTrackingEnv(ParallelEnv):
     the episode for all robots at once; with ``"continue"`` contacts are recorded in infos and
     the episode goes on.
 
+    ## Inputs and outputs
+    Actions must be real numbers (numpy arrays of a float or int dtype, or lists / tuples of
+    Python or numpy numbers); strings, bools and complex values are refused with a
+    ``ValueError`` naming the agent. ``reset(seed=...)`` takes ``None`` or an int >= 0 and the
+    reset options any finite real number >= 0, numpy scalars included. Every array in the
+    returned infos is a fresh copy the caller owns (changing it does not move a robot).
+    ``state()`` is float64 with the headings wrapped to [-pi, pi); ``infos[a]["pose"]`` keeps
+    the integrated, unwrapped heading.
+
     ## Arguments
     ``scenario``: preset name, TOML path or :class:`~robotenv.scenario.Scenario` (default
     ``"paper"``); ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``;
@@ -86,9 +108,9 @@ class RobotTrackingEnv(ParallelEnv):
     ):
         sc = get_scenario(scenario)
         if max_cycles is not None:
-            if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
+            if not is_int(max_cycles) or max_cycles < 1:
                 raise ValueError(f"max_cycles must be an int >= 1, got {max_cycles!r}")
-            sc = sc.replace(max_steps=max_cycles)
+            sc = sc.replace(max_steps=int(max_cycles))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -109,7 +131,9 @@ class RobotTrackingEnv(ParallelEnv):
         self._observation_space = spaces.Box(-np.inf, np.inf, (self.layout.size,), np.float32)
         self.action_spaces = {a: self._action_space for a in self.possible_agents}
         self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
-        self._state_space = spaces.Box(-np.inf, np.inf, (self.state_size,), np.float32)
+        low = np.full(self.state_size, -np.inf)
+        low[2:-1:7] = -math.pi
+        self._state_space = spaces.Box(low, -low, (self.state_size,), np.float64)
         # constant model data, as arrays
         self._obs_c = np.array([[o.x, o.y] for o in sc.obstacles], float).reshape(-1, 2)
         self._obs_r = np.array([o.radius for o in sc.obstacles], float)
@@ -162,8 +186,15 @@ class RobotTrackingEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        """Start an episode; see the class docstring for ``options``."""
+        """Start an episode; see the class docstring for ``options``.
+
+        ``seed``: ``None`` (keep the generator, or draw a fresh one on the first reset) or an
+        int >= 0 (Python or numpy).
+        """
+        if seed is not None and (not is_int(seed) or seed < 0):
+            raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
         if seed is not None or self._np_random is None:
+            seed = None if seed is None else int(seed)
             self._np_random = np.random.default_rng(seed)
             self._np_random_seed = seed
         opts = dict(options or {})
@@ -179,14 +210,9 @@ class RobotTrackingEnv(ParallelEnv):
         noise = {}
         for k in allowed:
             v = opts.get(k, 0.0)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or v < 0
-            ):
+            if not is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
-            noise[k] = v
+            noise[k] = float(v)
         sc = self.scenario
         n = sc.n_robots
         starts = np.array(sc.starts, dtype=np.float64)
@@ -249,10 +275,15 @@ class RobotTrackingEnv(ParallelEnv):
                 raise ValueError(f"unknown agent(s) {unknown}; agents are {self.agents}")
             missing = [a for a in self.agents if a not in actions]
             raise ValueError(f"missing action(s) for {missing}; every live agent must act")
-        try:
-            req = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
-        except (ValueError, TypeError):
-            req = None
+        acts = [actions[a] for a in self.possible_agents]
+        req = None
+        # only real numbers: numpy would turn "0.5" and True into 0.5 and 1.0, and drop the
+        # imaginary part of complex values
+        if all(_real_action(x) for x in acts):
+            try:
+                req = np.array(acts, dtype=np.float64)
+            except (ValueError, TypeError):
+                req = None
         if req is None or req.shape != (n, 2) or not np.all(np.isfinite(req)):
             raise ValueError(self._diagnose_actions(actions))
         self._step += 1
@@ -271,12 +302,21 @@ class RobotTrackingEnv(ParallelEnv):
     def _diagnose_actions(self, actions: dict[str, Any]) -> str:
         """Name the first agent whose action is malformed (slow path, errors only)."""
         for a in self.possible_agents:
-            try:
-                arr = np.asarray(actions[a], dtype=np.float64)
-            except (ValueError, TypeError):
+            x = actions[a]
+            if not _real_action(x):
+                if isinstance(x, np.ndarray) and x.dtype.kind not in "fiu":
+                    return (
+                        f"action of {a} must be real wheel speeds (v_r, v_l) [m/s], got an "
+                        f"array of dtype {x.dtype}"
+                    )
                 return (
-                    f"action of {a} must be a length-2 array (v_r, v_l) [m/s], got {actions[a]!r}"
+                    f"action of {a} must be a length-2 array of real numbers (v_r, v_l) [m/s] "
+                    f"(not strings, bools or complex), got {x!r}"
                 )
+            try:
+                arr = np.asarray(x, dtype=np.float64)
+            except (ValueError, TypeError):
+                return f"action of {a} must be a length-2 array (v_r, v_l) [m/s], got {x!r}"
             if arr.shape != (2,):
                 return f"action of {a} must have shape (2,) = (v_r, v_l), got shape {arr.shape}"
             if not np.all(np.isfinite(arr)):
@@ -308,13 +348,15 @@ class RobotTrackingEnv(ParallelEnv):
         collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
         sl, tl, el, phl = scal.tolist(), terms.tolist(), excess.tolist(), self._lead_rows[1]
+        # the caller owns what it gets: copies of the env's pose and wheels, never views
+        pose_c, wheels_c = pose.copy(), self._wheels.copy()
         obs_d, infos = {}, {}
         for i, a in enumerate(self.possible_agents):
             obs_d[a] = obs[i]
             si, ti = sl[i], tl[i]
             infos[a] = {
                 "time": t,
-                "pose": pose[i],
+                "pose": pose_c[i],
                 "reference": ref[i],
                 "leader_phase": float(phl[i]),
                 "tracking_error": si[0],
@@ -322,7 +364,7 @@ class RobotTrackingEnv(ParallelEnv):
                 "obstacle_clearance": si[2],
                 "robot_collision": si[3] > 0,
                 "obstacle_collision": si[4] > 0,
-                "wheels": self._wheels[i],
+                "wheels": wheels_c[i],
                 "saturation": {"wheel_excess": el[i][0], "omega_excess": el[i][1]},
                 "reward_terms": {
                     "tracking": ti[0],
@@ -334,13 +376,19 @@ class RobotTrackingEnv(ParallelEnv):
         return obs_d, infos, collided, reward
 
     def state(self) -> np.ndarray:
-        """Global state: per robot (x, y, theta, leader x, leader y, v_r, v_l), then time."""
+        """Global state, float64: per robot (x, y, theta, leader x, leader y, v_r, v_l), then t.
+
+        theta is wrapped to [-pi, pi) here (the integrated heading in ``infos[a]["pose"]`` is
+        not wrapped, so that it stays continuous); float64 keeps its resolution over long
+        episodes.
+        """
         if not self._reset_done:
             raise RuntimeError("state() called before reset()")
         t = self._step * self.scenario.dt
         ref, _, _ = reference(self._leaders, t)
         per = np.column_stack([self._pose, ref, self._wheels])
-        return np.concatenate([per.ravel(), [t]]).astype(np.float32)
+        per[:, 2] = wrap_angle(per[:, 2])
+        return np.concatenate([per.ravel(), [t]])
 
     def decode_observation(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """Split an observation into its named fields (see :mod:`robotenv.observations`)."""

@@ -32,9 +32,12 @@ origin at ``t = pi / (2 w0)``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import numbers
 import sys
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,7 +48,11 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
+    "FILE_DEFAULTS",
+    "MAX_RECORD_BYTES",
+    "MAX_STEPS",
     "PRESETS",
+    "FieldError",
     "Lissajous",
     "Obstacle",
     "RewardWeights",
@@ -54,24 +61,122 @@ __all__ = [
     "get_scenario",
     "load_scenario",
     "preset_names",
+    "record_bytes",
 ]
 
 
-def _check_finite(owner: str, name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+MAX_STEPS = 10**7
+"""Longest episode accepted [steps] (11.6 days at dt = 0.1 s)."""
+MAX_RECORD_BYTES = 4 * 2**30
+"""Largest estimated episode record accepted [bytes] (see :func:`record_bytes`)."""
+MAX_SLOTS = 1000
+"""Upper bound of ``n_lookahead`` and ``n_obstacle_obs`` (each costs observation entries)."""
 
 
-def _check_positive(owner: str, name: str, value: float) -> None:
-    _check_finite(owner, name, value)
-    if value <= 0:
-        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
+def record_bytes(n_robots: int, max_steps: int) -> int:
+    """Lower estimate of the memory an episode record takes [bytes].
+
+    Per step :class:`robotenv.metrics.Episode` holds a pose (3), a reference (2), applied and
+    requested wheels (2 + 2) and a reward (1) per robot, and a time, two solve times, the
+    iteration and evaluation counts and a status (6), all 8-byte values:
+    ``max_steps * (48 + 80 * n_robots)``.
+    """
+    return int(max_steps) * (48 + 80 * int(n_robots))
 
 
-def _check_nonneg(owner: str, name: str, value: float) -> None:
-    _check_finite(owner, name, value)
-    if value < 0:
-        raise ValueError(f"{owner}.{name} must be >= 0, got {value!r}")
+def describe(value: Any) -> str:
+    """A value as messages show it, with its TOML type: ``"0.2" (a string)``, ``true (a bool)``."""
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False) + " (a string)"
+    if isinstance(value, bool):
+        return ("true" if value else "false") + " (a bool)"
+    if isinstance(value, Mapping):
+        return f"{dict(value)!r} (a table)"
+    if isinstance(value, (list, tuple)):
+        return f"{list(value)!r} (an array)"
+    if isinstance(value, numbers.Integral):
+        return f"{int(value)} (an int)"
+    if isinstance(value, numbers.Real):
+        return f"{float(value)!r} (a float)"
+    return f"{value!r} (a {type(value).__name__})"
+
+
+def is_real(value: Any) -> bool:
+    """True for a real number (Python or numpy int or float), False for bools and strings."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def is_array(value: Any) -> bool:
+    """True for an ordered collection (list, tuple, numpy array), False for strings and tables."""
+    return isinstance(value, Collection) and not isinstance(
+        value, (str, bytes, Mapping, set, frozenset)
+    )
+
+
+def is_int(value: Any) -> bool:
+    """True for a Python or numpy integer, False for bools and floats."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+class FieldError(ValueError):
+    """A dataclass field with a value of the wrong type or out of range.
+
+    ``str(exc)`` reads ``Owner.field must be <rule>, got <value>``; scenario loading rewrites
+    it as ``file: path.to.field: expected <expected>, got <value> (<type>)``.
+    """
+
+    def __init__(self, owner: str, name: str, rule: str, expected: str, value: Any):
+        self.owner, self.field, self.expected, self.value = owner, name, expected, value
+        shown = repr(value) if is_real(value) else describe(value)
+        super().__init__(f"{owner}.{name} must be {rule}, got {shown}")
+
+
+def _check_real(owner: str, name: str, value: Any, expected: str) -> float:
+    if not is_real(value):
+        raise FieldError(owner, name, "a real number (not a bool or a string)", expected, value)
+    return float(value)
+
+
+def _check_finite(owner: str, name: str, value: Any) -> None:
+    if not math.isfinite(_check_real(owner, name, value, "a finite number")):
+        raise FieldError(owner, name, "finite", "a finite number", value)
+
+
+def _check_positive(owner: str, name: str, value: Any) -> None:
+    v = _check_real(owner, name, value, "a number > 0")
+    if not math.isfinite(v):
+        raise FieldError(owner, name, "finite", "a finite number > 0", value)
+    if v <= 0:
+        raise FieldError(owner, name, "> 0", "a number > 0", value)
+
+
+def _check_nonneg(owner: str, name: str, value: Any) -> None:
+    v = _check_real(owner, name, value, "a number >= 0")
+    if not math.isfinite(v):
+        raise FieldError(owner, name, "finite", "a finite number >= 0", value)
+    if v < 0:
+        raise FieldError(owner, name, ">= 0", "a number >= 0", value)
+
+
+def _check_int(owner: str, name: str, value: Any, lo: int, hi: int | None = None) -> None:
+    rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+    if not is_int(value):
+        raise FieldError(owner, name, f"an int {rng}", f"an integer {rng}", value)
+    if value < lo or (hi is not None and value > hi):
+        raise FieldError(owner, name, rng, f"an integer {rng}", value)
+
+
+def _max_steps(n_robots: int) -> int:
+    return MAX_RECORD_BYTES // (48 + 80 * n_robots)
+
+
+def _pose3(i: int, pose: Any) -> tuple[float, float, float]:
+    """A start pose as three floats, or a :class:`FieldError` naming ``starts[i]``."""
+    expected = "an array of 3 finite numbers (x [m], y [m], theta [rad])"
+    ok = is_array(pose) and len(pose) == 3
+    if not ok or not all(is_real(v) and math.isfinite(v) for v in pose):
+        raise FieldError("Scenario", f"starts[{i}]", expected, expected, pose)
+    return (float(pose[0]), float(pose[1]), float(pose[2]))
 
 
 @dataclass(frozen=True)
@@ -89,7 +194,7 @@ class RobotSpec:
 
     def __post_init__(self) -> None:
         for name in ("wheel_base", "radius", "max_wheel_speed", "max_angular_rate"):
-            _check_positive("RobotSpec", name, float(getattr(self, name)))
+            _check_positive("RobotSpec", name, getattr(self, name))
 
     @property
     def max_speed(self) -> float:
@@ -120,12 +225,12 @@ class Lissajous:
     """Centre y [m]."""
 
     def __post_init__(self) -> None:
-        _check_positive("Lissajous", "w0", float(self.w0))
-        _check_positive("Lissajous", "ax", float(self.ax))
-        _check_positive("Lissajous", "ay", float(self.ay))
-        _check_positive("Lissajous", "ratio", float(self.ratio))
+        _check_positive("Lissajous", "w0", self.w0)
+        _check_positive("Lissajous", "ax", self.ax)
+        _check_positive("Lissajous", "ay", self.ay)
+        _check_positive("Lissajous", "ratio", self.ratio)
         for name in ("phase", "cx", "cy"):
-            _check_finite("Lissajous", name, float(getattr(self, name)))
+            _check_finite("Lissajous", name, getattr(self, name))
 
     @property
     def period(self) -> float:
@@ -165,7 +270,7 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _check_nonneg("RewardWeights", f.name, float(getattr(self, f.name)))
+            _check_nonneg("RewardWeights", f.name, getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -204,12 +309,17 @@ class Scenario:
     """Time between the look-ahead reference points [s]."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise FieldError("Scenario", "name", "a non-empty string", "a non-empty string",
+                             self.name)
+        for name in ("leaders", "starts", "obstacles"):
+            v = getattr(self, name)
+            if not is_array(v):
+                raise FieldError("Scenario", name, "a sequence", "an array", v)
         # normalise sequences to tuples so the dataclass stays hashable and immutable
         object.__setattr__(self, "leaders", tuple(self.leaders))
-        object.__setattr__(self, "starts", tuple(tuple(float(v) for v in s) for s in self.starts))
+        object.__setattr__(self, "starts", tuple(_pose3(i, s) for i, s in enumerate(self.starts)))
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
         if len(self.leaders) < 1:
             raise ValueError("Scenario.leaders must hold at least one leader (one per robot)")
         for i, lead in enumerate(self.leaders):
@@ -220,9 +330,6 @@ class Scenario:
                 f"Scenario.starts must have one pose per leader ({len(self.leaders)}), "
                 f"got {len(self.starts)}"
             )
-        for i, s in enumerate(self.starts):
-            if len(s) != 3 or not all(math.isfinite(v) for v in s):
-                raise ValueError(f"Scenario.starts[{i}] must be a finite (x, y, theta), got {s!r}")
         for i, o in enumerate(self.obstacles):
             if not isinstance(o, Obstacle):
                 raise ValueError(f"Scenario.obstacles[{i}] must be an Obstacle, got {o!r}")
@@ -230,27 +337,44 @@ class Scenario:
             raise ValueError(f"Scenario.robot must be a RobotSpec, got {self.robot!r}")
         if not isinstance(self.weights, RewardWeights):
             raise ValueError(f"Scenario.weights must be a RewardWeights, got {self.weights!r}")
-        _check_positive("Scenario", "dt", float(self.dt))
-        _check_positive("Scenario", "lookahead_dt", float(self.lookahead_dt))
-        for name in ("max_steps", "n_obstacle_obs", "n_lookahead"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ValueError(f"Scenario.{name} must be an int, got {v!r}")
-        if self.max_steps < 1:
-            raise ValueError(f"Scenario.max_steps must be >= 1, got {self.max_steps}")
-        if self.n_obstacle_obs < 0 or self.n_lookahead < 0:
-            raise ValueError(
-                "Scenario.n_obstacle_obs and Scenario.n_lookahead must be >= 0, got "
-                f"{self.n_obstacle_obs} and {self.n_lookahead}"
-            )
-        _check_nonneg("Scenario", "obstacle_margin", float(self.obstacle_margin))
-        _check_finite("Scenario", "safety_distance", float(self.safety_distance))
+        _check_positive("Scenario", "dt", self.dt)
+        _check_positive("Scenario", "lookahead_dt", self.lookahead_dt)
+        # the size guard first: ``max_steps = 1e10`` should say why it is refused
+        if is_real(self.max_steps) and math.isfinite(self.max_steps):
+            est = record_bytes(self.n_robots, math.ceil(self.max_steps))
+            if self.max_steps > MAX_STEPS or est > MAX_RECORD_BYTES:
+                raise FieldError(
+                    "Scenario", "max_steps",
+                    f"small enough for the episode record to fit in memory (estimate "
+                    f"{est / 2**30:.3g} GiB for {self.n_robots} robot(s); limits {MAX_STEPS} "
+                    f"steps and {MAX_RECORD_BYTES / 2**30:g} GiB)",
+                    f"an integer in [1, {min(MAX_STEPS, _max_steps(self.n_robots))}] (the "
+                    f"episode record would take about {est / 2**30:.3g} GiB)",
+                    self.max_steps,
+                )
+        _check_int("Scenario", "max_steps", self.max_steps, 1)
+        _check_int("Scenario", "n_obstacle_obs", self.n_obstacle_obs, 0, MAX_SLOTS)
+        _check_int("Scenario", "n_lookahead", self.n_lookahead, 0, MAX_SLOTS)
+        _check_nonneg("Scenario", "obstacle_margin", self.obstacle_margin)
+        _check_finite("Scenario", "safety_distance", self.safety_distance)
         if self.safety_distance < 2 * self.robot.radius:
             raise ValueError(
                 f"Scenario.safety_distance must be >= 2 * robot.radius = "
                 f"{2 * self.robot.radius:.3f} m, got {self.safety_distance}"
             )
         self.check_poses([s[:2] for s in self.starts], what="starts")
+        obs = self.obstacles
+        for k in range(len(obs)):
+            for j in range(k):
+                d = math.hypot(obs[k].x - obs[j].x, obs[k].y - obs[j].y)
+                if d < obs[k].radius + obs[j].radius:
+                    warnings.warn(
+                        f"Scenario {self.name!r}: obstacles[{j}] and obstacles[{k}] overlap at "
+                        f"t = 0 (centre distance {d:.3f} m < sum of radii "
+                        f"{obs[k].radius + obs[j].radius:.3f} m)",
+                        UserWarning,
+                        stacklevel=3,
+                    )
 
     # --- derived -------------------------------------------------------------------------
     @property
@@ -316,7 +440,15 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, source: str = "scenario") -> Scenario:
-        """Build from the plain-data layout, naming the offending key on error."""
+        """Build from the plain-data (TOML) layout; every error names ``source`` and the field.
+
+        Required: ``[[robots]]`` (at least one), each with ``start = [x, y, theta]`` and a
+        ``leader`` table with at least ``w0``. Everything else has the documented default of
+        its dataclass field (:data:`FILE_DEFAULTS` lists them). Types are checked strictly: a
+        number must be a TOML integer or float (not a bool or a string), a count an integer.
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{source}: expected a table of scenario keys, got {describe(data)}")
         data = dict(data)
         known = {f.name for f in dataclasses.fields(cls)} - {"leaders", "starts"}
         known |= {"robots"}
@@ -325,66 +457,166 @@ class Scenario:
             raise ValueError(
                 f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(known)}"
             )
-        kwargs: dict[str, Any] = {}
-        try:
-            robots = data.pop("robots", None)
-            if robots is not None:
-                if not isinstance(robots, list) or not robots:
-                    raise ValueError(f"{source}: 'robots' must be a non-empty array of tables")
-                leaders, starts = [], []
-                for i, rb in enumerate(robots):
-                    if not isinstance(rb, Mapping) or set(rb) - {"start", "leader"}:
-                        raise ValueError(
-                            f"{source}: robots[{i}] must be a table with keys 'start' and "
-                            f"'leader', got {rb!r}"
-                        )
-                    if "start" not in rb:
-                        raise ValueError(f"{source}: robots[{i}].start is missing")
-                    starts.append(tuple(rb["start"]))
-                    leaders.append(
-                        _build(Lissajous, rb.get("leader", {}), f"{source}: robots[{i}].leader")
-                    )
-                kwargs["leaders"] = tuple(leaders)
-                kwargs["starts"] = tuple(starts)
-            if "obstacles" in data:
-                kwargs["obstacles"] = tuple(
-                    _build(Obstacle, o, f"{source}: obstacles[{k}]")
-                    for k, o in enumerate(data.pop("obstacles"))
+        if "robots" not in data:
+            raise ValueError(
+                f"{source}: robots: missing; a scenario needs at least one [[robots]] table "
+                "with a start = [x, y, theta] and a leader = { w0 = ... }"
+            )
+        robots = data.pop("robots")
+        if not isinstance(robots, list) or not robots:
+            raise ValueError(
+                f"{source}: robots: expected a non-empty array of tables ([[robots]]), "
+                f"got {describe(robots)}"
+            )
+        leaders, starts = [], []
+        for i, rb in enumerate(robots):
+            where = f"robots[{i}]"
+            if not isinstance(rb, Mapping):
+                raise ValueError(f"{source}: {where}: expected a table, got {describe(rb)}")
+            extra = set(rb) - {"start", "leader"}
+            if extra:
+                raise ValueError(
+                    f"{source}: {where}: unknown key(s) {sorted(extra)}; allowed: "
+                    "['leader', 'start']"
                 )
-            if "robot" in data:
-                kwargs["robot"] = _build(RobotSpec, data.pop("robot"), f"{source}: robot")
-            if "weights" in data:
-                kwargs["weights"] = _build(RewardWeights, data.pop("weights"), f"{source}: weights")
-            kwargs.update(data)
+            for key in ("start", "leader"):
+                if key not in rb:
+                    raise ValueError(f"{source}: {where}.{key} is missing")
+            start = rb["start"]
+            if is_array(start) and len(start) == 3:
+                for j, v in enumerate(start):
+                    if not (is_real(v) and math.isfinite(v)):
+                        raise ValueError(
+                            f"{source}: {where}.start[{j}]: expected a finite number, "
+                            f"got {describe(v)}"
+                        )
+            try:
+                starts.append(_pose3(i, start))
+            except FieldError as exc:
+                raise ValueError(
+                    f"{source}: {where}.start: expected {exc.expected}, got {describe(exc.value)}"
+                ) from None
+            leaders.append(
+                _build(Lissajous, rb["leader"], f"{where}.leader", source, required=("w0",))
+            )
+        kwargs: dict[str, Any] = {"leaders": tuple(leaders), "starts": tuple(starts)}
+        if "obstacles" in data:
+            obstacles = data.pop("obstacles")
+            if not isinstance(obstacles, list):
+                raise ValueError(
+                    f"{source}: obstacles: expected an array of tables ([[obstacles]]), "
+                    f"got {describe(obstacles)}"
+                )
+            kwargs["obstacles"] = tuple(
+                _build(Obstacle, o, f"obstacles[{k}]", source) for k, o in enumerate(obstacles)
+            )
+        if "robot" in data:
+            kwargs["robot"] = _build(RobotSpec, data.pop("robot"), "robot", source)
+        if "weights" in data:
+            kwargs["weights"] = _build(RewardWeights, data.pop("weights"), "weights", source)
+        kwargs.update(data)
+        try:
             return cls(**kwargs)
-        except TypeError as exc:  # wrong value types reaching the dataclasses
-            raise ValueError(f"{source}: {exc}") from exc
+        except FieldError as exc:
+            name = exc.field
+            if name.startswith("starts["):  # robots[i].start in the file
+                name = "robots" + name[len("starts"):] + ".start"
+            raise ValueError(
+                f"{source}: {name}: expected {exc.expected}, got {describe(exc.value)}"
+            ) from None
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{source}: {exc}") from None
 
 
-def _build(cls: type, table: Any, where: str) -> Any:
+FILE_DEFAULTS: dict[str, str] = {
+    "name": "the file's stem (load_scenario) or 'custom'",
+    "obstacles": "none",
+    "robot": "RobotSpec(): wheel_base 0.15 m, radius 0.08 m, max_wheel_speed 0.7 m/s, "
+    "max_angular_rate 5 rad/s",
+    "dt": "0.1 s",
+    "max_steps": "3142 (one lap of the paper's figure-8 at w0 = 0.02 rad/s)",
+    "safety_distance": "0.30 m",
+    "obstacle_margin": "0.05 m",
+    "weights": "RewardWeights(): tracking 1, effort 0.01, proximity 1, collision 10",
+    "n_obstacle_obs": "2",
+    "n_lookahead": "3",
+    "lookahead_dt": "0.5 s",
+    "robots[i].leader": "phase 0 rad, ax = ay = 1 m, ratio 2, cx = cy = 0 m (w0 is required)",
+}
+"""What a scenario file may leave out, and the value it then gets (robots are required)."""
+
+
+def _type_ok(annotation: Any, value: Any) -> str | None:
+    """The expected type if ``value`` does not match a simple field annotation, else None."""
+    ann = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    if ann == "float" and not is_real(value):
+        return "a number"
+    if ann == "int" and not is_int(value):
+        return "an integer"
+    if ann == "str" and not isinstance(value, str):
+        return "a string"
+    return None
+
+
+def _build(cls: type, table: Any, where: str, source: str, required: Sequence[str] = ()) -> Any:
+    """``cls(**table)`` with the keys, simple types and field checks named ``source: where.key``."""
     if not isinstance(table, Mapping):
-        raise ValueError(f"{where} must be a table, got {table!r}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(table) - names
+        raise ValueError(f"{source}: {where}: expected a table, got {describe(table)}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(table) - set(fields)
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(names)}")
+        raise ValueError(
+            f"{source}: {where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(fields)}"
+        )
+    nodefault = [
+        k for k, f in fields.items()
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
+    missing = [k for k in (*nodefault, *required) if k not in table]
+    if missing:
+        raise ValueError(f"{source}: {where}: missing key(s) {sorted(set(missing))}")
+    for k, v in table.items():
+        expected = _type_ok(fields[k].type, v)
+        if expected is not None:
+            try:  # the class's own wording of the field's rule, if it checks the type first
+                cls(**table)
+            except FieldError as exc:
+                if exc.field == k:
+                    expected = exc.expected
+            except (ValueError, TypeError):
+                pass
+            raise ValueError(f"{source}: {where}.{k}: expected {expected}, got {describe(v)}")
     try:
         return cls(**table)
-    except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from exc
-    except TypeError as exc:
-        raise ValueError(f"{where}: {exc}") from exc
+    except FieldError as exc:
+        raise ValueError(
+            f"{source}: {where}.{exc.field}: expected {exc.expected}, got {describe(exc.value)}"
+        ) from None
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{source}: {where}: {exc}") from None
+
+
+def _toml_string(v: str) -> str:
+    out = []
+    for ch in v:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)
+    if is_int(v):
+        return str(int(v))
+    if is_real(v):
+        return repr(float(v))
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
@@ -471,12 +703,30 @@ def preset_names() -> list[str]:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario from a TOML file, naming the key that is wrong on error."""
+    """Read a scenario from a TOML file; every error is one ``ValueError`` naming the file.
+
+    Missing, directory, unreadable, non-UTF-8 and invalid TOML files are refused, and so is
+    any wrong key or value (see :meth:`Scenario.from_dict` for what is required).
+    """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise ValueError(f"scenario file {str(p)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ValueError(f"scenario file {str(p)!r} is a directory, not a TOML file") from None
+    except PermissionError:
+        raise ValueError(f"scenario file {str(p)!r} cannot be read (permission denied)") from None
+    except OSError as exc:
+        raise ValueError(f"scenario file {str(p)!r} cannot be read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"scenario file {str(p)!r} is not UTF-8 text (invalid byte at offset {exc.start})"
+        ) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from exc
     data.setdefault("name", p.stem)

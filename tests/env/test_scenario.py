@@ -85,18 +85,24 @@ def test_bad_scenarios(make, match):
         make()
 
 
+ROBOT = "[[robots]]\nstart = [0, 0, 0]\nleader = { w0 = 0.2 }\n"
+
+
 @pytest.mark.parametrize(
     "text,match",
     [
-        ("dt = 0.1\nfoo = 3\n", r"unknown key\(s\) \['foo'\]"),
-        ("[robot]\nwheelbase = 0.2\n", r"robot: unknown key\(s\) \['wheelbase'\]"),
-        ("[robot]\nwheel_base = -0.2\n", r"robot: RobotSpec.wheel_base must be > 0"),
+        ("dt = 0.1\nfoo = 3\n" + ROBOT, r"unknown key\(s\) \['foo'\]"),
+        ("[robot]\nwheelbase = 0.2\n" + ROBOT, r"robot: unknown key\(s\) \['wheelbase'\]"),
+        (
+            "[robot]\nwheel_base = -0.2\n" + ROBOT,
+            r"bad.toml: robot.wheel_base: expected a number > 0, got -0.2 \(a float\)",
+        ),
         (
             "[[robots]]\nstart = [0, 0, 0]\nleader = { w0 = -1 }\n",
-            r"robots\[0\].leader: Lissajous.w0 must be > 0",
+            r"robots\[0\].leader.w0: expected a number > 0, got -1 \(an int\)",
         ),
         ("[[robots]]\nleader = { w0 = 1 }\n", r"robots\[0\].start is missing"),
-        ("[[obstacles]]\nx = 0\ny = 0\n", r"obstacles\[0\]"),
+        ("[[obstacles]]\nx = 0\ny = 0\n" + ROBOT, r"obstacles\[0\]: missing key\(s\) \['radius'\]"),
         ("dt = = 1\n", r"not valid TOML"),
     ],
 )
