@@ -14,6 +14,7 @@ from robotenv.env import RobotTrackingEnv
 from robotenv.observations import ObservationLayout
 from robotenv.scenario import (
     PRESETS,
+    Disturbances,
     Lissajous,
     Obstacle,
     RewardWeights,
@@ -28,6 +29,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "PRESETS",
+    "Disturbances",
     "Lissajous",
     "ObservationLayout",
     "Obstacle",

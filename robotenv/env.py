@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -10,9 +11,18 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from robotenv._kernels import env_step_kernel
+from robotenv.dynamics import saturate
 from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
-from robotenv.scenario import Scenario, get_scenario, is_int, is_real
+from robotenv.scenario import (
+    Disturbances,
+    FieldError,
+    Scenario,
+    describe,
+    get_scenario,
+    is_int,
+    is_real,
+)
 
 __all__ = ["RobotTrackingEnv"]
 
@@ -30,6 +40,8 @@ def _real_action(x: Any) -> bool:
     return isinstance(x, (list, tuple)) and all(is_real(v) for v in x)
 
 REWARD_TERMS = ("tracking", "effort", "proximity", "collision")
+NOISE_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
+DISTURBANCE_OPTIONS = tuple(f.name for f in dataclasses.fields(Disturbances))
 COLLISION_MODES = ("terminate", "continue")
 
 
@@ -66,6 +78,29 @@ class RobotTrackingEnv(ParallelEnv):
     the start position [m]), ``heading_noise`` (half-width of a uniform heading offset [rad]) and
     ``phase_noise`` (half-width of a uniform offset of each leader's phase [rad]), drawn from the
     env's own generator. The leader phases in use are in ``infos[agent]["leader_phase"]``.
+
+    ## Disturbances
+    :class:`~robotenv.scenario.Disturbances` (``scenario.disturbances``, each field also a reset
+    option of the same name; all off by default, and then the env is bit-identical to the
+    undisturbed one). A step applies, in this order: the nominal saturation (reported in
+    ``saturation``), the wheel acceleration limit ``|dv| <= wheel_accel_limit * dt`` per wheel
+    against the wheels applied in the last step (the cut in ``saturation["accel_excess"]``
+    [m/s]), additive actuation noise, the physical wheel-speed limit, and the motion with the
+    true wheel base ``wheel_base_factor * robot.wheel_base``. The observation is computed from
+    the *observed* values: the own pose plus noise (every field relative to the own position
+    shifts with it; the nearest obstacles are still chosen by the true distance), and for each
+    other robot the last received pose and velocity plus noise. A message about robot ``j``
+    carries its state of ``delay_steps`` steps ago (the start state before that) and is lost
+    with probability ``drop_prob`` per step and (observer, robot) pair; the last received one
+    is then kept. ``infos[a]["pose"]`` stays the true pose; with any sensing disturbance on,
+    ``infos[a]["observed"]`` holds ``pose`` (3,) the observed own pose, ``others_pose`` (n, 3)
+    the observed pose of every robot (row ``a``'s own index: the observed own pose),
+    ``others_velocity`` (n, 2) their received (v [m/s], omega [rad/s]) and ``others_age`` (n,)
+    how many steps old that information is (0 for the own row). ``infos[a]["disturbances"]``
+    reports the draws: ``actuation_noise`` (2,) [m/s], ``wheel_base`` (the true one) [m], and
+    with sensing disturbances ``obs_noise`` (3,), ``others_noise`` (n, 3) and ``dropped`` (n,)
+    (updates lost this step). Draw order per step: actuation noise, drops, own noise, others'
+    noise, each only when its field is non-zero.
 
     ## Episode End
     Truncation after ``scenario.max_steps`` steps (or ``max_cycles``). With
@@ -198,7 +233,7 @@ class RobotTrackingEnv(ParallelEnv):
             self._np_random = np.random.default_rng(seed)
             self._np_random_seed = seed
         opts = dict(options or {})
-        allowed = ("start_noise", "heading_noise", "phase_noise")
+        allowed = NOISE_OPTIONS + DISTURBANCE_OPTIONS
         unknown = set(opts) - set(allowed)
         if unknown:
             # a warning, not an error: PettingZoo's own API checkers pass arbitrary options
@@ -208,12 +243,26 @@ class RobotTrackingEnv(ParallelEnv):
                 f"ignoring unknown reset option(s) {sorted(unknown)}; allowed: {allowed}"
             )
         noise = {}
-        for k in allowed:
+        for k in NOISE_OPTIONS:
             v = opts.get(k, 0.0)
             if not is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
             noise[k] = float(v)
         sc = self.scenario
+        dist = sc.disturbances
+        over = {k: opts[k] for k in DISTURBANCE_OPTIONS if k in opts}
+        if over:
+            try:
+                dist = dataclasses.replace(dist, **over)
+            except FieldError as exc:
+                raise ValueError(
+                    f"reset option {exc.field} must be {exc.expected}, got {describe(exc.value)}"
+                ) from None
+        if dist.active:  # Python numbers from here on (numpy float32 options stay float64)
+            dist = Disturbances(**{
+                f.name: (int if f.name == "delay_steps" else float)(getattr(dist, f.name))
+                for f in dataclasses.fields(Disturbances)
+            })
         n = sc.n_robots
         starts = np.array(sc.starts, dtype=np.float64)
         phases = np.array([lead.phase for lead in sc.leaders], dtype=np.float64)
@@ -239,6 +288,9 @@ class RobotTrackingEnv(ParallelEnv):
         self._wheels = np.zeros((n, 2))
         self._step = 0
         self._cum_sat = np.zeros(n, dtype=np.int64)
+        self._dist = dist
+        if dist.active:
+            self._reset_disturbances(dist)
         self.agents = self.possible_agents[:]
         self._reset_done = True
         self._ended = False
@@ -327,6 +379,12 @@ class RobotTrackingEnv(ParallelEnv):
         """Step (unless ``req`` is None) and observe: obs, infos, contact flags, rewards."""
         sc = self.scenario
         t = self._step * sc.dt
+        dist = self._dist
+        robot_row = self._robot_row
+        act = None
+        if req is not None and dist.actuation:
+            act = self._actuate(req, dist)
+            req, robot_row = act["wheels"], self._true_row
         pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
             self._pose,
             self._zero_req if req is None else req,
@@ -336,7 +394,7 @@ class RobotTrackingEnv(ParallelEnv):
             self._look_t,
             self._obs_c,
             self._obs_r,
-            self._robot_row,
+            robot_row,
             self._weight_row,
             sc.n_obstacle_obs,
             self.layout.size,
@@ -344,6 +402,9 @@ class RobotTrackingEnv(ParallelEnv):
         self._pose = pose
         if req is not None:
             self._wheels = wheels
+        if act is not None:  # report the controller-level saturation, not the physical clip
+            excess = act["excess"]
+        sensed = self._sense(pose, wheels, obs, dist) if dist.sensing else None
         reward = -terms.sum(axis=1)
         collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
@@ -373,7 +434,138 @@ class RobotTrackingEnv(ParallelEnv):
                     "collision": ti[3],
                 },
             }
+        if dist.active:
+            self._report(infos, dist, act, sensed)
         return obs_d, infos, collided, reward
+
+    # --- disturbances ----------------------------------------------------------------------
+    def _reset_disturbances(self, dist: Disturbances) -> None:
+        """Per-episode state of the disturbances: the true model and the delay buffers."""
+        sc, n = self.scenario, self.scenario.n_robots
+        rb = sc.robot
+        self._true_b = rb.wheel_base * dist.wheel_base_factor
+        # the kernel integrates with the true wheel base; the angular-rate limit is applied
+        # beforehand with the nominal model (it is the controller's limit), so none here
+        self._true_row = self._robot_row.copy()
+        self._true_row[0] = self._true_b
+        self._true_row[3] = np.inf
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []
+        self._held_pose = np.zeros((n, n, 3))
+        self._held_vel = np.zeros((n, n, 2))
+        self._held_stamp = np.zeros((n, n), dtype=np.int64)
+        self._others_idx = np.array([[j for j in range(n) if j != i] for i in range(n)],
+                                    dtype=np.int64).reshape(n, n - 1)
+
+    def _actuate(self, req: np.ndarray, dist: Disturbances) -> dict[str, np.ndarray]:
+        """Nominal saturation, then the wheel acceleration limit, then actuation noise."""
+        sc, n = self.scenario, self.scenario.n_robots
+        rb = sc.robot
+        sat = saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        w = sat.wheels
+        accel = np.zeros(n)
+        if dist.wheel_accel_limit > 0:
+            lim = dist.wheel_accel_limit * sc.dt
+            limited = self._wheels + np.clip(w - self._wheels, -lim, lim)
+            accel = np.max(np.abs(w - limited), axis=1)
+            w = limited
+        noise = np.zeros((n, 2))
+        if dist.actuation_noise > 0:
+            noise = self._np_random.normal(0.0, dist.actuation_noise, (n, 2))
+            w = w + noise
+        return {
+            "wheels": np.ascontiguousarray(w),
+            "excess": np.column_stack([sat.wheel_excess, sat.omega_excess]),
+            "accel_excess": accel,
+            "noise": noise,
+        }
+
+    def _sense(self, pose: np.ndarray, wheels: np.ndarray, obs: np.ndarray,
+               dist: Disturbances) -> dict[str, np.ndarray]:
+        """Noisy own pose, delayed / dropped / noisy others; rewrites ``obs`` in place."""
+        n, k, rng = self.scenario.n_robots, dist.delay_steps, self._np_random
+        b = self._true_b
+        body = np.column_stack([0.5 * (wheels[:, 0] + wheels[:, 1]),
+                                (wheels[:, 0] - wheels[:, 1]) / b])
+        if self._step == 0:
+            body[:] = 0.0  # at reset the kernel reports no motion
+        self._history.append((pose.copy(), body))
+        del self._history[: max(len(self._history) - (k + 1), 0)]
+        stamp = max(self._step - k, 0)
+        src_pose, src_vel = self._history[stamp - self._step - 1]
+        if self._step == 0:
+            recv = np.ones((n, n), dtype=bool)
+        elif dist.drop_prob > 0:
+            recv = rng.random((n, n)) >= dist.drop_prob
+        else:
+            recv = np.ones((n, n), dtype=bool)
+        np.fill_diagonal(recv, True)
+        self._held_pose = np.where(recv[..., None], src_pose[None], self._held_pose)
+        self._held_vel = np.where(recv[..., None], src_vel[None], self._held_vel)
+        self._held_stamp = np.where(recv, stamp, self._held_stamp)
+        age = self._step - self._held_stamp
+        own_sd = np.array([dist.obs_noise, dist.obs_noise, dist.obs_heading_noise])
+        e_own = np.zeros((n, 3))
+        if np.any(own_sd > 0):
+            e_own = rng.normal(0.0, 1.0, (n, 3)) * own_sd
+        oth_sd = np.array([dist.others_noise, dist.others_noise, dist.others_heading_noise])
+        e_oth = np.zeros((n, n, 3))
+        if np.any(oth_sd > 0):
+            e_oth = rng.normal(0.0, 1.0, (n, n, 3)) * oth_sd
+        eye = np.eye(n, dtype=bool)
+        e_oth[eye] = 0.0
+        own = pose + e_own
+        others = self._held_pose + e_oth
+        others[eye] = own
+        vel = self._held_vel.copy()
+        vel[eye] = body
+        age[eye] = 0
+        # the observation as computed from the observed values
+        L, sl = self.layout, self.layout.slices
+        f = obs.astype(np.float64)
+        shift = e_own[:, :2]
+        f[:, sl["pose"]] = np.column_stack([own[:, :2], np.cos(own[:, 2]), np.sin(own[:, 2])])
+        f[:, sl["leader_rel"]] -= shift
+        f[:, sl["lookahead"]] -= np.tile(shift, L.shapes["lookahead"][0])
+        if n > 1:
+            idx = self._others_idx
+            rows = np.arange(n)[:, None]
+            oj = others[rows, idx]  # (n, n-1, 3)
+            vj = self._held_vel[rows, idx]
+            th = self._held_pose[rows, idx, 2]
+            blk = np.stack([oj[..., 0] - own[:, None, 0], oj[..., 1] - own[:, None, 1],
+                            np.cos(oj[..., 2]), np.sin(oj[..., 2]),
+                            vj[..., 0] * np.cos(th), vj[..., 0] * np.sin(th)], axis=-1)
+            f[:, sl["others"]] = blk.reshape(n, -1)
+        m = L.shapes["obstacles"][0]
+        if m:
+            ob = f[:, sl["obstacles"]].reshape(n, m, 4)
+            ob[..., :2] -= shift[:, None, :] * ob[..., 3:4]  # padding stays zero
+            f[:, sl["obstacles"]] = ob.reshape(n, -1)
+        obs[:] = f
+        return {"own": own, "others": others, "vel": vel, "age": age, "e_own": e_own,
+                "e_oth": e_oth, "dropped": ~recv}
+
+    def _report(self, infos: dict, dist: Disturbances, act: dict | None,
+                sensed: dict | None) -> None:
+        """Add the drawn and applied disturbance values to ``infos`` (documented in the class)."""
+        n = self.scenario.n_robots
+        noise = act["noise"] if act is not None else np.zeros((n, 2))
+        accel = act["accel_excess"].tolist() if act is not None else [0.0] * n
+        for i, a in enumerate(self.possible_agents):
+            info = infos[a]
+            info["saturation"]["accel_excess"] = accel[i]
+            rep = {"actuation_noise": noise[i].copy(), "wheel_base": self._true_b}
+            if sensed is not None:
+                info["observed"] = {
+                    "pose": sensed["own"][i].copy(),
+                    "others_pose": sensed["others"][i].copy(),
+                    "others_velocity": sensed["vel"][i].copy(),
+                    "others_age": sensed["age"][i].copy(),
+                }
+                rep["obs_noise"] = sensed["e_own"][i].copy()
+                rep["others_noise"] = sensed["e_oth"][i].copy()
+                rep["dropped"] = sensed["dropped"][i].copy()
+            info["disturbances"] = rep
 
     def state(self) -> np.ndarray:
         """Global state, float64: per robot (x, y, theta, leader x, leader y, v_r, v_l), then t.

@@ -49,9 +49,11 @@ else:  # pragma: no cover
 
 __all__ = [
     "FILE_DEFAULTS",
+    "MAX_DELAY_STEPS",
     "MAX_RECORD_BYTES",
     "MAX_STEPS",
     "PRESETS",
+    "Disturbances",
     "FieldError",
     "Lissajous",
     "Obstacle",
@@ -273,6 +275,67 @@ class RewardWeights:
             _check_nonneg("RewardWeights", f.name, getattr(self, f.name))
 
 
+MAX_DELAY_STEPS = 1000
+"""Upper bound of :attr:`Disturbances.delay_steps` (the env keeps that many past states)."""
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Sensor, actuator and communication imperfections of the simulated robots; all off.
+
+    Every value is drawn from the env's own generator (deterministic per seed) and reported in
+    ``infos``; each field can be overridden per episode by the reset option of the same name.
+    With every field at its default the env is bit-identical to the undisturbed one.
+    """
+
+    obs_noise: float = 0.0
+    """Std of Gaussian noise on the robot's own observed x and y, each [m]."""
+    obs_heading_noise: float = 0.0
+    """Std of Gaussian noise on the robot's own observed heading [rad]."""
+    others_noise: float = 0.0
+    """Std of Gaussian noise on each other robot's observed x and y, per observer [m]."""
+    others_heading_noise: float = 0.0
+    """Std of Gaussian noise on each other robot's observed heading, per observer [rad]."""
+    actuation_noise: float = 0.0
+    """Std of additive Gaussian noise on each applied wheel speed, per step [m/s]."""
+    wheel_base_factor: float = 1.0
+    """True wheel base / nominal ``RobotSpec.wheel_base`` (1 = exact model) [-]."""
+    wheel_accel_limit: float = 0.0
+    """Largest change of a wheel speed per second, |dv/dt| [m/s^2] (0 = no limit)."""
+    delay_steps: int = 0
+    """Age of the other robots' information when it arrives [steps]."""
+    drop_prob: float = 0.0
+    """Probability per step and (observer, robot) pair that the update is lost [-]."""
+
+    def __post_init__(self) -> None:
+        for name in ("obs_noise", "obs_heading_noise", "others_noise", "others_heading_noise",
+                     "actuation_noise", "wheel_accel_limit"):
+            _check_nonneg("Disturbances", name, getattr(self, name))
+        _check_positive("Disturbances", "wheel_base_factor", self.wheel_base_factor)
+        _check_int("Disturbances", "delay_steps", self.delay_steps, 0, MAX_DELAY_STEPS)
+        _check_nonneg("Disturbances", "drop_prob", self.drop_prob)
+        if self.drop_prob >= 1:
+            raise FieldError("Disturbances", "drop_prob", "in [0, 1)", "a number in [0, 1)",
+                             self.drop_prob)
+
+    @property
+    def actuation(self) -> bool:
+        """True if the applied wheels or the motion differ from the nominal model."""
+        return (self.actuation_noise > 0 or self.wheel_base_factor != 1
+                or self.wheel_accel_limit > 0)
+
+    @property
+    def sensing(self) -> bool:
+        """True if any observation is noisy, delayed or dropped."""
+        return (self.obs_noise > 0 or self.obs_heading_noise > 0 or self.others_noise > 0
+                or self.others_heading_noise > 0 or self.delay_steps > 0 or self.drop_prob > 0)
+
+    @property
+    def active(self) -> bool:
+        """True if anything is disturbed."""
+        return self.actuation or self.sensing
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A complete task: n robots, one leader each, static obstacles, timing and rewards.
@@ -307,6 +370,8 @@ class Scenario:
     """Number of future reference points in each observation."""
     lookahead_dt: float = 0.5
     """Time between the look-ahead reference points [s]."""
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    """Observation, actuation and communication disturbances (all off by default)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -337,6 +402,10 @@ class Scenario:
             raise ValueError(f"Scenario.robot must be a RobotSpec, got {self.robot!r}")
         if not isinstance(self.weights, RewardWeights):
             raise ValueError(f"Scenario.weights must be a RewardWeights, got {self.weights!r}")
+        if not isinstance(self.disturbances, Disturbances):
+            raise ValueError(
+                f"Scenario.disturbances must be a Disturbances, got {self.disturbances!r}"
+            )
         _check_positive("Scenario", "dt", self.dt)
         _check_positive("Scenario", "lookahead_dt", self.lookahead_dt)
         # the size guard first: ``max_steps = 1e10`` should say why it is refused
@@ -417,10 +486,12 @@ class Scenario:
         d: dict[str, Any] = {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)
-            if f.name not in ("leaders", "starts", "obstacles", "robot", "weights")
+            if f.name not in ("leaders", "starts", "obstacles", "robot", "weights", "disturbances")
         }
         d["robot"] = dataclasses.asdict(self.robot)
         d["weights"] = dataclasses.asdict(self.weights)
+        if self.disturbances != Disturbances():  # files of undisturbed scenarios stay as before
+            d["disturbances"] = dataclasses.asdict(self.disturbances)
         d["robots"] = [
             {"start": list(s), "leader": dataclasses.asdict(lead)}
             for s, lead in zip(self.starts, self.leaders, strict=True)
@@ -514,6 +585,10 @@ class Scenario:
             kwargs["robot"] = _build(RobotSpec, data.pop("robot"), "robot", source)
         if "weights" in data:
             kwargs["weights"] = _build(RewardWeights, data.pop("weights"), "weights", source)
+        if "disturbances" in data:
+            kwargs["disturbances"] = _build(
+                Disturbances, data.pop("disturbances"), "disturbances", source
+            )
         kwargs.update(data)
         try:
             return cls(**kwargs)
@@ -541,6 +616,7 @@ FILE_DEFAULTS: dict[str, str] = {
     "n_obstacle_obs": "2",
     "n_lookahead": "3",
     "lookahead_dt": "0.5 s",
+    "disturbances": "Disturbances(): all off",
     "robots[i].leader": "phase 0 rad, ax = ay = 1 m, ratio 2, cx = cy = 0 m (w0 is required)",
 }
 """What a scenario file may leave out, and the value it then gets (robots are required)."""
