@@ -62,6 +62,14 @@ class WorldView:
     """Time since reset [s]."""
     phases: np.ndarray
     """``(n,)`` leader phases in use (the scenario's, unless randomized at reset)."""
+    others: np.ndarray | None = None
+    """``(n, n, 3)`` robot ``i``'s view of robot ``j``'s pose (row ``i``, own entry = ``pose[i]``)
+    when the env reports observed values (disturbances on), else None (everyone sees the
+    truth)."""
+    others_velocity: np.ndarray | None = None
+    """``(n, n, 2)`` the (v, omega) robot ``i`` last received from robot ``j``, or None."""
+    others_age: np.ndarray | None = None
+    """``(n, n)`` int: how many steps old robot ``i``'s information on robot ``j`` is, or None."""
 
 
 def read_world(
@@ -70,7 +78,12 @@ def read_world(
     scenario: Scenario,
     layout: ObservationLayout | None = None,
 ) -> WorldView:
-    """Decode the robots' poses, velocities, time and leader phases from one env step."""
+    """Decode the robots' poses, velocities, time and leader phases from one env step.
+
+    With disturbances on, the env's ``infos[a]["observed"]`` is used: ``pose`` is then every
+    robot's noisy view of itself and ``others*`` what each robot last received from the
+    others (delayed, dropped, noisy), so that controllers see what a real robot would.
+    """
     layout = layout or ObservationLayout(scenario)
     agents = [f"robot_{i}" for i in range(scenario.n_robots)]
     missing = [a for a in agents if a not in observations]
@@ -82,7 +95,16 @@ def read_world(
         [f["pose"][:, 0], f["pose"][:, 1], np.arctan2(f["pose"][:, 3], f["pose"][:, 2])]
     )
     t = float(f["time"][0, 0])
-    if infos and all("pose" in infos.get(a, {}) for a in agents):
+    others = others_vel = others_age = None
+    if infos and all("observed" in infos.get(a, {}) for a in agents):
+        # disturbances on: each robot sees its noisy own pose and stale, noisy others
+        seen = [infos[a]["observed"] for a in agents]
+        pose = np.stack([np.asarray(o["pose"], dtype=np.float64) for o in seen])
+        others = np.stack([np.asarray(o["others_pose"], dtype=np.float64) for o in seen])
+        others_vel = np.stack([np.asarray(o["others_velocity"], dtype=np.float64) for o in seen])
+        others_age = np.stack([np.asarray(o["others_age"], dtype=np.int64) for o in seen])
+        t = float(infos[agents[0]]["time"])
+    elif infos and all("pose" in infos.get(a, {}) for a in agents):
         # infos carry the float64 truth; observations are float32
         pose = np.stack([np.asarray(infos[a]["pose"], dtype=np.float64) for a in agents])
         t = float(infos[agents[0]]["time"])
@@ -92,7 +114,8 @@ def read_world(
         w0 = np.array([lead.w0 for lead in scenario.leaders])
         arg = np.arctan2(f["leader_phase"][:, 1], f["leader_phase"][:, 0])
         phases = np.mod(arg - w0 * t, 2 * math.pi)
-    return WorldView(pose=pose, velocity=f["velocity"].copy(), time=t, phases=phases)
+    return WorldView(pose=pose, velocity=f["velocity"].copy(), time=t, phases=phases,
+                     others=others, others_velocity=others_vel, others_age=others_age)
 
 
 class Controller(abc.ABC):

@@ -30,10 +30,12 @@ Layout conventions (all float64 unless noted):
 
 * ``x0 (n, 3)`` current poses of all robots; ``ref (n, N, 4)`` each robot's reference
   position and direction of motion (x, y, cos, sin) after steps ``1..N``; ``u_prev (n, 2)``
-  wheels applied in the last env step; ``fixed (n, N, 2)`` predicted positions of robots that
-  a sub-problem does not control; ``pair (n, n, 2)`` for robot ``i`` against robot ``j``: the
-  weight of its soft proximity and right-hand terms (1 or 0: the coordination) and the range of
-  its right-hand rule [m] (at least the soft distance).
+  wheels applied in the last env step; ``fixed (B, n, N, 2)`` predicted positions of robots
+  that a sub-problem does not control, as sub-problem ``b`` sees them (the same for every
+  ``b`` unless the robots' information differs: delays, drops, noise); ``pair (n, n, 2)``
+  for robot ``i`` against robot ``j``: the weight of its soft proximity and right-hand terms
+  (1 or 0: the coordination) and the range of its right-hand rule [m] (at least the soft
+  distance).
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
@@ -308,7 +310,7 @@ def _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G):
     P = pos.shape[0]
     C = ctrl.shape[1]
     N = pos.shape[2]
-    n = fixed.shape[0]
+    n = fixed.shape[1]
     w_prox = prm[P_W_PROX]
     d_prox = prm[P_D_PROX]
     d_hard = prm[P_D_HARD]
@@ -334,8 +336,8 @@ def _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G):
                         jx = pos[p, cj, k, 0]
                         jy = pos[p, cj, k, 1]
                     else:
-                        jx = fixed[j, k, 0]
-                        jy = fixed[j, k, 1]
+                        jx = fixed[b, j, k, 0]
+                        jy = fixed[b, j, k, 1]
                     dx = jx - pos[p, c, k, 0]
                     dy = jy - pos[p, c, k, 1]
                     d2 = dx * dx + dy * dy

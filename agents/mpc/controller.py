@@ -152,6 +152,7 @@ class MPCController(Controller):
         """Solve the NMPC problem(s) for the current step and return every robot's wheels."""
         t0 = time.perf_counter()
         world = read_world(observations, infos, self.scenario, self.layout)
+        self.world = world  # for _solve: what each robot knows of the others
         prob = self.problem
         prob.update(world)
         prev = prob.hold() if self._plan is None else prob.shift(self._plan)

@@ -309,6 +309,26 @@ class NMPCProblem:
         self.u_prev = np.zeros((n, 2))
         self.fixed = np.zeros((n, horizon, 2))
 
+    @property
+    def fixed(self) -> np.ndarray:
+        """``(B, n, N, 2)`` predicted positions of the robots a sub-problem does not control.
+
+        Assign ``(n, N, 2|3)`` (every sub-problem sees the same predictions) or
+        ``(B, n, N, 2|3)`` (sub-problem ``b`` sees row ``b``: stale or noisy information).
+        """
+        return self._fixed
+
+    @fixed.setter
+    def fixed(self, value: np.ndarray) -> None:
+        v = np.asarray(value, dtype=np.float64)[..., :2]
+        n, N, B = self.scenario.n_robots, self.horizon, self.n_batch
+        if v.shape not in ((n, N, 2), (B, n, N, 2)):
+            raise ValueError(
+                f"fixed must have shape (n={n}, N={N}, 2|3) or (B={B}, n, N, 2|3), "
+                f"got {np.shape(value)}"
+            )
+        self._fixed = np.ascontiguousarray(np.broadcast_to(v, (B, n, N, 2)))
+
     # --- sizes ---------------------------------------------------------------------------------
     @property
     def n_batch(self) -> int:
@@ -384,7 +404,8 @@ class NMPCProblem:
             world: from :func:`agents.base.read_world`.
             u_prev: ``(n, 2)`` wheels applied in the last step (default: from
                 ``world.velocity``).
-            fixed: ``(n, N, 2|3)`` predictions of robots a sub-problem does not control.
+            fixed: ``(n, N, 2|3)`` or ``(B, n, N, 2|3)`` predictions of robots a sub-problem
+                does not control (see :attr:`fixed`).
         """
         self.x0 = np.ascontiguousarray(world.pose, dtype=np.float64)
         self.ref = self._reference(world.time, np.asarray(world.phases, dtype=np.float64))
@@ -396,7 +417,7 @@ class NMPCProblem:
             u_prev[:, 1] = world.velocity[:, 0] - half
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
-            self.fixed = np.ascontiguousarray(np.asarray(fixed)[..., :2], dtype=np.float64)
+            self.fixed = fixed
 
     def _reference(self, t: float, phases: np.ndarray) -> np.ndarray:
         """``(n, N, 4)`` reference position and direction of motion after steps 1..N.

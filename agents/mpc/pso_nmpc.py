@@ -22,6 +22,13 @@ way 0.082 m); TV(omega) 54 rad/s and mean abs(du) 0.0033 m/s against 83 and 0.00
 right-hand rule, where both robots hesitate and deviate. ``"right-hand"`` (both robots
 avoid each other and keep right) is still available and passes head-on without deadlock too.
 
+Stale information (env disturbances ``delay_steps`` / ``drop_prob``): if robot ``i``'s
+information on ``j`` is ``a`` steps old, ``i`` predicts ``j`` from the pose it received (the one
+of ``a`` steps ago) with the plan ``j`` broadcast ``a`` steps before the usual one, rolled out
+over ``a + N`` steps (the last step held) and shifted by ``a``; ``a = 0`` is the rule above. If
+that plan is older than the first broadcast (or than :data:`KEEP_PLANS` steps), ``j`` is
+assumed to keep the velocity ``i`` received.
+
 The robots' problems are independent given the broadcasts, so all of them are solved in one
 batched PSO call (:class:`agents.mpc.swarm.SwarmPSO`).
 
@@ -39,12 +46,16 @@ from typing import Any
 
 import numpy as np
 
+from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, pso_options
 from agents.mpc.problem import MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
-__all__ = ["PSONMPC"]
+__all__ = ["KEEP_PLANS", "PSONMPC"]
+
+KEEP_PLANS = 64
+"""Broadcast plans kept for robots whose information arrives late [steps]."""
 
 
 class PSONMPC(MPCController):
@@ -108,10 +119,21 @@ class PSONMPC(MPCController):
         self.solver = SwarmPSO(self.problem, opts, backend=backend)
         self._objw = np.ones((self.scenario.n_robots, 1))
 
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the plans and broadcasts and reseed."""
+        super().reset(seed)
+        self._sent: list[np.ndarray] = []  # plans broadcast at past steps, the last one last
+
     def _solve(self, prev: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         prob = self.problem
-        # the broadcasts: every robot's shifted plan rolled out from its observed pose
-        prob.fixed = prob.predict(prev)[..., :2]
+        if self._plan is not None:
+            self._sent.append(self._plan)
+            del self._sent[:-KEEP_PLANS]
+        if self.world.others is None:
+            # the broadcasts: every robot's shifted plan rolled out from its observed pose
+            prob.fixed = prob.predict(prev)[..., :2]
+        else:
+            prob.fixed = self._stale_predictions()
         seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
 
         sol = self.solver.solve(seeds, self._objw, self._rng)
@@ -125,3 +147,26 @@ class PSONMPC(MPCController):
         if np.any(sol.G > 0):
             rec["status"] = "infeasible"
         return plans, rec
+
+    def _stale_predictions(self) -> np.ndarray:
+        """``(n, n, N, 2)``: robot ``i``'s prediction of robot ``j`` from what it received."""
+        w, prob = self.world, self.problem
+        n, N = self.scenario.n_robots, prob.horizon
+        b, dt = self.scenario.robot.wheel_base, self.scenario.dt
+        age = w.others_age
+        amax = int(age.max())
+        plans = np.empty((n, n, N + amax, 2))
+        for i in range(n):
+            for j in range(n):
+                a = int(age[i, j])
+                if a < len(self._sent):
+                    plan = prob.shift(self._sent[-1 - a][j])
+                else:  # nothing broadcast that early: the velocity received, held
+                    v, om = w.others_velocity[i, j]
+                    plan = np.tile([v + 0.5 * b * om, v - 0.5 * b * om], (N, 1))
+                plans[i, j, :N] = plan
+                plans[i, j, N:] = plan[-1]
+        poses = K.rollout(np.ascontiguousarray(w.others.reshape(n * n, 3)),
+                          plans.reshape(n * n, N + amax, 2), b, dt).reshape(n, n, N + amax, 3)
+        rows = age[..., None] + np.arange(N)  # drop the first a predicted steps
+        return np.take_along_axis(poses[..., :2], rows[..., None], axis=2)
