@@ -289,6 +289,7 @@ class RobotTrackingEnv(ParallelEnv):
         self._step = 0
         self._cum_sat = np.zeros(n, dtype=np.int64)
         self._dist = dist
+        self._dist_flags = (dist.actuation, dist.sensing)
         if dist.active:
             self._reset_disturbances(dist)
         self.agents = self.possible_agents[:]
@@ -380,9 +381,10 @@ class RobotTrackingEnv(ParallelEnv):
         sc = self.scenario
         t = self._step * sc.dt
         dist = self._dist
+        actuation, sensing = self._dist_flags
         robot_row = self._robot_row
         act = None
-        if req is not None and dist.actuation:
+        if req is not None and actuation:
             act = self._actuate(req, dist)
             req, robot_row = act["wheels"], self._true_row
         pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
@@ -404,7 +406,7 @@ class RobotTrackingEnv(ParallelEnv):
             self._wheels = wheels
         if act is not None:  # report the controller-level saturation, not the physical clip
             excess = act["excess"]
-        sensed = self._sense(pose, wheels, obs, dist) if dist.sensing else None
+        sensed = self._sense(pose, wheels, obs, dist) if sensing else None
         reward = -terms.sum(axis=1)
         collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
@@ -434,7 +436,7 @@ class RobotTrackingEnv(ParallelEnv):
                     "collision": ti[3],
                 },
             }
-        if dist.active:
+        if actuation or sensing:
             self._report(infos, dist, act, sensed)
         return obs_d, infos, collided, reward
 
