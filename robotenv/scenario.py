@@ -398,6 +398,10 @@ class Scenario:
         for i, o in enumerate(self.obstacles):
             if not isinstance(o, Obstacle):
                 raise ValueError(f"Scenario.obstacles[{i}] must be an Obstacle, got {o!r}")
+            for name in ("x", "y", "radius"):  # Obstacle itself accepts numeric strings
+                if not is_real(getattr(o, name)):
+                    raise FieldError("Scenario", f"obstacles[{i}].{name}", "a real number",
+                                     "a number", getattr(o, name))
         if not isinstance(self.robot, RobotSpec):
             raise ValueError(f"Scenario.robot must be a RobotSpec, got {self.robot!r}")
         if not isinstance(self.weights, RewardWeights):

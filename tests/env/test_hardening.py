@@ -129,6 +129,19 @@ def test_unreadable_file(tmp_path):
         p.chmod(0o600)
 
 
+def test_unreadable_file_message(tmp_path, monkeypatch):
+    """The same branch without relying on file permissions (root reads everything)."""
+    p = tmp_path / "locked.toml"
+    p.write_text(ROBOT0)
+
+    def deny(self):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(type(p), "read_bytes", deny)
+    with pytest.raises(ValueError, match=r"'.*locked.toml' cannot be read \(permission denied\)"):
+        load_scenario(p)
+
+
 def test_overlapping_obstacles_warn(tmp_path):
     text = ROBOT0 + "[[obstacles]]\nx = 1\ny = 1\nradius = 0.2\n"
     text += "[[obstacles]]\nx = 1.1\ny = 1\nradius = 0.2\n"
@@ -153,6 +166,10 @@ BAD_DIRECT = [
     ),
     (lambda: get_scenario("single").replace(max_steps=2.0), r"max_steps must be an int >= 1"),
     (lambda: get_scenario("single").replace(name=""), r"Scenario.name must be a non-empty"),
+    (
+        lambda: get_scenario("single").replace(obstacles=(Obstacle(x="1.0", y=0, radius=0.1),)),
+        r"Scenario.obstacles\[0\].x must be a real number, got \"1.0\" \(a string\)",
+    ),
 ]
 
 
