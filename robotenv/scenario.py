@@ -129,8 +129,12 @@ class FieldError(ValueError):
 
     def __init__(self, owner: str, name: str, rule: str, expected: str, value: Any):
         self.owner, self.field, self.expected, self.value = owner, name, expected, value
+        self.rule = rule
         shown = repr(value) if is_real(value) else describe(value)
         super().__init__(f"{owner}.{name} must be {rule}, got {shown}")
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.owner, self.field, self.rule, self.expected, self.value))
 
 
 def _check_real(owner: str, name: str, value: Any, expected: str) -> float:

@@ -179,6 +179,15 @@ def test_bad_dataclass_values(make, match):
         make()
 
 
+def test_field_error_pickles():
+    import pickle
+
+    with pytest.raises(ValueError) as info:
+        Lissajous(w0="0.2")
+    back = pickle.loads(pickle.dumps(info.value))
+    assert str(back) == str(info.value) and back.field == "w0"
+
+
 def test_documented_defaults_apply(tmp_path):
     sc = _load(tmp_path, ROBOT0, name="minimal.toml")
     assert sc.name == "minimal"
