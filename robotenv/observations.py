@@ -5,6 +5,9 @@ controller can act from observations alone: own absolute pose and time, the own 
 (from which, with the scenario's ``w0``, its whole future is known), the other robots' poses and
 velocities, and the nearest obstacles.
 
+With :class:`~robotenv.scenario.Disturbances` on, every field is computed from what the robot
+observes (its noisy own pose; the last received, noisy poses of the others), not the truth.
+
 For robot ``i`` with ``n`` robots, ``K = scenario.n_lookahead`` and ``M = scenario.n_obstacle_obs``:
 
 =====================  ==========  =============================================================

@@ -15,14 +15,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import robotenv
-from robotenv.scenario import Scenario, get_scenario, load_scenario
+from robotenv.scenario import Disturbances, Scenario, get_scenario, load_scenario
 
 SETTINGS = settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 
 TOP_KEYS = [
-    "name", "dt", "max_steps", "safety_distance", "obstacle_margin", "n_obstacle_obs",
+    "disturbances", "obs_noise", "actuation_noise", "wheel_base_factor", "wheel_accel_limit",
+    "delay_steps", "drop_prob", "others_noise", "name", "dt", "max_steps", "safety_distance",
+    "obstacle_margin", "n_obstacle_obs",
     "n_lookahead", "lookahead_dt", "robot", "weights", "robots", "obstacles",
 ]
 NESTED_KEYS = [
@@ -105,6 +107,18 @@ scenario_dicts = st.fixed_dictionaries(
                            scalars),
         "weights": st.one_of(_table(["tracking", "effort", "proximity", "collision"]), scalars),
         "obstacles": st.one_of(st.lists(obstacles, max_size=3), scalars),
+        "disturbances": st.one_of(
+            st.fixed_dictionaries({}, optional={
+                "obs_noise": _either(st.floats(0, 0.1)),
+                "actuation_noise": _either(st.floats(0, 0.1)),
+                "wheel_base_factor": _either(st.floats(0.5, 2)),
+                "wheel_accel_limit": _either(st.floats(0, 5)),
+                "delay_steps": _either(st.integers(0, 5)),
+                "drop_prob": _either(st.floats(0, 0.99)),
+                "others_noise": scalars,
+            }),
+            scalars,
+        ),
     },
 ).flatmap(lambda d: _weighted((9, st.just(d)), (1, st.just({**d, "junk": 1}))))
 
@@ -135,7 +149,12 @@ def test_scenario_dicts_give_env_or_named_error(data):
 
 
 # TOML text: a valid file with one value replaced by a hostile literal, or garbage
-BASE_LINES = get_scenario("paper-fast").to_toml().splitlines()
+BASE_LINES = (
+    get_scenario("paper-fast")
+    .replace(disturbances=Disturbances(obs_noise=0.01, delay_steps=1, drop_prob=0.1))
+    .to_toml()
+    .splitlines()
+)
 LITERALS = st.sampled_from([
     '"0.1"', "true", "false", "1e10", "10000000000", "-1", "0", "nan", "inf", "-inf", "[]",
     "[1, 2]", '["a", 0, 0]', "{}", "{ w0 = 0.2 }", "1979-05-27", '""', "1", "0.5", "-0.0",
