@@ -49,7 +49,7 @@ def integrate_one(x, y, th, v, om, dt):
 
 @njit(cache=True)
 def env_step_kernel(
-    pose, req, do_step, t, lead, look_t, obs_c, obs_r, robot, weights, n_obs_slots, obs_size
+    pose, req, do_step, t, lead, look_t, obs_c, obs_v, obs_r, robot, weights, n_obs_slots, obs_size
 ):
     """Advance (if ``do_step``) and observe.
 
@@ -60,7 +60,8 @@ def env_step_kernel(
         t: time after the step [s].
         lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
         look_t: ``(K,)`` look-ahead offsets [s].
-        obs_c: obstacle centres ``(m, 2)``.
+        obs_c: obstacle centres at time ``t`` ``(m, 2)``.
+        obs_v: obstacle velocities at time ``t`` ``(m, 2)`` (observed only).
         obs_r: obstacle radii ``(m,)``.
         robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
         weights: ``[tracking, effort, proximity, collision]``.
@@ -200,9 +201,11 @@ def env_step_kernel(
                 k = order[s]
                 o[p] = obs_c[k, 0] - x
                 o[p + 1] = obs_c[k, 1] - y
-                o[p + 2] = obs_r[k]
-                o[p + 3] = 1.0
-                p += 4
+                o[p + 2] = obs_v[k, 0]
+                o[p + 3] = obs_v[k, 1]
+                o[p + 4] = obs_r[k]
+                o[p + 5] = 1.0
+                p += 6
         # reward terms
         prox = prox_obs
         if dmin < safety:

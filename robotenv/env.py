@@ -12,6 +12,7 @@ from pettingzoo import ParallelEnv
 from robotenv._kernels import env_step_kernel
 from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
+from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario, get_scenario
 
 __all__ = ["RobotTrackingEnv"]
@@ -26,8 +27,9 @@ class RobotTrackingEnv(ParallelEnv):
     ## Description
     The task of Merabti, Belarbi & Bouchachi, "Single and Multi Objective Predictive Control of
     Mobile Robots": each robot ``i`` follows its own virtual leader on a figure-8
-    ``x = cos(w0 t + phi_i)``, ``y = sin(2 w0 t + phi_i)`` while avoiding static circular
-    obstacles and the other robots. In the ``paper`` scenario the two leaders run the same
+    ``x = cos(w0 t + phi_i)``, ``y = sin(2 w0 t + phi_i)`` while avoiding circular obstacles
+    (static, or moving on a line or on their own Lissajous curve: see :mod:`robotenv.obstacles`)
+    and the other robots. In the ``paper`` scenario the two leaders run the same
     figure-8 in opposite directions and meet head-on at the origin.
 
     ## Action Space
@@ -37,7 +39,7 @@ class RobotTrackingEnv(ParallelEnv):
     reported in ``infos[agent]["saturation"]``.
 
     ## Observation Space
-    Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (33 for the paper
+    Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (37 for the paper
     scenario); the named layout is documented in :mod:`robotenv.observations` and
     :meth:`decode_observation` splits a vector into its fields.
 
@@ -111,8 +113,10 @@ class RobotTrackingEnv(ParallelEnv):
         self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
         self._state_space = spaces.Box(-np.inf, np.inf, (self.state_size,), np.float32)
         # constant model data, as arrays
-        self._obs_c = np.array([[o.x, o.y] for o in sc.obstacles], float).reshape(-1, 2)
-        self._obs_r = np.array([o.radius for o in sc.obstacles], float)
+        self._motion = ObstacleMotion(sc.obstacles)
+        self._obs_c = self._motion.start
+        self._obs_v = np.zeros_like(self._obs_c)
+        self._obs_r = self._motion.radius
         self._look_t = sc.lookahead_dt * np.arange(1, sc.n_lookahead + 1)
         rb = sc.robot
         self._robot_row = np.array(
@@ -287,6 +291,10 @@ class RobotTrackingEnv(ParallelEnv):
         """Step (unless ``req`` is None) and observe: obs, infos, contact flags, rewards."""
         sc = self.scenario
         t = self._step * sc.dt
+        if self._motion.static:
+            centres, velocities = self._obs_c, self._obs_v
+        else:
+            centres, velocities = self._motion.states(t)
         pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
             self._pose,
             self._zero_req if req is None else req,
@@ -294,7 +302,8 @@ class RobotTrackingEnv(ParallelEnv):
             t,
             self._lead_rows,
             self._look_t,
-            self._obs_c,
+            centres,
+            velocities,
             self._obs_r,
             self._robot_row,
             self._weight_row,

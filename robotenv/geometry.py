@@ -24,12 +24,13 @@ def obstacle_clearance(
 
     Args:
         xy: ``(..., n, 2)`` robot centres.
-        centres: ``(m, 2)`` obstacle centres.
+        centres: ``(m, 2)`` obstacle centres, or ``(..., m, 2)`` (moving obstacles: the centres
+            at the same leading indices as ``xy``).
         radii: ``(m,)`` obstacle radii.
         robot_radius: robot body radius.
 
     Returns:
         ``(..., n, m)`` clearances.
     """
-    d = xy[..., :, None, :] - centres
+    d = xy[..., :, None, :] - np.asarray(centres)[..., None, :, :]
     return np.sqrt(np.sum(d * d, axis=-1)) - radii - robot_radius

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from fractions import Fraction
 
 import numpy as np
 
 from robotenv.scenario import Lissajous
 
-__all__ = ["LeaderParams", "reference"]
+__all__ = ["LeaderParams", "closed_period", "reference"]
 
 
 class LeaderParams:
@@ -55,3 +57,13 @@ def reference(
     vel = np.stack([-p.ax * p.w0 * np.sin(ax_arg), p.ay * p.ratio * p.w0 * np.cos(ay_arg)], axis=-1)
     heading = np.arctan2(vel[..., 1], vel[..., 0])
     return pos, vel, heading
+
+
+def closed_period(lead: Lissajous, max_denominator: int = 16) -> float:
+    """Time after which the curve closes [s]: ``2 pi q / w0`` for ``ratio = p / q`` in lowest terms.
+
+    The x component repeats every ``2 pi / w0``; with ratio 1.5 = 3/2 the whole curve needs two
+    of those. Irrational ratios are approximated with denominators up to ``max_denominator``.
+    """
+    q = Fraction(float(lead.ratio)).limit_denominator(max_denominator).denominator
+    return 2.0 * math.pi * q / lead.w0

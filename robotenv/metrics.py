@@ -16,7 +16,8 @@ Conventions, stated once:
   ``t_settle`` is :data:`DEFAULT_SETTLING_FRACTION` (10 %) of the recorded duration, so it
   scales with the scenario (31.4 s of the 314 s ``paper`` lap, 3.1 s of ``paper-fast``).
 * Contacts follow the environment: robots touch when their centres are closer than two body
-  radii; a robot touches an obstacle when the air gap is negative. A *collision* is an event: a
+  radii; a robot touches an obstacle when the air gap is negative (moving obstacles at their
+  centres at the same sample, :attr:`Episode.obstacle_centres`). A *collision* is an event: a
   maximal run of consecutive samples in contact, counted once per robot pair or per
   (robot, obstacle). A *near miss* is a run below the safety distance (robots) or the obstacle
   margin (obstacles) that never reaches contact.
@@ -28,6 +29,7 @@ Conventions, stated once:
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -116,7 +118,7 @@ class Episode:
     obstacle_margin: float
     """Clearance to keep from obstacles [m]."""
     obstacles: np.ndarray
-    """``(m, 3)`` obstacle centre x, y and radius [m]."""
+    """``(m, 3)`` obstacle centre x, y (at t = 0) and radius [m]."""
     leaders: np.ndarray
     """``(n, 7)`` leader parameters in use: w0, phase, ax, ay, ratio, cx, cy."""
     times: np.ndarray
@@ -149,6 +151,9 @@ class Episode:
     """``(K,)`` index of the applied member in each front (-1 if unknown)."""
     scenario_toml: str = ""
     """The full scenario as TOML, so the episode can be re-simulated or redrawn."""
+    obstacle_paths: np.ndarray | None = None
+    """``(T + 1, m, 2)`` obstacle centres at each sample time [m]; None: computed when needed
+    (static at :attr:`obstacles`, or the motion read from :attr:`scenario_toml`)."""
 
     # --- derived -------------------------------------------------------------------------
     @property
@@ -165,6 +170,30 @@ class Episode:
     def duration(self) -> float:
         """Recorded duration T dt [s]."""
         return self.n_steps * self.dt
+
+    @functools.cached_property
+    def obstacle_centres(self) -> np.ndarray:
+        """``(T + 1, m, 2)`` obstacle centres at every sample time [m] (moving obstacles too).
+
+        :attr:`obstacle_paths` if recorded; else the t = 0 centres held still, unless the
+        scenario TOML has moving obstacles, whose motion is then evaluated at :attr:`times`
+        (episodes written before moving obstacles load and measure as before).
+        """
+        if self.obstacle_paths is not None:
+            return np.asarray(self.obstacle_paths, dtype=np.float64)
+        static = np.broadcast_to(self.obstacles[:, :2], (len(self.times), len(self.obstacles), 2))
+        if not len(self.obstacles) or "motion =" not in self.scenario_toml:
+            return static
+        from robotenv.obstacles import obstacle_states
+
+        sc = self.rebuild_scenario()
+        if len(sc.obstacles) != len(self.obstacles):
+            raise ValueError(
+                f"episode has {len(self.obstacles)} obstacles but its scenario_toml "
+                f"{len(sc.obstacles)}"
+            )
+        pos, _ = obstacle_states(sc.obstacles, self.times)
+        return pos
 
     @property
     def leader_params(self) -> LeaderParams:
@@ -247,6 +276,7 @@ class Episode:
             rewards=np.zeros(wheels.shape[:2]) if rewards is None else np.asarray(rewards, float),
             solve_times=np.zeros(t_steps) if solve_times is None else np.asarray(solve_times),
             scenario_toml=scenario.to_toml(),
+            obstacle_paths=_obstacle_paths(scenario, times),
         )
 
     # --- storage -------------------------------------------------------------------------
@@ -290,6 +320,16 @@ class Episode:
                 else:
                     kwargs[f.name] = z[f.name]
         return cls(**kwargs)
+
+
+def _obstacle_paths(scenario: Scenario, times: np.ndarray) -> np.ndarray | None:
+    """Obstacle centres ``(T + 1, m, 2)`` at ``times`` if any obstacle moves, else None."""
+    from robotenv.obstacles import obstacle_states
+
+    if all(o.is_static for o in scenario.obstacles):
+        return None
+    pos, _ = obstacle_states(scenario.obstacles, times)
+    return pos
 
 
 # --- tracking ------------------------------------------------------------------------------
@@ -351,7 +391,7 @@ def forced_tracking_errors(ep: Episode) -> np.ndarray:
     ref = ep.references
     forced = np.zeros(ref.shape[:2])
     if len(ep.obstacles):
-        d = np.sqrt(np.sum((ref[:, :, None, :] - ep.obstacles[:, :2]) ** 2, axis=-1))
+        d = np.sqrt(np.sum((ref[:, :, None, :] - ep.obstacle_centres[:, None]) ** 2, axis=-1))
         need = ep.obstacles[:, 2] + ep.robot_radius + ep.obstacle_margin - d
         forced = np.maximum(forced, need.max(axis=-1))
     n = ep.n_robots
@@ -403,8 +443,10 @@ def obstacle_recovery_time(ep: Episode, recovered: float = 0.1) -> float:
     ref = ep.references
     worst = 0.0
     n_samples = len(ep.times)
-    for ox, oy, r in ep.obstacles:
+    centres = ep.obstacle_centres
+    for k, r in enumerate(ep.obstacles[:, 2]):
         blocked = r + ep.robot_radius + ep.obstacle_margin
+        ox, oy = centres[:, k, 0:1], centres[:, k, 1:2]  # (T + 1, 1): moving obstacles too
         inside = np.hypot(ref[..., 0] - ox, ref[..., 1] - oy) < blocked  # (T + 1, n)
         for i in range(ep.n_robots):
             for k in np.flatnonzero(inside[:-1, i] & ~inside[1:, i]) + 1:
@@ -432,7 +474,7 @@ def _obstacle_clearances(ep: Episode) -> np.ndarray:
     if not len(ep.obstacles):
         return np.zeros((len(ep.times), ep.n_robots, 0))
     return obstacle_clearance(
-        ep.poses[..., :2], ep.obstacles[:, :2], ep.obstacles[:, 2], ep.robot_radius
+        ep.poses[..., :2], ep.obstacle_centres, ep.obstacles[:, 2], ep.robot_radius
     )
 
 

@@ -3,7 +3,7 @@
 Every quantity is in the world frame (metres, seconds, radians) so that a model-predictive
 controller can act from observations alone: own absolute pose and time, the own leader's phase
 (from which, with the scenario's ``w0``, its whole future is known), the other robots' poses and
-velocities, and the nearest obstacles.
+velocities, and the nearest obstacles with their velocities.
 
 For robot ``i`` with ``n`` robots, ``K = scenario.n_lookahead`` and ``M = scenario.n_obstacle_obs``:
 
@@ -22,9 +22,10 @@ field                  size        meaning [unit]
 ``others``             6(n-1)      for every other robot j (in agent order, skipping i):
                                    x_j - x, y_j - y [m], cos, sin of theta_j, velocity
                                    vx_j, vy_j [m/s]
-``obstacles``          4M          nearest obstacles by clearance: centre minus own position
-                                   (dx, dy) [m], radius [m], present (1) or padding (0, with
-                                   dx = dy = radius = 0)
+``obstacles``          6M          nearest obstacles by clearance (at their current centres):
+                                   centre minus own position (dx, dy) [m], the obstacle's
+                                   velocity (vx, vy) [m/s] (0 for static ones), radius [m],
+                                   present (1) or padding (0, with every field 0)
 =====================  ==========  =============================================================
 """
 
@@ -46,6 +47,7 @@ class ObservationLayout:
         >>> layout = ObservationLayout(scenario)
         >>> fields = layout.decode(obs)           # dict of named arrays
         >>> fields["others"].shape                # (n - 1, 6)
+        >>> fields["obstacles"].shape             # (M, 6): dx, dy, vx, vy, radius, present
     """
 
     def __init__(self, scenario: Scenario):
@@ -59,7 +61,7 @@ class ObservationLayout:
             "leader_vel": (2,),
             "lookahead": (k, 2),
             "others": (n - 1, 6),
-            "obstacles": (m, 4),
+            "obstacles": (m, 6),
         }
         self.slices: dict[str, slice] = {}
         start = 0

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +46,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
+    "OBSTACLE_MOTIONS",
     "PRESETS",
     "Lissajous",
     "Obstacle",
@@ -133,21 +135,122 @@ class Lissajous:
         return 2.0 * math.pi / self.w0
 
 
+OBSTACLE_MOTIONS = ("static", "line", "lissajous")
+"""Kinds of obstacle motion (:attr:`Obstacle.motion`)."""
+
+_LISSAJOUS_START_TOL = 1e-9
+
+
+def _obstacle_real(name: str, value: Any) -> float:
+    """``value`` as a float if it is a finite real number (not a bool or a string)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"Obstacle.{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"Obstacle.{name} must be finite, got {value!r}")
+    return v
+
+
 @dataclass(frozen=True)
 class Obstacle:
-    """A static circular obstacle."""
+    """A circular obstacle: static, moving on a straight line, or on its own Lissajous curve.
+
+    ``x, y`` is the centre at t = 0; :func:`robotenv.obstacles.obstacle_states` gives the
+    centre and velocity at any time (the one definition of the motion).
+    """
 
     x: float
-    """Centre x [m]."""
+    """Centre x at t = 0 [m]."""
     y: float
-    """Centre y [m]."""
+    """Centre y at t = 0 [m]."""
     radius: float
     """Radius [m]."""
+    motion: str = "static"
+    """``"static"``, ``"line"`` (velocity ``vx, vy``, ping-pong over ``travel``) or
+    ``"lissajous"`` (the centre follows :attr:`path`)."""
+    vx: float = 0.0
+    """Velocity x of a ``"line"`` obstacle [m/s] (0 otherwise)."""
+    vy: float = 0.0
+    """Velocity y of a ``"line"`` obstacle [m/s] (0 otherwise)."""
+    travel: float = 0.0
+    """Length of a ``"line"`` obstacle's back-and-forth stroke from (x, y) along (vx, vy) [m];
+    0: unbounded straight motion."""
+    path: Lissajous | None = None
+    """Curve of a ``"lissajous"`` obstacle (None otherwise); (x, y) must be its point at t = 0."""
 
     def __post_init__(self) -> None:
-        _check_finite("Obstacle", "x", float(self.x))
-        _check_finite("Obstacle", "y", float(self.y))
-        _check_positive("Obstacle", "radius", float(self.radius))
+        for name in ("x", "y", "radius", "vx", "vy", "travel"):
+            object.__setattr__(self, name, _obstacle_real(name, getattr(self, name)))
+        if self.radius <= 0:
+            raise ValueError(f"Obstacle.radius must be > 0, got {self.radius!r}")
+        if not isinstance(self.motion, str) or self.motion not in OBSTACLE_MOTIONS:
+            raise ValueError(
+                f"Obstacle.motion must be one of {OBSTACLE_MOTIONS}, got {self.motion!r}"
+            )
+        if self.travel < 0:
+            raise ValueError(f"Obstacle.travel must be >= 0, got {self.travel!r}")
+        if self.motion != "line" and (self.vx != 0 or self.vy != 0 or self.travel != 0):
+            raise ValueError(
+                f"Obstacle.vx, vy and travel must be 0 for motion {self.motion!r} (only 'line' "
+                f"obstacles move on a line), got vx={self.vx!r}, vy={self.vy!r}, "
+                f"travel={self.travel!r}"
+            )
+        if self.motion == "line" and self.vx == 0 and self.vy == 0:
+            raise ValueError("Obstacle.vx, vy must not both be 0 for motion 'line' (use 'static')")
+        if self.motion == "lissajous":
+            if not isinstance(self.path, Lissajous):
+                raise ValueError(
+                    f"Obstacle.path must be a Lissajous for motion 'lissajous', got {self.path!r}"
+                )
+            x0, y0 = self.path_start(self.path)
+            if abs(self.x - x0) > _LISSAJOUS_START_TOL or abs(self.y - y0) > _LISSAJOUS_START_TOL:
+                raise ValueError(
+                    f"Obstacle.x, y = ({self.x!r}, {self.y!r}) must equal the path's point at "
+                    f"t = 0, ({x0!r}, {y0!r}), within {_LISSAJOUS_START_TOL} m "
+                    "(Obstacle.on_path builds it)"
+                )
+        elif self.path is not None:
+            raise ValueError(
+                f"Obstacle.path must be None for motion {self.motion!r}, got {self.path!r}"
+            )
+
+    @staticmethod
+    def path_start(path: Lissajous) -> tuple[float, float]:
+        """The point of ``path`` at t = 0 [m]."""
+        return (
+            path.cx + path.ax * math.cos(path.phase),
+            path.cy + path.ay * math.sin(path.phase),
+        )
+
+    @classmethod
+    def on_path(cls, path: Lissajous, radius: float) -> Obstacle:
+        """A ``"lissajous"`` obstacle of ``radius`` whose centre follows ``path`` from t = 0."""
+        x0, y0 = cls.path_start(path)
+        return cls(x0, y0, radius, motion="lissajous", path=path)
+
+    @property
+    def is_static(self) -> bool:
+        """True if the obstacle never moves."""
+        return self.motion == "static"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (a TOML ``[[obstacles]]`` table): static ones keep only x, y, radius."""
+        d: dict[str, Any] = {"x": self.x, "y": self.y, "radius": self.radius}
+        if self.motion == "line":
+            d.update(motion="line", vx=self.vx, vy=self.vy, travel=self.travel)
+        elif self.motion == "lissajous":
+            d.update(motion="lissajous", path=dataclasses.asdict(self.path))
+        return d
+
+    @classmethod
+    def from_dict(cls, table: Any, where: str = "obstacle") -> Obstacle:
+        """Build from a ``[[obstacles]]`` table (``path`` an inline Lissajous table)."""
+        if not isinstance(table, Mapping):
+            raise ValueError(f"{where} must be a table, got {table!r}")
+        table = dict(table)
+        if "path" in table:
+            table["path"] = _build(Lissajous, table["path"], f"{where}.path")
+        return _build(cls, table, where)
 
 
 @dataclass(frozen=True)
@@ -170,7 +273,7 @@ class RewardWeights:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete task: n robots, one leader each, static obstacles, timing and rewards.
+    """A complete task: n robots, one leader each, obstacles (static or moving), timing and rewards.
 
     Robot ``i`` tracks ``leaders[i]`` from ``starts[i]`` (x, y, theta). All robots share one
     :class:`RobotSpec`.
@@ -183,7 +286,7 @@ class Scenario:
     starts: tuple[tuple[float, float, float], ...] = ((0.25, 0.0, math.pi / 2),)
     """Start pose (x [m], y [m], theta [rad]) of each robot."""
     obstacles: tuple[Obstacle, ...] = ()
-    """Static circular obstacles."""
+    """Circular obstacles, static or moving (see :class:`Obstacle`)."""
     robot: RobotSpec = field(default_factory=RobotSpec)
     """Geometry and limits shared by all robots."""
     dt: float = 0.1
@@ -264,7 +367,10 @@ class Scenario:
         return self.max_steps * self.dt
 
     def check_poses(self, xy: Sequence[Sequence[float]], what: str = "poses") -> None:
-        """Raise ``ValueError`` if robots at ``xy`` would start in contact with anything."""
+        """Raise ``ValueError`` if robots at ``xy`` would start in contact with anything.
+
+        Obstacles are taken at their t = 0 centres (``Obstacle.x, y``).
+        """
         r = self.robot.radius
         for i, (x, y) in enumerate(xy):
             for k, o in enumerate(self.obstacles):
@@ -301,7 +407,7 @@ class Scenario:
             {"start": list(s), "leader": dataclasses.asdict(lead)}
             for s, lead in zip(self.starts, self.leaders, strict=True)
         ]
-        d["obstacles"] = [dataclasses.asdict(o) for o in self.obstacles]
+        d["obstacles"] = [o.to_dict() for o in self.obstacles]
         return d
 
     def to_toml(self) -> str:
@@ -348,7 +454,7 @@ class Scenario:
                 kwargs["starts"] = tuple(starts)
             if "obstacles" in data:
                 kwargs["obstacles"] = tuple(
-                    _build(Obstacle, o, f"{source}: obstacles[{k}]")
+                    Obstacle.from_dict(o, f"{source}: obstacles[{k}]")
                     for k, o in enumerate(data.pop("obstacles"))
                 )
             if "robot" in data:

@@ -13,6 +13,7 @@ leader_vel          2           own leader's velocity [m/s]
 lookahead           2K          future leader points minus own position [m]
 others              4(n-1)      per other robot: relative position [m], velocity [m/s]
 obstacles           2M          nearest obstacles' centres minus own position [m] (0: padding)
+obstacle_vel        2M          nearest obstacles' velocities [m/s] (0: static or padding)
 ==================  ==========  ===============================================================
 
 The same function serves training (:class:`BodyFrameWrapper`) and the controllers
@@ -44,7 +45,7 @@ def feature_size(layout: ObservationLayout, observation: str) -> int:
     k = layout.shapes["lookahead"][0]
     n_others = layout.shapes["others"][0]
     m = layout.shapes["obstacles"][0]
-    return layout.size + 4 + 2 * k + 4 * n_others + 2 * m
+    return layout.size + 4 + 2 * k + 4 * n_others + 4 * m
 
 
 def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -70,6 +71,7 @@ def add_body_frame(obs: np.ndarray, layout: ObservationLayout) -> np.ndarray:
             others[..., 0:2],
             others[..., 4:6],
             f["obstacles"][..., 0:2],
+            f["obstacles"][..., 2:4],
         ],
         axis=-2,
     )

@@ -93,7 +93,8 @@ def test_obstacle_slots_nearest_first():
         clr = obstacle_clearance(xy[None], centres, radii, sc.robot.radius)[0]
         order = np.argsort(clr)
         np.testing.assert_allclose(f[:, :2], centres[order] - xy, atol=1e-6)
-        np.testing.assert_allclose(f[:, 2:], np.column_stack([radii[order], [1, 1]]))
+        np.testing.assert_array_equal(f[:, 2:4], 0.0)  # static: zero velocity
+        np.testing.assert_allclose(f[:, 4:], np.column_stack([radii[order], [1, 1]]))
         assert np.isclose(infos[a]["obstacle_clearance"], clr.min(), atol=1e-12)
 
 
@@ -102,6 +103,6 @@ def test_obstacle_padding():
     env = robotenv.parallel_env(scenario=sc)
     obs, _ = env.reset(seed=0)
     f = env.decode_observation(obs["robot_0"])["obstacles"]
-    assert f.shape == (4, 4)
+    assert f.shape == (4, 6)
     np.testing.assert_array_equal(f[2:], 0.0)
-    assert np.all(f[:2, 3] == 1.0)
+    assert np.all(f[:2, 5] == 1.0)

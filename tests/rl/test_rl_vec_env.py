@@ -15,9 +15,11 @@ from agents.rl._deps import require  # noqa: E402
 from agents.rl.rewards import ShapedReward  # noqa: E402
 from agents.rl.single import SingleAgentEnv  # noqa: E402
 from agents.rl.vec_env import EPISODE_METRICS, ParallelVecEnv, make_vec_env  # noqa: E402
-from robotenv import Lissajous, Obstacle, Scenario, get_scenario  # noqa: E402
+from robotenv import Lissajous, ObservationLayout, Obstacle, Scenario, get_scenario  # noqa: E402
 
 ROUTES = ["robotenv", "supersuit"]
+# observation length of paper-fast (2 robots, 3 look-ahead points, 2 obstacle slots)
+OBS = ObservationLayout(get_scenario("paper-fast")).size
 NOISE = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
 
 
@@ -48,13 +50,13 @@ def test_shapes_and_dtypes(route):
     venv = make_vec_env("paper-fast", 3, seed=0, route=route, monitor=False)
     assert isinstance(venv, VecEnv)
     assert venv.num_envs == 6  # 3 copies x 2 robots
-    assert venv.observation_space.shape == (33,) and venv.action_space.shape == (2,)
+    assert venv.observation_space.shape == (OBS,) and venv.action_space.shape == (2,)
     obs = venv.reset()
-    assert obs.shape == (6, 33) and obs.dtype == np.float32
+    assert obs.shape == (6, OBS) and obs.dtype == np.float32
     assert all(venv.observation_space.contains(o) for o in obs)
     actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
     obs, rew, done, infos = venv.step(actions)
-    assert obs.shape == (6, 33) and obs.dtype == np.float32
+    assert obs.shape == (6, OBS) and obs.dtype == np.float32
     assert rew.shape == (6,) and np.issubdtype(rew.dtype, np.floating)
     assert done.shape == (6,) and done.dtype == bool and not done.any()
     assert isinstance(infos, (list, tuple)) and len(infos) == 6
@@ -73,7 +75,7 @@ def test_truncation_reaches_sb3_as_timelimit(route):
     for info in infos:
         assert info["TimeLimit.truncated"] is True
         term = info["terminal_observation"]
-        assert term.shape == (33,) and venv.observation_space.contains(term)
+        assert term.shape == (OBS,) and venv.observation_space.contains(term)
         assert term[6] == pytest.approx(0.5)  # time field of the last state: 5 steps of 0.1 s
         assert info["ep_length"] == 5 and info["ep_collision"] == 0.0
         assert set(EPISODE_METRICS) <= set(info)
