@@ -23,6 +23,7 @@ from robotenv.scenario import (
     load_scenario,
     preset_names,
 )
+from robotenv.suite import suite, suite_names  # noqa: E402  (after scenario: suite needs it)
 
 __version__ = "0.1.0"
 
@@ -41,6 +42,8 @@ __all__ = [
     "parallel_env",
     "preset_names",
     "raw_env",
+    "suite",
+    "suite_names",
 ]
 
 ENV_ID = "robotenv/RobotTracking-v0"

@@ -590,17 +590,24 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def get_scenario(scenario: str | Path | Scenario | None = None) -> Scenario:
-    """Resolve a preset name, a TOML path or a :class:`Scenario` (``None`` is ``"paper"``)."""
+    """Resolve a preset, suite name (``"suite:v1/test/7"``), TOML path or :class:`Scenario`.
+
+    ``None`` is ``"paper"``.
+    """
     if scenario is None:
         return PRESETS["paper"]()
     if isinstance(scenario, Scenario):
         return scenario
     s = str(scenario)
+    if s.startswith("suite:"):
+        from robotenv.suite import get_suite_scenario
+
+        return get_suite_scenario(s)
     if s in PRESETS:
         return PRESETS[s]()
     if s.endswith(".toml") or Path(s).is_file():
         return load_scenario(s)
     raise ValueError(
-        f"unknown scenario {s!r}: use a preset name ({', '.join(preset_names())}) "
-        "or the path of a .toml file"
+        f"unknown scenario {s!r}: use a preset name ({', '.join(preset_names())}), a suite "
+        "name such as 'suite:v1/train/0', or the path of a .toml file"
     )
