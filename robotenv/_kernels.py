@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["env_step_kernel", "integrate_one", "saturate_one"]
+__all__ = ["env_step_kernel", "integrate_one", "obstacle_state_kernel", "saturate_one"]
 
 
 @njit(cache=True, inline="always")
@@ -220,3 +220,61 @@ def env_step_kernel(
         scal[i, 3] = 1.0 if robot_hit else 0.0
         scal[i, 4] = 1.0 if obst_hit else 0.0
     return new, wheels, excess, obs, terms, scal, ref
+
+
+@njit(cache=True)
+def obstacle_state_kernel(t, kind, start, v, travel, path):
+    """Scalar-time :meth:`robotenv.obstacles.ObstacleMotion.states` (the env's fast path).
+
+    Args:
+        t: time [s].
+        kind: ``(m,)`` 0 static, 1 line, 2 lissajous.
+        start: ``(m, 2)`` centres at t = 0.
+        v: ``(m, 2)`` line velocities (0 for the others).
+        travel: ``(m,)`` line strokes (0: unbounded).
+        path: ``(m, 7)`` Lissajous rows w0, phase, ax, ay, ratio, cx, cy (0 for the others).
+
+    Returns:
+        centres ``(m, 2)`` and velocities ``(m, 2)`` at ``t``.
+    """
+    m = kind.shape[0]
+    pos = np.empty((m, 2))
+    vel = np.zeros((m, 2))
+    for k in range(m):
+        if kind[k] == 1:
+            speed = math.hypot(v[k, 0], v[k, 1])
+            s = speed * t
+            length = travel[k]
+            d = s
+            sign = 1.0
+            if length > 0.0:
+                folded = s % (2.0 * length)
+                if folded < length:
+                    d = folded
+                else:
+                    d = 2.0 * length - folded
+                    sign = -1.0
+            pos[k, 0] = start[k, 0] + d * (v[k, 0] / speed)
+            pos[k, 1] = start[k, 1] + d * (v[k, 1] / speed)
+            vel[k, 0] = sign * v[k, 0]
+            vel[k, 1] = sign * v[k, 1]
+        elif kind[k] == 2:
+            w0, ph, ax, ay, ratio, cx, cy = (
+                path[k, 0],
+                path[k, 1],
+                path[k, 2],
+                path[k, 3],
+                path[k, 4],
+                path[k, 5],
+                path[k, 6],
+            )
+            a1 = w0 * t + ph
+            a2 = ratio * w0 * t + ph
+            pos[k, 0] = cx + ax * math.cos(a1)
+            pos[k, 1] = cy + ay * math.sin(a2)
+            vel[k, 0] = -ax * w0 * math.sin(a1)
+            vel[k, 1] = ay * ratio * w0 * math.cos(a2)
+        else:
+            pos[k, 0] = start[k, 0]
+            pos[k, 1] = start[k, 1]
+    return pos, vel

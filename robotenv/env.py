@@ -294,7 +294,7 @@ class RobotTrackingEnv(ParallelEnv):
         if self._motion.static:
             centres, velocities = self._obs_c, self._obs_v
         else:
-            centres, velocities = self._motion.states(t)
+            centres, velocities = self._motion.state_at(t)
         pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
             self._pose,
             self._zero_req if req is None else req,

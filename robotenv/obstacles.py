@@ -52,6 +52,23 @@ class ObstacleMotion:
         self._speed = np.hypot(self._v[:, 0], self._v[:, 1])
         self._travel = np.array([o.travel for o in lines], float)
         self._paths = LeaderParams([obstacles[k].path for k in self._liss])
+        # the same parameters per obstacle, for the compiled scalar-time twin (state_at)
+        codes = {"static": 0, "line": 1, "lissajous": 2}
+        self._kind = np.array([codes[o.motion] for o in obstacles], np.int64)
+        self._vm = np.array([[o.vx, o.vy] for o in obstacles], float).reshape(-1, 2)
+        self._travel_m = np.array([o.travel for o in obstacles], float)
+        self._path_m = np.zeros((self.m, 7))
+        for k in self._liss:
+            pth = obstacles[k].path
+            self._path_m[k] = [pth.w0, pth.phase, pth.ax, pth.ay, pth.ratio, pth.cx, pth.cy]
+
+    def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`states` at one time, compiled (the env's per-step path): ``(m, 2)`` each."""
+        from robotenv._kernels import obstacle_state_kernel
+
+        return obstacle_state_kernel(
+            float(t), self._kind, self.start, self._vm, self._travel_m, self._path_m
+        )
 
     def states(self, times: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Centres and velocities at ``times`` (shape ``T``): ``pos, vel`` of shape ``T + (m, 2)``.

@@ -305,3 +305,17 @@ def test_toml_obstacle_errors_name_the_key(tmp_path):
     bad.write_text(bad.read_text().replace(", wobble = 1.0", ""))
     with pytest.raises(ValueError, match=r"obstacles\[0\].*path's point at t = 0"):
         load_scenario(bad)
+
+
+def test_compiled_state_at_equals_batched_states():
+    """The env steps with the compiled scalar-time twin; it must agree with the one definition."""
+    from robotenv.obstacles import ObstacleMotion
+
+    extra = Obstacle(0.2, 0.1, 0.1, motion="line", vx=0.05, vy=0.0)
+    motion = ObstacleMotion((*moving_scenario().obstacles, extra))
+    times = np.concatenate([np.linspace(0.0, 100.0, 1001), [7.5, 15.0, 22.5]])  # + reversals
+    pos, vel = motion.states(times)
+    for k, t in enumerate(times):
+        p1, v1 = motion.state_at(t)
+        np.testing.assert_allclose(p1, pos[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(v1, vel[k], rtol=0, atol=1e-12)
