@@ -16,7 +16,7 @@ import numpy as np
 from robotenv import metrics
 from robotenv.io import atomic_write_bytes
 from robotenv.metrics import Episode
-from robotenv.rendering import COLORS, draw_scene
+from robotenv.rendering import COLORS, draw_scene, scene_limits
 from robotenv.scenario import Scenario
 
 __all__ = [
@@ -75,10 +75,12 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
     else:
         k_close = None
     t_steps = ep.times[:-1]
+    limits = scene_limits(sc)
     for i in range(n):
         c = COLORS[i % len(COLORS)]
         ax = axes[i, 0]
-        draw_scene(ax, sc, ep.leader_params)
+        # obstacles where they were at the closest approach (the bodies drawn below)
+        draw_scene(ax, sc, ep.leader_params, time=0.0 if k_close is None else ep.times[k_close])
         for j in range(n):
             if j != i:
                 ax.plot(xy[:, j, 0], xy[:, j, 1], "-", color=COLORS[j % len(COLORS)], lw=0.8,
@@ -93,8 +95,8 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
                                     color=COLORS[j % len(COLORS)], alpha=0.6))
             ax.plot([], [], "o", color="0.5", alpha=0.6,
                     label=f"closest approach t={ep.times[k_close]:.1f} s")
-        ax.set_xlim(-1.4, 1.4)
-        ax.set_ylim(-1.4, 1.4)
+        ax.set_xlim(*limits[0])
+        ax.set_ylim(*limits[1])
         ax.legend(loc="upper right", fontsize=7)
         ax.set_title(f"({_PANEL[2 * i]}) robot_{i} trajectory", fontsize=10)
         ax = axes[i, 1]

@@ -29,8 +29,14 @@ The generator (parameters in :class:`SuiteParams`), per scenario:
    the path point, at 0.03-0.15 m/s.
 5. Starts: 0.03-0.10 m off each leader's start point in a random direction, heading along the
    path.
-6. The draw is kept only if :func:`feasibility_problems` finds nothing, else drawn again from
-   the same generator (up to ``max_attempts``).
+6. Every leader and obstacle is checked as it is added and redrawn (from the same generator)
+   until it passes; the whole scenario must pass :func:`feasibility_problems`. The numbers of
+   robots and obstacles are drawn first and kept, so the checks do not thin out the crowded
+   scenarios; they do reject moving obstacles more often than static ones (about a quarter of
+   v1's obstacles move, for ``moving_fraction = 0.4``).
+
+``robotenv.suite`` is this module's :func:`suite` function (it shadows the module as an
+attribute of the package): import the rest with ``from robotenv.suite import SuiteParams``.
 """
 
 from __future__ import annotations
