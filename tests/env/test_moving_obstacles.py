@@ -46,7 +46,9 @@ def _fixture_scenarios():
 def test_static_scenarios_bit_identical_to_recorded(key, sc):
     """``data/static_reference.npz`` was recorded with the code before moving obstacles (same
     scenarios, reset options, seed and random wheel speeds). The observation then had 4 fields
-    per obstacle (dx, dy, radius, present); the new one has vx, vy (0 here) in between."""
+    per obstacle (dx, dy, radius, present); the new one has vx, vy (0 here) in between. The
+    comparison is exact: a platform whose libm rounds cos/sin differently would fail it without
+    a behaviour change (recorded with numpy/numba on Linux x86-64)."""
     ref = np.load(DATA / "static_reference.npz")
     env = robotenv.parallel_env(scenario=sc, collision_mode="continue", max_cycles=80)
     layout = env.layout

@@ -24,7 +24,8 @@ from robotenv.suite import (
 )
 
 # sha256 of the concatenated TOML of every scenario of the split; changes only if the generator
-# (or the TOML writer) changes, which must never happen for a published version
+# (or the TOML writer) changes, which must never happen for a published version. The curves'
+# w0 and phases come from numpy's sin/cos/hypot: recorded on Linux x86-64.
 SUITE_HASHES = {
     "train": "d9f22246a1cc599007aa142e34ce87915b1f8054497b74c0168d232cd7a535ee",
     "test": "3cd2df2618efdde67673041893bc5b347b160bfa47ac2841b1cdf71181179d4f",
