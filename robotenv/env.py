@@ -14,6 +14,7 @@ from robotenv._kernels import env_step_kernel
 from robotenv.dynamics import saturate
 from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
+from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import (
     Disturbances,
     FieldError,
@@ -51,8 +52,9 @@ class RobotTrackingEnv(ParallelEnv):
     ## Description
     The task of Merabti, Belarbi & Bouchachi, "Single and Multi Objective Predictive Control of
     Mobile Robots": each robot ``i`` follows its own virtual leader on a figure-8
-    ``x = cos(w0 t + phi_i)``, ``y = sin(2 w0 t + phi_i)`` while avoiding static circular
-    obstacles and the other robots. In the ``paper`` scenario the two leaders run the same
+    ``x = cos(w0 t + phi_i)``, ``y = sin(2 w0 t + phi_i)`` while avoiding circular obstacles
+    (static, or moving on a line or on their own Lissajous curve: see :mod:`robotenv.obstacles`)
+    and the other robots. In the ``paper`` scenario the two leaders run the same
     figure-8 in opposite directions and meet head-on at the origin.
 
     ## Action Space
@@ -62,7 +64,7 @@ class RobotTrackingEnv(ParallelEnv):
     reported in ``infos[agent]["saturation"]``.
 
     ## Observation Space
-    Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (33 for the paper
+    Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (37 for the paper
     scenario); the named layout is documented in :mod:`robotenv.observations` and
     :meth:`decode_observation` splits a vector into its fields.
 
@@ -170,8 +172,10 @@ class RobotTrackingEnv(ParallelEnv):
         low[2:-1:7] = -math.pi
         self._state_space = spaces.Box(low, -low, (self.state_size,), np.float64)
         # constant model data, as arrays
-        self._obs_c = np.array([[o.x, o.y] for o in sc.obstacles], float).reshape(-1, 2)
-        self._obs_r = np.array([o.radius for o in sc.obstacles], float)
+        self._motion = ObstacleMotion(sc.obstacles)
+        self._obs_c = self._motion.start
+        self._obs_v = np.zeros_like(self._obs_c)
+        self._obs_r = self._motion.radius
         self._look_t = sc.lookahead_dt * np.arange(1, sc.n_lookahead + 1)
         rb = sc.robot
         self._robot_row = np.array(
@@ -387,6 +391,10 @@ class RobotTrackingEnv(ParallelEnv):
         if req is not None and actuation:
             act = self._actuate(req, dist)
             req, robot_row = act["wheels"], self._true_row
+        if self._motion.static:
+            centres, velocities = self._obs_c, self._obs_v
+        else:
+            centres, velocities = self._motion.state_at(t)
         pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
             self._pose,
             self._zero_req if req is None else req,
@@ -394,7 +402,8 @@ class RobotTrackingEnv(ParallelEnv):
             t,
             self._lead_rows,
             self._look_t,
-            self._obs_c,
+            centres,
+            velocities,
             self._obs_r,
             robot_row,
             self._weight_row,
@@ -538,10 +547,11 @@ class RobotTrackingEnv(ParallelEnv):
                             np.cos(oj[..., 2]), np.sin(oj[..., 2]),
                             vj[..., 0] * np.cos(th), vj[..., 0] * np.sin(th)], axis=-1)
             f[:, sl["others"]] = blk.reshape(n, -1)
-        m = L.shapes["obstacles"][0]
+        m, width = L.shapes["obstacles"]
         if m:
-            ob = f[:, sl["obstacles"]].reshape(n, m, 4)
-            ob[..., :2] -= shift[:, None, :] * ob[..., 3:4]  # padding stays zero
+            # per slot dx, dy, vx, vy, radius, present: shift the offsets, padding stays zero
+            ob = f[:, sl["obstacles"]].reshape(n, m, width)
+            ob[..., :2] -= shift[:, None, :] * ob[..., width - 1 : width]
             f[:, sl["obstacles"]] = ob.reshape(n, -1)
         obs[:] = f
         return {"own": own, "others": others, "vel": vel, "age": age, "e_own": e_own,
