@@ -30,7 +30,20 @@ def test_off_is_bit_identical_to_recorded(k):
     for options in (opts, {**opts, **off}):
         got = rollout(scenario, seed, options)
         for name, arr in got.items():
+            if name == "obs":  # the fixture predates obstacle velocities in the observation
+                arr = _v0_observation(scenario, arr)
             np.testing.assert_array_equal(arr, ref[f"{k}_{name}"], err_msg=f"{k}_{name}")
+
+
+def _v0_observation(scenario, obs):
+    """The v0 layout: per obstacle slot dx, dy, radius, present (no vx, vy)."""
+    layout = robotenv.ObservationLayout(robotenv.get_scenario(scenario))
+    sl = layout.slices["obstacles"]
+    m, width = layout.shapes["obstacles"]
+    ob = obs[..., sl].reshape(*obs.shape[:-1], m, width)
+    assert np.all(ob[..., 2:4] == 0), "static obstacles have zero velocity"
+    old = ob[..., [0, 1, width - 2, width - 1]].reshape(*obs.shape[:-1], 4 * m)
+    return np.concatenate([obs[..., : sl.start], old, obs[..., sl.stop :]], axis=-1)
 
 
 def _run(options, seed=0, steps=40, scenario="paper-fast", act=GO):

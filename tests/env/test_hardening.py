@@ -168,7 +168,7 @@ BAD_DIRECT = [
     (lambda: get_scenario("single").replace(name=""), r"Scenario.name must be a non-empty"),
     (
         lambda: get_scenario("single").replace(obstacles=(Obstacle(x="1.0", y=0, radius=0.1),)),
-        r"Scenario.obstacles\[0\].x must be a real number, got \"1.0\" \(a string\)",
+        r"Obstacle.x must be a real number, got '1.0'",
     ),
 ]
 
