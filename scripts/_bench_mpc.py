@@ -15,7 +15,7 @@ NLP per robot, like ``pso``) and ``ipopt-central`` (one NLP over both robots, li
 the script prints the ratios of controller time (median and max) and of closed-loop quality
 (cost, RMSE) of each PSO agent to its IPOPT counterpart.
 
-Episodes are run by :func:`robotenv.evaluate.run_episode` and measured by
+Episodes are run by :func:`harness.runner.run_episode` and measured by
 :func:`robotenv.metrics.episode_metrics`, exactly as ``scripts/evaluate.py`` does.
 
 Run alone (``python scripts/_bench_mpc.py [--steps N]``) or as ``scripts/benchmark.py mpc``.
@@ -75,7 +75,7 @@ def cold_start(name: str, scenario: str) -> dict[str, float]:
 
 def _run(name, sc, seed, steps, opts):
     from robotenv import metrics
-    from robotenv.evaluate import run_episode
+    from harness.runner import run_episode
 
     t0 = time.perf_counter()
     ep = run_episode(name, sc, seed, steps=steps, options={"seed": seed, **opts})

@@ -106,7 +106,7 @@ def test_obstacle_contacts_and_clearance():
 
 
 def test_collisions_agree_with_env_flags():
-    from robotenv.evaluate import run_episode
+    from harness.runner import run_episode
 
     ep = run_episode("tracker", "paper-fast", seed=0, steps=100)
     cols = metrics.collisions(ep)

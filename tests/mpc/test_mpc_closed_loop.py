@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from robotenv import metrics
-from robotenv.evaluate import run_episode
+from harness.runner import run_episode
 from robotenv.metrics import Episode
 from robotenv.scenario import get_scenario
 

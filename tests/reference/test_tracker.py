@@ -7,7 +7,7 @@ import agents
 from agents.reference.tracker import KanayamaTracker, leader_angular_rate
 from robotenv import metrics
 from robotenv.env import RobotTrackingEnv
-from robotenv.evaluate import run_episode
+from harness.runner import run_episode
 from robotenv.leaders import LeaderParams, reference
 from robotenv.scenario import Lissajous, get_scenario
 

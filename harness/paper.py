@@ -4,7 +4,7 @@ Merabti, Belarbi & Bouchachi, "Single and Multi Objective Predictive Control of 
 ``python scripts/reproduce_paper.py --out results/paper`` (also ``make evaluate`` and
 ``python scripts/evaluate.py --paper``) runs PSO-NMPC (``pso``), MOPSO-NMPC (``mopso``) and
 WS-MOMPC (``ws``), plus the Kanayama tracker as a reference row, on the ``paper`` scenario over
-a few seeds, writes every output of :mod:`robotenv.evaluate` and ``paper.md``.
+a few seeds, writes every output of :mod:`harness.evaluation` and ``paper.md``.
 
 What the paper says, and how it is measured here (thresholds in :data:`THRESHOLDS`):
 
@@ -45,8 +45,11 @@ from typing import Any
 
 import numpy as np
 
+from harness.cli import ArgumentParser, DefaultsHelpFormatter, agent_class, check_run_args
+from harness.evaluation import RunResult, evaluate
+from harness.report import summary_table
+from harness.storage import OutputError, OutputFolder
 from robotenv import metrics
-from robotenv.evaluate import DefaultsHelpFormatter
 from robotenv.io import atomic_write_text
 from robotenv.metrics import Episode
 
@@ -281,8 +284,6 @@ def paper_markdown(
     figures: Sequence[str],
 ) -> str:
     """The text of ``paper.md``."""
-    from robotenv.evaluate import summary_table
-
     n_ok = sum(c.verdict == "holds" for c in checks)
     lines = [
         "# The paper, reproduced",
@@ -302,7 +303,7 @@ def paper_markdown(
     lines += [
         "",
         "Thresholds: " + ", ".join(f"`{k}` = {v}" for k, v in THRESHOLDS.items())
-        + " (see `robotenv.paper`). Crossing windows are the times when the two leaders are "
+        + " (see `harness.paper`). Crossing windows are the times when the two leaders are "
         f"closer than {metrics.DEFAULT_CROSSING_FACTOR:g} safety distances; metrics are "
         "defined in `robotenv.metrics`.",
         "",
@@ -338,7 +339,7 @@ def paper_markdown(
 
 
 def reproduce(
-    out: str | Path = "results/paper",
+    out: str | Path | OutputFolder = "results/paper",
     *,
     seeds: Sequence[int] = (0, 1, 2, 3, 4),
     steps: int | None = None,
@@ -347,30 +348,32 @@ def reproduce(
     progress: bool = False,
     animation: str | None = None,
     quiet: bool = False,
-) -> tuple[dict[str, Any], list[Check]]:
+    resume: bool = False,
+    fail_fast: bool = False,
+) -> tuple[RunResult, list[Check]]:
     """Run the paper's controllers on ``paper``, write all outputs and ``paper.md``.
 
     Agents whose module cannot be imported are skipped and their claims reported as
-    "not measured". Returns the summary and the checks.
+    "not measured". Returns what :func:`harness.evaluation.evaluate` did and the checks (of
+    every finished episode in ``out``, also after an interrupt).
     """
-    from robotenv import evaluate as ev
-
     run, skipped = [], {}
     for a in agents_:
         try:
-            ev._agent_class(a)
+            agent_class(a)
         except Exception as exc:  # noqa: BLE001 - report any import failure by name
             skipped[a] = f"{type(exc).__name__}: {exc}"
             continue
         run.append(a)
-    if not quiet:
-        for a, why in skipped.items():
-            print(f"skipping {a}: {why}", file=sys.stderr)
+    say = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
+    for a, why in skipped.items():
+        say(f"skipping {a}: {why}")
     if not run:
         raise RuntimeError(f"none of the agents {list(agents_)} can be imported: {skipped}")
     result: dict[str, Any] = {}
 
     def report(stage: Path, summary, records, episodes) -> None:
+        say("checking the paper's claims")
         checks = claims(summary, episodes, skipped)
         figs = [f"figures/{a}.png" for a in run if (stage / "figures" / f"{a}.png").exists()]
         for extra in ("comparison", "mopso_pareto"):
@@ -385,43 +388,69 @@ def reproduce(
         )
         result["checks"] = checks
 
-    summary = ev.evaluate(
+    res = evaluate(
         run, "paper", seeds, out=out, steps=steps, workers=workers, skipped=skipped,
-        progress=progress, animation=animation, report=report,
+        progress=progress, animation=animation, report=report, resume=resume,
+        fail_fast=fail_fast, say=say,
     )
-    return summary, result["checks"]
+    return res, result["checks"]
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
-    """Command line of ``scripts/reproduce_paper.py``."""
-    from robotenv.evaluate import check_run_args
+    """Command line of ``scripts/reproduce_paper.py`` (exit codes as ``harness.cli``)."""
+    from harness.sweep import Interrupted, interrupts
 
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog=prog, description=__doc__.split("\n\n")[0],
         formatter_class=DefaultsHelpFormatter,
     )
-    p.add_argument("--out", default="results/paper", help="output folder")
+    p.add_argument("--out", default="results/paper",
+                   help="output folder (only files this tool wrote there are replaced)")
     p.add_argument("--seeds", default=DEFAULT_SEEDS, help="seeds: '0-2' or '0,3,5'")
     p.add_argument("--steps", type=int, default=None, help="cut the lap short (steps)")
     p.add_argument("--workers", type=int, default=2, help="episodes run in parallel")
     p.add_argument("--agents", nargs="+", default=list(DEFAULT_AGENTS),
                    help="controllers to run (the paper's three plus the tracker reference)")
+    p.add_argument("--max-episodes", type=int, default=None,
+                   help="refuse to start more episodes than this (default: 1000)")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the finished episodes in --out, run only the rest")
+    p.add_argument("--fail-fast", action="store_true", help="stop at the first failed episode")
     p.add_argument("--gif", action="store_true", help="animate one episode per agent")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no printed table")
-    args = p.parse_args(None if argv is None else list(argv))
-    import agents
+    try:
+        with interrupts():
+            args = p.parse_args(None if argv is None else list(argv))
+            import agents
 
-    bad = [a for a in args.agents if a not in agents.available()]
-    if bad:
-        p.error(f"unknown agent(s) {bad}; valid: {', '.join(agents.available())}")
-    seeds = check_run_args(p, args)
-    summary, checks = reproduce(
-        args.out, seeds=seeds, steps=args.steps, workers=args.workers, agents_=args.agents,
-        progress=not args.quiet and sys.stderr.isatty(),
-        animation="gif" if args.gif else None, quiet=args.quiet,
-    )
+            bad = [a for a in args.agents if a not in agents.available()]
+            if bad:
+                p.error(f"unknown agent(s) {bad}; valid: {', '.join(agents.available())}")
+            seeds = check_run_args(p, args, n_agents=len(args.agents))
+            try:
+                folder = OutputFolder(args.out)
+                res, checks = reproduce(
+                    folder, seeds=seeds, steps=args.steps, workers=args.workers,
+                    agents_=args.agents, progress=not args.quiet and sys.stderr.isatty(),
+                    animation="gif" if args.gif else None, quiet=args.quiet,
+                    resume=args.resume, fail_fast=args.fail_fast,
+                )
+            except OutputError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+    except Interrupted as exc:
+        print(f"interrupted by {exc} before any episode finished", file=sys.stderr)
+        return exc.exit_code
+    if res.interrupted is not None:
+        print(f"interrupted by {res.interrupted}: {res.finished + res.reused} of {res.planned} "
+              f"episodes finished; paper.md of those written to {str(res.out)!r}; run again "
+              "with --resume to finish", file=sys.stderr)
+        return res.exit_code
     if not args.quiet:
         for c in checks:
             print(f"[{c.verdict}] {c.claim}: {c.measured}")
         print(f"wrote {Path(args.out) / 'paper.md'}", file=sys.stderr)
-    return 0
+    if res.failed:
+        print(f"error: {res.failed} episode(s) failed (see {str(res.out / 'summary.md')!r})",
+              file=sys.stderr)
+    return res.exit_code

@@ -20,12 +20,14 @@ from robotenv.rendering import COLORS, draw_scene
 from robotenv.scenario import Scenario
 
 __all__ = [
+    "animate_all",
     "comparison_figure",
     "episode_figure",
     "pareto_figure",
     "redraw",
     "save_figure",
     "write_animation",
+    "write_figures",
 ]
 
 _PANEL = "abcdefghijklmnopqrstuvwxyz"
@@ -250,9 +252,43 @@ def redraw(paths: Sequence[str | Path], out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     written = []
     first: dict[str, Episode] = {}
+    from harness.storage import safe_name
+
     for ep in eps:
         first.setdefault(ep.agent, ep)
-        written.append(save_figure(episode_figure(ep), out / f"{ep.agent}_seed{ep.seed}.png"))
+        written.append(save_figure(episode_figure(ep),
+                                   out / f"{safe_name(ep.agent)}_seed{ep.seed}.png"))
     if first:
         written.append(save_figure(comparison_figure(first), out / "comparison.png"))
     return written
+
+
+def write_figures(directory: str | Path, first: Mapping[str, Episode]) -> list[Path]:
+    """The figures of a summary into ``directory``: per agent its episode and Pareto fronts.
+
+    ``first`` maps each agent's label to one episode (its first seed); file names are the
+    labels made safe (:func:`harness.storage.safe_name`), plus ``comparison.png``.
+    """
+    from harness.storage import safe_name
+
+    d = Path(directory)
+    written = []
+    for name, ep in first.items():
+        sc = ep.rebuild_scenario()
+        stem = safe_name(name)
+        written.append(save_figure(episode_figure(ep, sc, title=f"{name} on {ep.scenario} "
+                                                  f"(seed {ep.seed})"), d / f"{stem}.png"))
+        fig = pareto_figure(ep)
+        if fig is not None:
+            written.append(save_figure(fig, d / f"{stem}_pareto.png"))
+    if first:
+        written.append(save_figure(comparison_figure(first), d / "comparison.png"))
+    return written
+
+
+def animate_all(directory: str | Path, first: Mapping[str, Episode], fmt: str) -> list[Path]:
+    """One animation per agent (``fmt``: ``"gif"`` or ``"mp4"``) into ``directory``."""
+    from harness.storage import safe_name
+
+    return [write_animation(ep, Path(directory) / f"{safe_name(name)}.{fmt}")
+            for name, ep in first.items()]

@@ -1,0 +1,18 @@
+"""The evaluation harness: runs controllers (:mod:`agents`) in the environment (:mod:`robotenv`).
+
+A layer above both packages, one job per module:
+
+* :mod:`harness.runner`: one closed-loop episode (:func:`~harness.runner.run_episode`,
+  :class:`~harness.runner.EpisodeTask`, :func:`~harness.runner.run_task`).
+* :mod:`harness.sweep`: many episodes serially, in worker processes or as Ray tasks; clean stop
+  on SIGINT/SIGTERM.
+* :mod:`harness.storage`: the output folder (manifest, one atomic record per episode, resume
+  keys, staging).
+* :mod:`harness.report`: summary, markdown table, ``episodes.csv``.
+* :mod:`harness.figures`: figures and animations of recorded episodes.
+* :mod:`harness.evaluation`: a whole evaluation (:func:`~harness.evaluation.evaluate`).
+* :mod:`harness.paper`: the paper's claims, Table 1 and its reproduction.
+* :mod:`harness.cli`: the command line (``python -m harness``, ``robotenv-evaluate``).
+
+Submodules are imported on use; ``import harness`` alone loads nothing heavy.
+"""
