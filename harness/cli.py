@@ -430,6 +430,10 @@ def _run(argv: list[str], prog: str | None) -> int:
         )
     except OutputError as exc:
         _fail(str(exc))
+    except OSError as exc:  # the disk failed under us: finished episodes are on disk already
+        print(f"error: writing to {str(plan.folder.path)!r} failed: {exc}; the episodes that "
+              "finished are kept (run again with --resume)", file=sys.stderr)
+        return 1
     n = res.summary.get("episodes", 0)
     if res.interrupted is not None:
         print(f"interrupted by {res.interrupted}: {res.finished + res.reused} of {res.planned} "
@@ -465,7 +469,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                 return paper_main([a for a in argv if a != "--paper"], prog=prog)
             return _run(argv, prog)
     except Interrupted as exc:
-        print(f"interrupted by {exc} before any episode finished", file=sys.stderr)
+        print(f"interrupted by {exc}; episodes that finished are kept in --out (run again "
+              "with --resume)", file=sys.stderr)
         return exc.exit_code
 
 

@@ -438,8 +438,13 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
             except OutputError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 2
+            except OSError as exc:
+                print(f"error: writing to {args.out!r} failed: {exc}; the episodes that "
+                      "finished are kept (run again with --resume)", file=sys.stderr)
+                return 1
     except Interrupted as exc:
-        print(f"interrupted by {exc} before any episode finished", file=sys.stderr)
+        print(f"interrupted by {exc}; episodes that finished are kept in --out (run again "
+              "with --resume)", file=sys.stderr)
         return exc.exit_code
     if res.interrupted is not None:
         print(f"interrupted by {res.interrupted}: {res.finished + res.reused} of {res.planned} "

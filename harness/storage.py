@@ -59,6 +59,7 @@ STAGING_PREFIX = ".robotenv-staging-"
 _STAGING_RE = re.compile(r"^(?:\.robotenv-staging-|\.staging-)(\d+)-(\d+)$")
 FORMAT = 1
 """Version of the manifest and episode-record layout."""
+_rename = os.replace  # the one rename of a commit (a seam for fault-injection tests)
 
 
 class OutputError(Exception):
@@ -397,7 +398,7 @@ class OutputFolder:
         for rel in files:
             target = self._target(rel)
             target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(stage / rel, target)
+            _rename(stage / rel, target)
         kept = [f for f in self._outputs if f not in set(files) and f.startswith(tuple(keep))
                 and (self.path / f).is_file()]
         stale = [f for f in self._outputs if f not in set(files) and f not in set(kept)]

@@ -12,8 +12,11 @@ import pytest
 
 import agents
 import agents.reference.tracker
-from robotenv import evaluate, metrics
-from robotenv.evaluate import EpisodeTask, main, parse_seeds, run_episode, run_sweep
+from harness.cli import main, parse_seeds
+from harness.runner import EpisodeError, EpisodeTask, front_steps, run_episode
+from harness.sweep import run_sweep
+from robotenv import metrics
+from harness.storage import MANIFEST
 from robotenv.metrics import Episode
 from robotenv.scenario import get_scenario
 
@@ -85,8 +88,14 @@ def test_serial_and_parallel_sweeps_are_identical():
 
 def test_failed_episode_names_agent_and_seed():
     sc = get_scenario("paper-fast")
-    with pytest.raises(evaluate.EpisodeError, match="agent 'tracker', seed 3"):
-        run_sweep([EpisodeTask("tracker", sc, 3, 5, {"kx": -1.0})])
+    tasks = [EpisodeTask("tracker", sc, 3, 5, {"kx": -1.0}), EpisodeTask("tracker", sc, 4, 5)]
+    seen = []
+    res = run_sweep(tasks, on_result=lambda i, r: seen.append(i))
+    assert isinstance(res[0], EpisodeError) and "agent 'tracker', seed 3" in str(res[0])
+    assert "Traceback" in res[0].details and "\n" not in res[0].summary
+    assert isinstance(res[1], Episode) and seen == [0, 1]  # the others still run
+    res = run_sweep(tasks, fail_fast=True)
+    assert isinstance(res[0], EpisodeError) and res[1] is None
 
 
 @pytest.mark.slow
@@ -102,10 +111,10 @@ def test_ray_backend_matches_serial():
 
 def test_front_steps_around_the_crossing():
     sc = get_scenario("paper-fast")
-    steps = evaluate.front_steps(sc, np.array([0.0, np.pi]), sc.max_steps)
+    steps = front_steps(sc, np.array([0.0, np.pi]), sc.max_steps)
     k_cross = round(np.pi / 0.4 / sc.dt)
     assert any(abs(k - k_cross) <= 1 for k in steps)
-    assert len(evaluate.front_steps(sc, np.array([0.0, np.pi]), 40)) == 5  # before the crossing
+    assert len(front_steps(sc, np.array([0.0, np.pi]), 40)) == 5  # before the crossing
 
 
 # --- outputs -------------------------------------------------------------------------------
@@ -128,21 +137,25 @@ def check_outputs(out: Path, agent_names, seeds, figures=True):
     }
     for a in agent_names:
         for s in seeds:
-            ep = Episode.from_npz(out / "trajectories" / f"{a}_seed{s}.npz")
+            ep = Episode.from_npz(trajectory(out, a, s))
             assert ep.agent == a and ep.seed == s
         if figures:
             assert (out / "figures" / f"{a}.png").read_bytes()[:4] == b"\x89PNG"
     if figures:
         assert (out / "figures" / "comparison.png").read_bytes()[:4] == b"\x89PNG"
-    manifest = json.loads((out / "manifest.json").read_text())["files"]
-    listed = {p for p in manifest}
+    listed = set(json.loads((out / MANIFEST).read_text())["files"])
     actual = {
         str(p.relative_to(out)) for p in out.rglob("*")
-        if p.is_file() and not p.name.startswith(".") and p.name != "user_notes.txt"
+        if p.is_file() and p.name != MANIFEST and p.name not in ("user_notes.txt", "mine.npz")
     }
     assert listed == actual
-    assert not list(out.glob(".staging-*"))
+    assert not list(out.glob(".*staging*"))
     return summary
+
+
+def trajectory(out: Path, agent: str, seed: int) -> Path:
+    (path,) = (out / "trajectories").glob(f"{agent}_seed{seed}_*.npz")
+    return path
 
 
 def test_cli_end_to_end_tracker(tmp_path, capsys):
@@ -168,41 +181,30 @@ def test_cli_end_to_end_mpc_agents(name, tmp_path, capsys):
     assert rc == 0
     summary = check_outputs(out, [name, "tracker"], [0])
     assert summary["agents"][name]["constraint_violations"] >= 0
-    ep = Episode.from_npz(out / "trajectories" / f"{name}_seed0.npz")
+    ep = Episode.from_npz(trajectory(out, name, 0))
     if ep.fronts:
         assert (out / "figures" / f"{name}_pareto.png").exists()
 
 
-def test_rerun_into_the_same_folder_never_mixes(tmp_path):
+def test_rerun_adds_to_the_folder_and_replaces_only_its_own_outputs(tmp_path):
     out = tmp_path / "run"
-    base = ["--scenario", "paper-fast", "--steps", "10", "--out", str(out), "--quiet",
-            "--no-figures"]
-    assert main(["--agent", "tracker", "--seeds", "0-2", "--gif"] + base) == 0
+    base = ["--scenario", "paper-fast", "--out", str(out), "--quiet", "--no-figures"]
+    assert main(["--agent", "tracker", "--seeds", "0-2", "--steps", "10", "--gif"] + base) == 0
     (out / "user_notes.txt").write_text("keep me")
-    assert (out / "trajectories" / "tracker_seed2.npz").exists()
-    assert main(["--agent", "tracker", "--seeds", "5"] + base) == 0
-    check_outputs(out, ["tracker"], [5], figures=False)
-    assert sorted(p.name for p in (out / "trajectories").iterdir()) == ["tracker_seed5.npz"]
-    assert not (out / "animations").exists()
+    (out / "trajectories" / "mine.npz").write_bytes(b"user data")
+    before = {s: trajectory(out, "tracker", s).read_bytes() for s in (0, 1, 2)}
+    assert main(["--agent", "tracker", "--seeds", "5", "--steps", "10"] + base) == 0
+    # the summary covers every episode of this setting in the folder; earlier ones are kept
+    check_outputs(out, ["tracker"], [0, 1, 2, 5], figures=False)
+    assert {s: trajectory(out, "tracker", s).read_bytes() for s in (0, 1, 2)} == before
+    assert not (out / "animations").exists()  # an output of the earlier summary, replaced
     assert (out / "user_notes.txt").read_text() == "keep me"
-
-
-def test_failed_write_leaves_previous_results_intact(tmp_path):
-    out = tmp_path / "run"
-    eps = [run_episode("tracker", "paper-fast", seed=0, steps=5)]
-    evaluate.write_results(out, eps, figures=False)
-    before = (out / "summary.json").read_text()
-
-    def broken_report(*_):
-        raise OSError("disk full")
-
-    eps2 = [run_episode("tracker", "paper-fast", seed=1, steps=5)]
-    with pytest.raises(OSError, match="disk full"):
-        evaluate.write_results(out, eps2, figures=False, report=broken_report)
-    assert (out / "summary.json").read_text() == before
-    assert (out / "trajectories" / "tracker_seed0.npz").exists()
-    assert not (out / "trajectories" / "tracker_seed1.npz").exists()
-    assert not list(out.glob(".staging-*"))
+    assert (out / "trajectories" / "mine.npz").read_bytes() == b"user data"
+    # another episode length is another setting: kept on disk, counted, not mixed in
+    assert main(["--agent", "tracker", "--seeds", "0", "--steps", "7"] + base) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0] and summary["steps"] == 7 and summary["other_episodes"] == 4
+    assert len(list((out / "episodes").glob("tracker_seed0_*.json"))) == 2
 
 
 def test_agent_all_skips_rl_without_model(tmp_path, capsys):
@@ -236,6 +238,8 @@ def test_agent_all_skips_rl_without_model(tmp_path, capsys):
         (["--agent", "ppo"], ["'ppo'", "--model"]),
         (["--agent", "all", "--model", "x.zip"], ["--model ppo=PATH"]),
         (["--agent", "ppo", "--model", "missing.zip"], ["not found"]),
+        (["--agent", "tracker", "--seeds", "0-100000"], ["100001 seeds", "--max-episodes"]),
+        (["--agent", "tracker", "--seeds", "0-2", "--max-episodes", "2"], ["more than"]),
         (["--agent", "tracker", "--phase-noise", "-1"], ["--phase-noise must be"]),
         (["--scenario", "paper"], ["--agent"]),
     ],
@@ -275,9 +279,10 @@ def test_script_and_module_entry_points(tmp_path):
     assert json.loads(res.stdout)["agents"]["tracker"]["episodes"] == 1
     # a single robot has no other robot: the distance is null, not Infinity
     assert json.loads(res.stdout)["agents"]["tracker"]["min_robot_distance_m"] is None
-    res = subprocess.run([sys.executable, "-m", "robotenv.evaluate", "--help"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert res.returncode == 0 and "--agent" in res.stdout
+    for module in ("harness", "harness.cli"):
+        res = subprocess.run([sys.executable, "-m", module, "--help"],
+                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert res.returncode == 0 and "--agent" in res.stdout and "--resume" in res.stdout
 
 
 class FrontTracker(agents.reference.tracker.KanayamaTracker):
@@ -298,7 +303,7 @@ def test_pareto_fronts_are_recorded_and_drawn(monkeypatch, tmp_path):
     out = tmp_path / "fronts"
     assert main(["--agent", "fronts", "--scenario", "paper-fast", "--steps", "100",
                  "--out", str(out), "--quiet"]) == 0
-    ep = Episode.from_npz(out / "trajectories" / "fronts_seed0.npz")
+    ep = Episode.from_npz(trajectory(out, "fronts", 0))
     # 5 evenly spaced steps over the first crossing window (t = 7.85 s) and the crossing step
     assert 5 <= len(ep.fronts) <= 6
     assert all(abs(k * ep.dt - np.pi / 0.4) < 1.5 for k in ep.front_steps)

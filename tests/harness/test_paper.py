@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from robotenv import paper
-from robotenv.evaluate import main as evaluate_main
+from harness import paper
+from harness.cli import main as evaluate_main
 
 
 def test_reproduce_writes_paper_md(tmp_path):
