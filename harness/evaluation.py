@@ -218,6 +218,9 @@ def evaluate(
     if resume:
         say(f"resuming: {reused} of {len(tasks)} episodes already finished in {folder.path}")
     run = [tasks[i] for i in todo]
+    for i in todo:  # a foreign file where an episode goes stops the run before it starts
+        stem = folder.episode_stem(keys[i])
+        check_free(folder, [f"trajectories/{stem}.npz", f"episodes/{stem}.json"])
     counts = {"finished": 0, "failed": 0}
     bar = step_bar = None
     if progress and run:

@@ -218,6 +218,12 @@ class OutputFolder:
             self._files = {str(f) for f in data.get("files", [])}
             self._outputs = [str(f) for f in data.get("outputs", [])]
             self._staging = {str(f) for f in data.get("staging", [])}
+            # names claimed by a run killed before it wrote them: nothing there, forget them
+            gone = {f for f in self._files if not (self.path / f).exists()}
+            if gone:
+                self._files -= gone
+                self._outputs = [f for f in self._outputs if f not in gone]
+                self._write_manifest()
             return
         legacy = self.path / LEGACY_MANIFEST
         if legacy.is_file():  # written by an earlier version of the tool

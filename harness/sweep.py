@@ -2,7 +2,8 @@
 
 :func:`run_sweep` hands every result (an episode or its :class:`~harness.runner.EpisodeError`)
 to a callback the moment it arrives, so the caller can store it at once. :func:`interrupts`
-turns SIGINT and SIGTERM into an :class:`Interrupted` exception in the main thread; whatever
+turns SIGINT and SIGTERM into an :class:`Interrupted` exception in the main thread (held back
+while a result is being stored, :func:`deferred_signals`); whatever
 the exception, :func:`run_sweep` stops its workers before it propagates (worker processes are
 terminated, Ray tasks cancelled and a Ray runtime it started shut down), so nothing is left
 running. Workers ignore SIGINT: a Ctrl-C in the terminal reaches every process of the group,
@@ -21,7 +22,8 @@ from typing import Any
 from harness.runner import EpisodeError, EpisodeTask, run_task
 from robotenv.metrics import Episode
 
-__all__ = ["BACKENDS", "Interrupted", "Result", "import_ray", "interrupts", "run_sweep"]
+__all__ = ["BACKENDS", "Interrupted", "Result", "deferred_signals", "import_ray", "interrupts",
+           "run_sweep"]
 
 BACKENDS = ("process", "ray")
 """Where episodes run: local processes (or this one, with one worker) or Ray tasks."""
@@ -43,6 +45,26 @@ class Interrupted(BaseException):
         return 128 + self.signum
 
 
+_deferral = {"depth": 0, "pending": None}
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold back :class:`Interrupted` inside the block (storing one result is not cut short).
+
+    A signal that arrives inside is raised when the outermost such block ends.
+    """
+    _deferral["depth"] += 1
+    try:
+        yield
+    finally:
+        _deferral["depth"] -= 1
+        pending = _deferral["pending"]
+        if not _deferral["depth"] and pending is not None:
+            _deferral["pending"] = None
+            raise Interrupted(pending)
+
+
 @contextlib.contextmanager
 def interrupts() -> Iterator[None]:
     """Raise :class:`Interrupted` on SIGINT/SIGTERM inside the block (main thread only)."""
@@ -51,6 +73,9 @@ def interrupts() -> Iterator[None]:
         return
 
     def handler(signum, _frame):
+        if _deferral["depth"]:
+            _deferral["pending"] = signum
+            return
         raise Interrupted(signum)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -138,7 +163,8 @@ def run_sweep(
     def deliver(i: int, res: Result) -> bool:
         results[i] = res
         if on_result is not None:
-            on_result(i, res)
+            with deferred_signals():
+                on_result(i, res)
         return fail_fast and isinstance(res, EpisodeError)
 
     if not tasks:
