@@ -1,5 +1,6 @@
-"""The command line of the evaluation harness (``scripts/evaluate.py``, ``robotenv-evaluate``,
-``python -m harness``)::
+"""The command line of the evaluation harness.
+
+``scripts/evaluate.py``, ``robotenv-evaluate``, ``python -m harness``::
 
     python scripts/evaluate.py --agent mopso                      # paper scenario, seed 0
     python scripts/evaluate.py --agent pso mopso ws --seeds 0-19 --scenario paper --out results/x

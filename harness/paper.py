@@ -33,7 +33,6 @@ short before the first crossing.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os

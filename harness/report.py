@@ -47,10 +47,10 @@ def finite_or_none(x: Any) -> Any:
 
 
 def long_standstills(ep: Episode, min_duration: float = LONG_STANDSTILL_S) -> int:
-    """Standstills (as :func:`robotenv.metrics.longest_standstill` defines them) >= ``min_duration``.
+    """Standstills of at least ``min_duration`` [s], over all robots.
 
-    Counted over all robots: each maximal run of steps with ``|v| <`` the standstill speed that
-    lasts at least ``min_duration`` seconds is one.
+    A standstill is as :func:`robotenv.metrics.longest_standstill` defines it: a maximal run of
+    steps with ``|v| <`` the standstill speed; each that lasts ``min_duration`` or more counts.
     """
     still = np.abs(metrics.speeds(ep)) < metrics.DEFAULT_STANDSTILL_SPEED
     need = min_duration / ep.dt - 1e-9

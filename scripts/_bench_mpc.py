@@ -74,8 +74,8 @@ def cold_start(name: str, scenario: str) -> dict[str, float]:
 
 
 def _run(name, sc, seed, steps, opts):
-    from robotenv import metrics
     from harness.runner import run_episode
+    from robotenv import metrics
 
     t0 = time.perf_counter()
     ep = run_episode(name, sc, seed, steps=steps, options={"seed": seed, **opts})

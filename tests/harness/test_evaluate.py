@@ -14,9 +14,9 @@ import agents
 import agents.reference.tracker
 from harness.cli import main, parse_seeds
 from harness.runner import EpisodeError, EpisodeTask, front_steps, run_episode
+from harness.storage import MANIFEST
 from harness.sweep import run_sweep
 from robotenv import metrics
-from harness.storage import MANIFEST
 from robotenv.metrics import Episode
 from robotenv.scenario import get_scenario
 

@@ -17,8 +17,8 @@ to 0.172 m); mean error over the last 5 % of the lap <= 0.05 m (back with the le
 import numpy as np
 import pytest
 
-from robotenv import metrics
 from harness.runner import run_episode
+from robotenv import metrics
 from robotenv.metrics import Episode
 from robotenv.scenario import get_scenario
 

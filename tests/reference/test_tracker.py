@@ -5,9 +5,9 @@ import pytest
 
 import agents
 from agents.reference.tracker import KanayamaTracker, leader_angular_rate
+from harness.runner import run_episode
 from robotenv import metrics
 from robotenv.env import RobotTrackingEnv
-from harness.runner import run_episode
 from robotenv.leaders import LeaderParams, reference
 from robotenv.scenario import Lissajous, get_scenario
 
