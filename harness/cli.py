@@ -347,6 +347,9 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
             sc = get_scenario(args.scenario)
         except (ValueError, OSError) as exc:
             parser.error(str(exc))
+        except Exception as exc:  # noqa: BLE001 - a malformed file: one line, not a traceback
+            parser.error(f"--scenario {args.scenario!r} cannot be loaded: "
+                         f"{type(exc).__name__}: {exc}")
         for a, s in model_sc.items():
             if s is not None and s.to_toml() != sc.to_toml():
                 warnings.append(f"warning: --model for {a} was trained on scenario {s.name!r}, "

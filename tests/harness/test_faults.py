@@ -401,3 +401,36 @@ def test_signal_mid_sweep_keeps_finished_episodes_and_stops_workers(sig, workers
     assert_clean(out)
     leftovers = _processes_with(tag)
     assert _wait_for(lambda: not _processes_with(tag), 20), leftovers
+
+
+@pytest.mark.slow
+def test_failing_episode_in_a_worker_process(boom_agent, tmp_path):
+    """Agents registered at run time reach spawned workers; a failure there is recorded."""
+    out = tmp_path / "o"
+    rc = main(["--agent", "boom", "--scenario", "paper-fast", "--steps", "10", "--seeds", "0-2",
+               "--workers", "2", "--out", str(out), "--quiet", "--no-figures"])
+    assert rc == 1
+    recs = finished(out)
+    assert sorted((r["key"]["seed"], r["status"]) for r in recs.values()) == [
+        (0, "ok"), (1, "failed"), (2, "ok")]
+    assert_clean(out)
+
+
+def test_outputs_of_the_previous_version_are_adopted(tmp_path):
+    """A folder written before the manifest existed: its listed files are replaced, no more."""
+    out = tmp_path / "old"
+    (out / "trajectories").mkdir(parents=True)
+    (out / "figures").mkdir()
+    for rel in ("summary.json", "summary.md", "episodes.csv", "figures/tracker.png",
+                "trajectories/tracker_seed0.npz"):
+        (out / rel).write_text("old")
+    (out / "figures" / "thesis.png").write_text("mine")
+    (out / "manifest.json").write_text(json.dumps({
+        "files": ["summary.json", "summary.md", "episodes.csv", "figures/tracker.png",
+                  "trajectories/tracker_seed0.npz", "manifest.json"], "written": "2026-12-01"}))
+    assert main(BASE + ["--seeds", "0", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["seeds"] == [0]
+    assert not (out / "figures" / "tracker.png").exists()  # old output, not drawn this time
+    assert not (out / "manifest.json").exists()
+    assert (out / "figures" / "thesis.png").read_text() == "mine"
+    assert (out / "trajectories" / "tracker_seed0.npz").read_text() == "old"  # an old episode
