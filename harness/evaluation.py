@@ -203,6 +203,15 @@ def evaluate(
     for name in folder.removed_stale:
         say(f"removed the staging folder {name} of an earlier, killed run")
     extra = ["paper.md", "paper.json"] if report is not None else []
+    if figures:
+        from harness.storage import safe_name
+
+        extra += ["figures/comparison.png"] + [
+            f"figures/{safe_name(a)}{s}.png" for a in agents_ for s in ("", "_pareto")]
+    if animation:
+        from harness.storage import safe_name
+
+        extra += [f"animations/{safe_name(a)}.{animation}" for a in agents_]
     check_free(folder, list(SUMMARY_FILES) + extra)
     options = options or {}
     tasks = [
@@ -257,11 +266,19 @@ def evaluate(
         if bar is not None:
             bar.close()
     setting = _setting(keys[0]) if keys else ("", 0, "{}")
-    summary = write_summary(
-        folder, setting=setting, order=list(dict.fromkeys(agents_)),
-        settling_time=settling_time, skipped=skipped, figures=figures and interrupted is None,
-        animation=animation if interrupted is None else None, report=report,
-        keep_drawings=interrupted is not None, say=say,
-    )
+    common = dict(setting=setting, order=list(dict.fromkeys(agents_)),
+                  settling_time=settling_time, skipped=skipped, report=report, say=say)
+    try:
+        summary = write_summary(
+            folder, figures=figures and interrupted is None,
+            animation=animation if interrupted is None else None,
+            keep_drawings=interrupted is not None, **common,
+        )
+    except Interrupted as exc:  # stopped while drawing: the summary without new drawings
+        if interrupted is not None:
+            raise
+        interrupted = exc
+        summary = write_summary(folder, figures=False, animation=None, keep_drawings=True,
+                                **common)
     return RunResult(summary, len(tasks), reused, counts["finished"], counts["failed"],
                      interrupted, folder.path)

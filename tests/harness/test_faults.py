@@ -434,3 +434,22 @@ def test_outputs_of_the_previous_version_are_adopted(tmp_path):
     assert not (out / "manifest.json").exists()
     assert (out / "figures" / "thesis.png").read_text() == "mine"
     assert (out / "trajectories" / "tracker_seed0.npz").read_text() == "old"  # an old episode
+
+
+def test_sigterm_while_drawing_still_writes_the_summary(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "o"
+    assert main(BASE[:-1] + ["--seeds", "0", "--out", str(out)]) == 0  # with figures
+    old_fig = (out / "figures" / "tracker.png").read_bytes()
+    import harness.figures
+
+    def draw_then_term(*_a, **_k):
+        os.kill(os.getpid(), signal.SIGTERM)  # arrives in the middle of the figures
+        raise AssertionError("the signal handler should have raised")
+
+    monkeypatch.setattr(harness.figures, "write_figures", draw_then_term)
+    assert main(BASE[:-1] + ["--seeds", "1", "--out", str(out)]) == 143
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("interrupted by SIGTERM: 1 of 1") and "\n" not in err
+    assert json.loads((out / "summary.json").read_text())["seeds"] == [0, 1]
+    assert (out / "figures" / "tracker.png").read_bytes() == old_fig  # kept, not lost
+    assert_clean(out)
