@@ -97,3 +97,26 @@ def test_a_model_that_fails_to_load_is_one_line_before_any_episode(tmp_path, mon
     assert exc.value.code == 2 and not ran
     err = capsys.readouterr().err.strip()
     assert "cannot be loaded" in err and "\n" not in err and "Traceback" not in err
+
+
+def test_storage_report_and_figures_need_no_controllers():
+    """Reading, summarizing and drawing recorded episodes never imports the agents."""
+    code = (
+        "import sys, harness.storage, harness.report, harness.figures, harness.evaluation\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'agents'))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT, check=True)
+    assert res.stdout.strip() == "[]"
+
+
+def test_console_script_points_at_the_harness():
+    import importlib
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    target = meta["project"]["scripts"]["robotenv-evaluate"]
+    assert target == "harness.cli:main"
+    module, attr = target.split(":")
+    assert callable(getattr(importlib.import_module(module), attr))
+    assert "harness*" in meta["tool"]["setuptools"]["packages"]["find"]["include"]
