@@ -112,6 +112,7 @@ def test_storage_report_and_figures_need_no_controllers():
 
 def test_console_script_points_at_the_harness():
     import importlib
+
     import tomllib
 
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
