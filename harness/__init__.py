@@ -12,7 +12,8 @@ A layer above both packages, one job per module:
 * :mod:`harness.figures`: figures and animations of recorded episodes.
 * :mod:`harness.evaluation`: a whole evaluation (:func:`~harness.evaluation.evaluate`).
 * :mod:`harness.paper`: the paper's claims, Table 1 and its reproduction.
-* :mod:`harness.cli`: the command line (``python -m harness``, ``robotenv-evaluate``).
+* :mod:`harness.cli`: the command line (``python -m harness``, ``robotenv-evaluate``);
+  :mod:`harness.args`: the argument checks it shares with the paper's command line.
 
 Submodules are imported on use; ``import harness`` alone loads nothing heavy.
 """

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.cli import ArgumentParser, DefaultsHelpFormatter, agent_class, check_run_args
+from harness.args import ArgumentParser, DefaultsHelpFormatter, agent_class, check_run_args
 from harness.evaluation import RunResult, evaluate
 from harness.report import summary_table
 from harness.storage import OutputError, OutputFolder
