@@ -357,6 +357,8 @@ def _run(argv: list[str], prog: str | None) -> int:
         print(f"error: writing to {str(plan.folder.path)!r} failed: {exc}; the episodes that "
               "finished are kept (run again with --resume)", file=sys.stderr)
         return 1
+    finally:
+        plan.folder.close()
     n = res.summary.get("episodes", 0)
     if res.interrupted is not None:
         print(f"interrupted by {res.interrupted}: {res.finished + res.reused} of {res.planned} "

@@ -199,7 +199,19 @@ def evaluate(
     either way. ``progress`` shows tqdm bars on stderr.
     """
     sc = get_scenario(scenario)
-    folder = out if isinstance(out, OutputFolder) else OutputFolder(out)
+    if not isinstance(out, OutputFolder):
+        folder = OutputFolder(out)
+        try:
+            return evaluate(
+                agents_, sc, seeds, out=folder, steps=steps, options=options,
+                reset_options=reset_options, workers=workers, backend=backend,
+                ray_address=ray_address, settling_time=settling_time, figures=figures,
+                animation=animation, skipped=skipped, progress=progress, report=report,
+                resume=resume, fail_fast=fail_fast, say=say,
+            )
+        finally:
+            folder.close()
+    folder = out
     for name in folder.removed_stale:
         say(f"removed the staging folder {name} of an earlier, killed run")
     extra = ["paper.md", "paper.json"] if report is not None else []

@@ -441,6 +441,9 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                 print(f"error: writing to {args.out!r} failed: {exc}; the episodes that "
                       "finished are kept (run again with --resume)", file=sys.stderr)
                 return 1
+            finally:
+                if "folder" in locals():
+                    folder.close()
     except Interrupted as exc:
         print(f"interrupted by {exc}; episodes that finished are kept in --out (run again "
               "with --resume)", file=sys.stderr)

@@ -19,12 +19,17 @@ Rules this module enforces (and nothing else in the harness writes into ``--out`
   each is renamed over its old version (never delete-then-move), then outputs of the previous
   summary that the new one does not have are removed. Staging folders of killed runs are
   removed at the next run.
+* One run at a time: ``.robotenv-lock`` is held (``flock``) while a run writes; a second run
+  into the same folder is refused with a one-line message. The kernel releases it when the
+  process ends, however it ends.
 * File names built from agent or scenario names go through :func:`safe_name`, and every path
   is checked to stay inside the folder.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -32,6 +37,7 @@ import re
 import shutil
 import tempfile
 import time
+import weakref
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +47,7 @@ from robotenv.io import atomic_write_bytes, atomic_write_text
 from robotenv.metrics import Episode
 
 __all__ = [
+    "LOCK",
     "MANIFEST",
     "OutputError",
     "OutputFolder",
@@ -62,8 +69,51 @@ FORMAT = 1
 _rename = os.replace  # the one rename of a commit (a seam for fault-injection tests)
 
 
+LOCK = ".robotenv-lock"
+"""A lock file: one run at a time writes into a folder (released when the run ends or dies)."""
+
+
 class OutputError(Exception):
     """The output folder cannot be used as asked (a one-line message for the user)."""
+
+
+class _FolderLock:
+    """An exclusive ``flock`` on ``<folder>/.robotenv-lock``, shared within one process."""
+
+    _held: dict[Path, _FolderLock] = {}
+
+    def __init__(self, root: Path, fd: int):
+        self.root, self.fd, self.count = root, fd, 0
+
+    @classmethod
+    def acquire(cls, root: Path) -> _FolderLock:
+        lock = cls._held.get(root)
+        if lock is None:
+            fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                try:
+                    other = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                finally:
+                    os.close(fd)
+                raise OutputError(
+                    f"another run (pid {other}) is writing into {str(root)!r}; wait for it to "
+                    "finish or choose another --out"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            lock = cls._held[root] = cls(root, fd)
+        lock.count += 1
+        return lock
+
+    def release(self) -> None:
+        self.count -= 1
+        if self.count <= 0 and self._held.get(self.root) is self:
+            del self._held[self.root]
+            with contextlib.suppress(OSError):
+                fcntl.flock(self.fd, fcntl.LOCK_UN)
+                os.close(self.fd)
 
 
 def safe_name(text: str, max_len: int = 80) -> str:
@@ -199,11 +249,20 @@ class OutputFolder:
     def __init__(self, out: str | Path):
         self.path = check_output_dir(out)
         self.root = self.path.resolve()
+        self._lock = _FolderLock.acquire(self.root)
+        self._closer = weakref.finalize(self, self._lock.release)
         self._files: set[str] = set()
         self._outputs: list[str] = []
         self._staging: set[str] = set()
         self._read_manifest()
+        if LOCK not in self._files:
+            self._files.add(LOCK)
+            self._write_manifest()
         self.removed_stale = self._clean_stale_staging()
+
+    def close(self) -> None:
+        """Let other runs write into the folder (also done when the object is collected)."""
+        self._closer()
 
     # --- the manifest --------------------------------------------------------------------
     def _read_manifest(self) -> None:

@@ -453,3 +453,25 @@ def test_sigterm_while_drawing_still_writes_the_summary(tmp_path, monkeypatch, c
     assert json.loads((out / "summary.json").read_text())["seeds"] == [0, 1]
     assert (out / "figures" / "tracker.png").read_bytes() == old_fig  # kept, not lost
     assert_clean(out)
+
+
+def test_a_second_run_into_a_busy_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(BASE + ["--seeds", "0", "--out", str(out)]) == 0
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from harness.storage import OutputFolder; "
+         f"f = OutputFolder({str(out)!r}); print('held', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")),
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(SystemExit) as exc:
+            main(BASE + ["--seeds", "1", "--out", str(out)])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert f"another run (pid {holder.pid})" in err and "\n" not in err
+    finally:
+        holder.communicate("", timeout=60)
+    assert main(BASE + ["--seeds", "1", "--out", str(out)]) == 0  # free again
+    assert len(finished(out)) == 2
