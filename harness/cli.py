@@ -53,6 +53,8 @@ __all__ = [
 
 RL_AGENTS = ("ppo", "sac", "td3")
 """Agents that need a saved model (``--model``); left out of ``--agent all`` without one."""
+
+
 def _fail(message: str) -> NoReturn:
     """A user error found after parsing: one line, exit code 2."""
     print(f"error: {' '.join(str(message).split())}", file=sys.stderr)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import sys
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,8 +123,17 @@ def write_summary(
     interrupt, so that stopping a run is quick and costs no earlier figure).
     """
     mine, labels, other = _select(folder, setting, order)
-    ok = [(s, lab) for s, lab in zip(mine, labels, strict=True) if s.ok]
-    episodes = [folder.load_episode(s) for s, _ in ok]
+    ok, episodes = [], []
+    for s, lab in zip(mine, labels, strict=True):
+        if not s.ok:
+            continue
+        try:
+            episodes.append(folder.load_episode(s))
+        except Exception as exc:  # noqa: BLE001 - damaged outside the tool: say so, go on
+            say(f"warning: {s.trajectory} is unreadable ({type(exc).__name__}: {exc}); "
+                "left out of the summary")
+            continue
+        ok.append((s, lab))
     failures = [{"agent": lab, "seed": s.key["seed"], "error": s.error,
                  "scenario": s.key["scenario"], "steps": s.key["steps"]}
                 for s, lab in zip(mine, labels, strict=True) if not s.ok]
@@ -233,8 +243,11 @@ def evaluate(
     ]
     keys = [episode_key(t) for t in tasks]
     stored = folder.stored_episodes() if resume else {}
-    todo = [i for i, k in enumerate(keys) if not (key_id(k) in stored
-                                                  and stored[key_id(k)].ok)]
+    def reusable(k: Mapping[str, Any]) -> bool:
+        s = stored.get(key_id(k))
+        return s is not None and s.ok and zipfile.is_zipfile(folder.path / s.trajectory)
+
+    todo = [i for i, k in enumerate(keys) if not reusable(k)]
     reused = len(tasks) - len(todo)
     if resume:
         say(f"resuming: {reused} of {len(tasks)} episodes already finished in {folder.path}")
