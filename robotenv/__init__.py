@@ -14,6 +14,7 @@ from robotenv.env import RobotTrackingEnv
 from robotenv.observations import ObservationLayout
 from robotenv.scenario import (
     PRESETS,
+    Disturbances,
     Lissajous,
     Obstacle,
     RewardWeights,
@@ -23,12 +24,14 @@ from robotenv.scenario import (
     load_scenario,
     preset_names,
 )
+from robotenv.suite import suite, suite_names  # noqa: E402  (after scenario: suite needs it)
 from robotenv.vector import VectorRobotEnv, vector_env
 
 __version__ = "0.1.0"
 
 __all__ = [
     "PRESETS",
+    "Disturbances",
     "Lissajous",
     "ObservationLayout",
     "Obstacle",
@@ -43,6 +46,8 @@ __all__ = [
     "parallel_env",
     "preset_names",
     "raw_env",
+    "suite",
+    "suite_names",
     "vector_env",
 ]
 

@@ -14,7 +14,18 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["env_step_kernel", "integrate_one", "saturate_one", "world_step"]
+from robotenv._numba import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the first @njit(cache=True)
+
+__all__ = [
+    "env_step_kernel",
+    "integrate_one",
+    "obstacle_state_kernel",
+    "obstacle_state_one",
+    "saturate_one",
+    "world_step",
+]
 
 
 @njit(cache=True, inline="always")
@@ -84,6 +95,7 @@ def world_step(
     lead,
     look_t,
     obs_c,
+    obs_v,
     obs_r,
     robot,
     weights,
@@ -237,9 +249,11 @@ def world_step(
                 k = order[s]
                 o[p] = obs_c[k, 0] - x
                 o[p + 1] = obs_c[k, 1] - y
-                o[p + 2] = obs_r[k]
-                o[p + 3] = 1.0
-                p += 4
+                o[p + 2] = obs_v[k, 0]
+                o[p + 3] = obs_v[k, 1]
+                o[p + 4] = obs_r[k]
+                o[p + 5] = 1.0
+                p += 6
         # reward terms
         prox = prox_obs
         if dmin < safety:
@@ -257,7 +271,7 @@ def world_step(
 
 @njit(cache=True)
 def env_step_kernel(
-    pose, req, do_step, t, lead, look_t, obs_c, obs_r, robot, weights, n_obs_slots, obs_size
+    pose, req, do_step, t, lead, look_t, obs_c, obs_v, obs_r, robot, weights, n_obs_slots, obs_size
 ):
     """Advance (if ``do_step``) and observe.
 
@@ -268,7 +282,8 @@ def env_step_kernel(
         t: time after the step [s].
         lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
         look_t: ``(K,)`` look-ahead offsets [s].
-        obs_c: obstacle centres ``(m, 2)``.
+        obs_c: obstacle centres at time ``t`` ``(m, 2)``.
+        obs_v: obstacle velocities at time ``t`` ``(m, 2)`` (observed only).
         obs_r: obstacle radii ``(m,)``.
         robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
         weights: ``[tracking, effort, proximity, collision]``.
@@ -302,6 +317,7 @@ def env_step_kernel(
         lead,
         look_t,
         obs_c,
+        obs_v,
         obs_r,
         robot,
         weights,
@@ -319,3 +335,75 @@ def env_step_kernel(
         order,
     )
     return new, wheels, excess, obs, terms, scal, ref
+
+
+@njit(cache=True, inline="always")
+def obstacle_state_one(t, kind, start, v, travel, path, pos, vel):
+    """Write the obstacle centres ``pos (m, 2)`` and velocities ``vel (m, 2)`` at time ``t``.
+
+    The one compiled definition of :meth:`robotenv.obstacles.ObstacleMotion.states` at a
+    scalar time, shared by :func:`obstacle_state_kernel` (the env) and the batched kernel of
+    :mod:`robotenv._vkernels`; arguments as in :func:`obstacle_state_kernel`.
+    """
+    m = kind.shape[0]
+    for k in range(m):
+        if kind[k] == 1:
+            speed = math.hypot(v[k, 0], v[k, 1])
+            s = speed * t
+            length = travel[k]
+            d = s
+            sign = 1.0
+            if length > 0.0:
+                folded = s % (2.0 * length)
+                if folded < length:
+                    d = folded
+                else:
+                    d = 2.0 * length - folded
+                    sign = -1.0
+            pos[k, 0] = start[k, 0] + d * (v[k, 0] / speed)
+            pos[k, 1] = start[k, 1] + d * (v[k, 1] / speed)
+            vel[k, 0] = sign * v[k, 0]
+            vel[k, 1] = sign * v[k, 1]
+        elif kind[k] == 2:
+            w0, ph, ax, ay, ratio, cx, cy = (
+                path[k, 0],
+                path[k, 1],
+                path[k, 2],
+                path[k, 3],
+                path[k, 4],
+                path[k, 5],
+                path[k, 6],
+            )
+            a1 = w0 * t + ph
+            a2 = ratio * w0 * t + ph
+            pos[k, 0] = cx + ax * math.cos(a1)
+            pos[k, 1] = cy + ay * math.sin(a2)
+            vel[k, 0] = -ax * w0 * math.sin(a1)
+            vel[k, 1] = ay * ratio * w0 * math.cos(a2)
+        else:
+            pos[k, 0] = start[k, 0]
+            pos[k, 1] = start[k, 1]
+            vel[k, 0] = 0.0
+            vel[k, 1] = 0.0
+
+
+@njit(cache=True)
+def obstacle_state_kernel(t, kind, start, v, travel, path):
+    """Scalar-time :meth:`robotenv.obstacles.ObstacleMotion.states` (the env's fast path).
+
+    Args:
+        t: time [s].
+        kind: ``(m,)`` 0 static, 1 line, 2 lissajous.
+        start: ``(m, 2)`` centres at t = 0.
+        v: ``(m, 2)`` line velocities (0 for the others).
+        travel: ``(m,)`` line strokes (0: unbounded).
+        path: ``(m, 7)`` Lissajous rows w0, phase, ax, ay, ratio, cx, cy (0 for the others).
+
+    Returns:
+        centres ``(m, 2)`` and velocities ``(m, 2)`` at ``t``.
+    """
+    m = kind.shape[0]
+    pos = np.empty((m, 2))
+    vel = np.empty((m, 2))
+    obstacle_state_one(t, kind, start, v, travel, path, pos, vel)
+    return pos, vel

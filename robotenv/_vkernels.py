@@ -11,7 +11,11 @@ from __future__ import annotations
 
 from numba import njit
 
-from robotenv._kernels import world_step
+from robotenv._numba import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the first @njit(cache=True)
+
+from robotenv._kernels import obstacle_state_one, world_step  # noqa: E402
 
 __all__ = ["vec_step_kernel"]
 
@@ -25,7 +29,10 @@ def vec_step_kernel(  # noqa: D417
     t,
     lead,
     look_t,
+    moving,
+    motion,
     obs_c,
+    obs_v,
     obs_r,
     robot,
     weights,
@@ -52,13 +59,23 @@ def vec_step_kernel(  # noqa: D417
         req: ``(E, n, 2)`` requested wheel speeds.
         t: ``(E,)`` time of each world after the step [s].
         lead: ``(E, 7, n)`` leader rows per world (see ``env_step_kernel``).
-        look_t, obs_c, obs_r, robot, weights, n_obs_slots: as in ``env_step_kernel``.
+        look_t, obs_r, robot, weights, n_obs_slots: as in ``env_step_kernel``.
+        moving: the obstacles move: their state at ``t[k]`` is written into ``obs_c[k]``,
+            ``obs_v[k]`` first (else those rows are used as they are: the t = 0 centres and
+            zero velocities).
+        motion: ``(kind, start, v, travel, path)`` of
+            :func:`robotenv._kernels.obstacle_state_kernel`.
+        obs_c, obs_v: ``(E, m, 2)`` obstacle centres and velocities per world.
         new, wheels, excess, vel, obs, terms, scal, ref, trig, clr, order: ``(E, ...)``
             outputs and scratch, one row per world, of the shapes
             :func:`robotenv._kernels.world_step` takes.
     """
     for j in range(idx.shape[0]):
         k = idx[j]
+        if moving:
+            obstacle_state_one(
+                t[k], motion[0], motion[1], motion[2], motion[3], motion[4], obs_c[k], obs_v[k]
+            )
         world_step(
             pose[k],
             req[k],
@@ -66,7 +83,8 @@ def vec_step_kernel(  # noqa: D417
             t[k],
             lead[k],
             look_t,
-            obs_c,
+            obs_c[k],
+            obs_v[k],
             obs_r,
             robot,
             weights,

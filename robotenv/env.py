@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -10,22 +11,54 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from robotenv._kernels import env_step_kernel
+from robotenv.dynamics import saturate
 from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
-from robotenv.scenario import Scenario, get_scenario
+from robotenv.obstacles import ObstacleMotion
+from robotenv.scenario import (
+    Disturbances,
+    FieldError,
+    Scenario,
+    describe,
+    get_scenario,
+    is_int,
+    is_real,
+)
 
-__all__ = ["RESET_OPTIONS", "RobotTrackingEnv", "check_reset_options", "draw_reset"]
+__all__ = [
+    "RESET_OPTIONS",
+    "RobotTrackingEnv",
+    "check_reset_options",
+    "draw_reset",
+    "resolve_disturbances",
+]
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi) (pi itself maps to -pi)."""
+    w = np.mod(np.asarray(theta, dtype=np.float64) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(w >= math.pi, w - 2.0 * math.pi, w)
+
+
+def _real_action(x: Any) -> bool:
+    """True for a real numeric array or a list / tuple of real numbers (no bool, str, complex)."""
+    if isinstance(x, np.ndarray):
+        return x.dtype.kind in "fiu"
+    return isinstance(x, (list, tuple)) and all(is_real(v) for v in x)
 
 REWARD_TERMS = ("tracking", "effort", "proximity", "collision")
+NOISE_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
+DISTURBANCE_OPTIONS = tuple(f.name for f in dataclasses.fields(Disturbances))
 COLLISION_MODES = ("terminate", "continue")
-
-
-RESET_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
+RESET_OPTIONS = NOISE_OPTIONS + DISTURBANCE_OPTIONS
 """Reset options of the env (and of :class:`robotenv.vector.VectorRobotEnv`)."""
 
 
 def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
-    """Validated noise levels of :data:`RESET_OPTIONS` (0 when absent); unknown keys warn."""
+    """Validated start noise levels of :data:`NOISE_OPTIONS` (0 when absent); unknown keys warn.
+
+    The disturbance options are checked by :func:`resolve_disturbances`.
+    """
     opts = dict(options or {})
     unknown = set(opts) - set(RESET_OPTIONS)
     if unknown:
@@ -36,12 +69,32 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
             f"ignoring unknown reset option(s) {sorted(unknown)}; allowed: {RESET_OPTIONS}"
         )
     noise = {}
-    for k in RESET_OPTIONS:
+    for k in NOISE_OPTIONS:
         v = opts.get(k, 0.0)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+        if not is_real(v) or not math.isfinite(v) or v < 0:
             raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
-        noise[k] = v
+        noise[k] = float(v)
     return noise
+
+
+def resolve_disturbances(base: Disturbances, options: dict[str, Any] | None) -> Disturbances:
+    """``base`` (the scenario's disturbances) with the reset options of the same name applied."""
+    opts = options or {}
+    dist = base
+    over = {k: opts[k] for k in DISTURBANCE_OPTIONS if k in opts}
+    if over:
+        try:
+            dist = dataclasses.replace(dist, **over)
+        except FieldError as exc:
+            raise ValueError(
+                f"reset option {exc.field} must be {exc.expected}, got {describe(exc.value)}"
+            ) from None
+    if dist.active:  # Python numbers from here on (numpy float32 options stay float64)
+        dist = Disturbances(**{
+            f.name: (int if f.name == "delay_steps" else float)(getattr(dist, f.name))
+            for f in dataclasses.fields(Disturbances)
+        })
+    return dist
 
 
 def draw_reset(
@@ -82,8 +135,9 @@ class RobotTrackingEnv(ParallelEnv):
     ## Description
     The task of Merabti, Belarbi & Bouchachi, "Single and Multi Objective Predictive Control of
     Mobile Robots": each robot ``i`` follows its own virtual leader on a figure-8
-    ``x = cos(w0 t + phi_i)``, ``y = sin(2 w0 t + phi_i)`` while avoiding static circular
-    obstacles and the other robots. In the ``paper`` scenario the two leaders run the same
+    ``x = cos(w0 t + phi_i)``, ``y = sin(2 w0 t + phi_i)`` while avoiding circular obstacles
+    (static, or moving on a line or on their own Lissajous curve: see :mod:`robotenv.obstacles`)
+    and the other robots. In the ``paper`` scenario the two leaders run the same
     figure-8 in opposite directions and meet head-on at the origin.
 
     ## Action Space
@@ -93,7 +147,7 @@ class RobotTrackingEnv(ParallelEnv):
     reported in ``infos[agent]["saturation"]``.
 
     ## Observation Space
-    Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (33 for the paper
+    Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (37 for the paper
     scenario); the named layout is documented in :mod:`robotenv.observations` and
     :meth:`decode_observation` splits a vector into its fields.
 
@@ -110,11 +164,43 @@ class RobotTrackingEnv(ParallelEnv):
     ``phase_noise`` (half-width of a uniform offset of each leader's phase [rad]), drawn from the
     env's own generator. The leader phases in use are in ``infos[agent]["leader_phase"]``.
 
+    ## Disturbances
+    :class:`~robotenv.scenario.Disturbances` (``scenario.disturbances``, each field also a reset
+    option of the same name; all off by default, and then the env is bit-identical to the
+    undisturbed one). A step applies, in this order: the nominal saturation (reported in
+    ``saturation``), the wheel acceleration limit ``|dv| <= wheel_accel_limit * dt`` per wheel
+    against the wheels applied in the last step (the cut in ``saturation["accel_excess"]``
+    [m/s]), additive actuation noise, the physical wheel-speed limit, and the motion with the
+    true wheel base ``wheel_base_factor * robot.wheel_base``. The observation is computed from
+    the *observed* values: the own pose plus noise (every field relative to the own position
+    shifts with it; the nearest obstacles are still chosen by the true distance), and for each
+    other robot the last received pose and velocity plus noise. A message about robot ``j``
+    carries its state of ``delay_steps`` steps ago (the start state before that) and is lost
+    with probability ``drop_prob`` per step and (observer, robot) pair; the last received one
+    is then kept. ``infos[a]["pose"]`` stays the true pose; with any sensing disturbance on,
+    ``infos[a]["observed"]`` holds ``pose`` (3,) the observed own pose, ``others_pose`` (n, 3)
+    the observed pose of every robot (row ``a``'s own index: the observed own pose),
+    ``others_velocity`` (n, 2) their received (v [m/s], omega [rad/s]) and ``others_age`` (n,)
+    how many steps old that information is (0 for the own row). ``infos[a]["disturbances"]``
+    reports the draws: ``actuation_noise`` (2,) [m/s], ``wheel_base`` (the true one) [m], and
+    with sensing disturbances ``obs_noise`` (3,), ``others_noise`` (n, 3) and ``dropped`` (n,)
+    (updates lost this step). Draw order per step: actuation noise, drops, own noise, others'
+    noise, each only when its field is non-zero.
+
     ## Episode End
     Truncation after ``scenario.max_steps`` steps (or ``max_cycles``). With
     ``collision_mode="terminate"`` (default) any contact, robot-robot or robot-obstacle, ends
     the episode for all robots at once; with ``"continue"`` contacts are recorded in infos and
     the episode goes on.
+
+    ## Inputs and outputs
+    Actions must be real numbers (numpy arrays of a float or int dtype, or lists / tuples of
+    Python or numpy numbers); strings, bools and complex values are refused with a
+    ``ValueError`` naming the agent. ``reset(seed=...)`` takes ``None`` or an int >= 0 and the
+    reset options any finite real number >= 0, numpy scalars included. Every array in the
+    returned infos is a fresh copy the caller owns (changing it does not move a robot).
+    ``state()`` is float64 with the headings wrapped to [-pi, pi); ``infos[a]["pose"]`` keeps
+    the integrated, unwrapped heading.
 
     ## Arguments
     ``scenario``: preset name, TOML path or :class:`~robotenv.scenario.Scenario` (default
@@ -142,9 +228,9 @@ class RobotTrackingEnv(ParallelEnv):
     ):
         sc = get_scenario(scenario)
         if max_cycles is not None:
-            if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
+            if not is_int(max_cycles) or max_cycles < 1:
                 raise ValueError(f"max_cycles must be an int >= 1, got {max_cycles!r}")
-            sc = sc.replace(max_steps=max_cycles)
+            sc = sc.replace(max_steps=int(max_cycles))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -165,10 +251,14 @@ class RobotTrackingEnv(ParallelEnv):
         self._observation_space = spaces.Box(-np.inf, np.inf, (self.layout.size,), np.float32)
         self.action_spaces = {a: self._action_space for a in self.possible_agents}
         self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
-        self._state_space = spaces.Box(-np.inf, np.inf, (self.state_size,), np.float32)
+        low = np.full(self.state_size, -np.inf)
+        low[2:-1:7] = -math.pi
+        self._state_space = spaces.Box(low, -low, (self.state_size,), np.float64)
         # constant model data, as arrays
-        self._obs_c = np.array([[o.x, o.y] for o in sc.obstacles], float).reshape(-1, 2)
-        self._obs_r = np.array([o.radius for o in sc.obstacles], float)
+        self._motion = ObstacleMotion(sc.obstacles)
+        self._obs_c = self._motion.start
+        self._obs_v = np.zeros_like(self._obs_c)
+        self._obs_r = self._motion.radius
         self._look_t = sc.lookahead_dt * np.arange(1, sc.n_lookahead + 1)
         rb = sc.robot
         self._robot_row = np.array(
@@ -218,22 +308,32 @@ class RobotTrackingEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        """Start an episode; see the class docstring for ``options``."""
+        """Start an episode; see the class docstring for ``options``.
+
+        ``seed``: ``None`` (keep the generator, or draw a fresh one on the first reset) or an
+        int >= 0 (Python or numpy).
+        """
+        if seed is not None and (not is_int(seed) or seed < 0):
+            raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
         if seed is not None or self._np_random is None:
+            seed = None if seed is None else int(seed)
             self._np_random = np.random.default_rng(seed)
             self._np_random_seed = seed
         noise = check_reset_options(options)
         sc = self.scenario
+        dist = resolve_disturbances(sc.disturbances, options)
         n = sc.n_robots
         starts, phases = draw_reset(sc, self._np_random, noise)
-        # Disturbances (robotenv.scenario.Disturbances, issue 8) are drawn here, after the
-        # starts and from the same generator, inside draw_reset so the vector env shares them.
         self._leaders = LeaderParams(sc.leaders)
         self._leaders.phase = phases
         self._pose = starts
         self._wheels = np.zeros((n, 2))
         self._step = 0
         self._cum_sat = np.zeros(n, dtype=np.int64)
+        self._dist = dist
+        self._dist_flags = (dist.actuation, dist.sensing)
+        if dist.active:
+            self._reset_disturbances(dist)
         self.agents = self.possible_agents[:]
         self._reset_done = True
         self._ended = False
@@ -270,10 +370,15 @@ class RobotTrackingEnv(ParallelEnv):
                 raise ValueError(f"unknown agent(s) {unknown}; agents are {self.agents}")
             missing = [a for a in self.agents if a not in actions]
             raise ValueError(f"missing action(s) for {missing}; every live agent must act")
-        try:
-            req = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
-        except (ValueError, TypeError):
-            req = None
+        acts = [actions[a] for a in self.possible_agents]
+        req = None
+        # only real numbers: numpy would turn "0.5" and True into 0.5 and 1.0, and drop the
+        # imaginary part of complex values
+        if all(_real_action(x) for x in acts):
+            try:
+                req = np.array(acts, dtype=np.float64)
+            except (ValueError, TypeError):
+                req = None
         if req is None or req.shape != (n, 2) or not np.all(np.isfinite(req)):
             raise ValueError(self._diagnose_actions(actions))
         self._step += 1
@@ -292,12 +397,21 @@ class RobotTrackingEnv(ParallelEnv):
     def _diagnose_actions(self, actions: dict[str, Any]) -> str:
         """Name the first agent whose action is malformed (slow path, errors only)."""
         for a in self.possible_agents:
-            try:
-                arr = np.asarray(actions[a], dtype=np.float64)
-            except (ValueError, TypeError):
+            x = actions[a]
+            if not _real_action(x):
+                if isinstance(x, np.ndarray) and x.dtype.kind not in "fiu":
+                    return (
+                        f"action of {a} must be real wheel speeds (v_r, v_l) [m/s], got an "
+                        f"array of dtype {x.dtype}"
+                    )
                 return (
-                    f"action of {a} must be a length-2 array (v_r, v_l) [m/s], got {actions[a]!r}"
+                    f"action of {a} must be a length-2 array of real numbers (v_r, v_l) [m/s] "
+                    f"(not strings, bools or complex), got {x!r}"
                 )
+            try:
+                arr = np.asarray(x, dtype=np.float64)
+            except (ValueError, TypeError):
+                return f"action of {a} must be a length-2 array (v_r, v_l) [m/s], got {x!r}"
             if arr.shape != (2,):
                 return f"action of {a} must have shape (2,) = (v_r, v_l), got shape {arr.shape}"
             if not np.all(np.isfinite(arr)):
@@ -308,6 +422,17 @@ class RobotTrackingEnv(ParallelEnv):
         """Step (unless ``req`` is None) and observe: obs, infos, contact flags, rewards."""
         sc = self.scenario
         t = self._step * sc.dt
+        dist = self._dist
+        actuation, sensing = self._dist_flags
+        robot_row = self._robot_row
+        act = None
+        if req is not None and actuation:
+            act = self._actuate(req, dist)
+            req, robot_row = act["wheels"], self._true_row
+        if self._motion.static:
+            centres, velocities = self._obs_c, self._obs_v
+        else:
+            centres, velocities = self._motion.state_at(t)
         pose, wheels, excess, obs, terms, scal, ref = env_step_kernel(
             self._pose,
             self._zero_req if req is None else req,
@@ -315,9 +440,10 @@ class RobotTrackingEnv(ParallelEnv):
             t,
             self._lead_rows,
             self._look_t,
-            self._obs_c,
+            centres,
+            velocities,
             self._obs_r,
-            self._robot_row,
+            robot_row,
             self._weight_row,
             sc.n_obstacle_obs,
             self.layout.size,
@@ -325,17 +451,22 @@ class RobotTrackingEnv(ParallelEnv):
         self._pose = pose
         if req is not None:
             self._wheels = wheels
+        if act is not None:  # report the controller-level saturation, not the physical clip
+            excess = act["excess"]
+        sensed = self._sense(pose, wheels, obs, dist) if sensing else None
         reward = -terms.sum(axis=1)
         collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
         sl, tl, el, phl = scal.tolist(), terms.tolist(), excess.tolist(), self._lead_rows[1]
+        # the caller owns what it gets: copies of the env's pose and wheels, never views
+        pose_c, wheels_c = pose.copy(), self._wheels.copy()
         obs_d, infos = {}, {}
         for i, a in enumerate(self.possible_agents):
             obs_d[a] = obs[i]
             si, ti = sl[i], tl[i]
             infos[a] = {
                 "time": t,
-                "pose": pose[i],
+                "pose": pose_c[i],
                 "reference": ref[i],
                 "leader_phase": float(phl[i]),
                 "tracking_error": si[0],
@@ -343,7 +474,7 @@ class RobotTrackingEnv(ParallelEnv):
                 "obstacle_clearance": si[2],
                 "robot_collision": si[3] > 0,
                 "obstacle_collision": si[4] > 0,
-                "wheels": self._wheels[i],
+                "wheels": wheels_c[i],
                 "saturation": {"wheel_excess": el[i][0], "omega_excess": el[i][1]},
                 "reward_terms": {
                     "tracking": ti[0],
@@ -352,16 +483,154 @@ class RobotTrackingEnv(ParallelEnv):
                     "collision": ti[3],
                 },
             }
+        if actuation or sensing:
+            self._report(infos, dist, act, sensed)
         return obs_d, infos, collided, reward
 
+    # --- disturbances ----------------------------------------------------------------------
+    def _reset_disturbances(self, dist: Disturbances) -> None:
+        """Per-episode state of the disturbances: the true model and the delay buffers."""
+        sc, n = self.scenario, self.scenario.n_robots
+        rb = sc.robot
+        self._true_b = rb.wheel_base * dist.wheel_base_factor
+        # the kernel integrates with the true wheel base; the angular-rate limit is applied
+        # beforehand with the nominal model (it is the controller's limit), so none here
+        self._true_row = self._robot_row.copy()
+        self._true_row[0] = self._true_b
+        self._true_row[3] = np.inf
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []
+        self._held_pose = np.zeros((n, n, 3))
+        self._held_vel = np.zeros((n, n, 2))
+        self._held_stamp = np.zeros((n, n), dtype=np.int64)
+        self._others_idx = np.array([[j for j in range(n) if j != i] for i in range(n)],
+                                    dtype=np.int64).reshape(n, n - 1)
+
+    def _actuate(self, req: np.ndarray, dist: Disturbances) -> dict[str, np.ndarray]:
+        """Nominal saturation, then the wheel acceleration limit, then actuation noise."""
+        sc, n = self.scenario, self.scenario.n_robots
+        rb = sc.robot
+        sat = saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        w = sat.wheels
+        accel = np.zeros(n)
+        if dist.wheel_accel_limit > 0:
+            lim = dist.wheel_accel_limit * sc.dt
+            limited = self._wheels + np.clip(w - self._wheels, -lim, lim)
+            accel = np.max(np.abs(w - limited), axis=1)
+            w = limited
+        noise = np.zeros((n, 2))
+        if dist.actuation_noise > 0:
+            noise = self._np_random.normal(0.0, dist.actuation_noise, (n, 2))
+            w = w + noise
+        return {
+            "wheels": np.ascontiguousarray(w),
+            "excess": np.column_stack([sat.wheel_excess, sat.omega_excess]),
+            "accel_excess": accel,
+            "noise": noise,
+        }
+
+    def _sense(self, pose: np.ndarray, wheels: np.ndarray, obs: np.ndarray,
+               dist: Disturbances) -> dict[str, np.ndarray]:
+        """Noisy own pose, delayed / dropped / noisy others; rewrites ``obs`` in place."""
+        n, k, rng = self.scenario.n_robots, dist.delay_steps, self._np_random
+        b = self._true_b
+        body = np.column_stack([0.5 * (wheels[:, 0] + wheels[:, 1]),
+                                (wheels[:, 0] - wheels[:, 1]) / b])
+        if self._step == 0:
+            body[:] = 0.0  # at reset the kernel reports no motion
+        self._history.append((pose.copy(), body))
+        del self._history[: max(len(self._history) - (k + 1), 0)]
+        stamp = max(self._step - k, 0)
+        src_pose, src_vel = self._history[stamp - self._step - 1]
+        if self._step == 0:
+            recv = np.ones((n, n), dtype=bool)
+        elif dist.drop_prob > 0:
+            recv = rng.random((n, n)) >= dist.drop_prob
+        else:
+            recv = np.ones((n, n), dtype=bool)
+        np.fill_diagonal(recv, True)
+        self._held_pose = np.where(recv[..., None], src_pose[None], self._held_pose)
+        self._held_vel = np.where(recv[..., None], src_vel[None], self._held_vel)
+        self._held_stamp = np.where(recv, stamp, self._held_stamp)
+        age = self._step - self._held_stamp
+        own_sd = np.array([dist.obs_noise, dist.obs_noise, dist.obs_heading_noise])
+        e_own = np.zeros((n, 3))
+        if np.any(own_sd > 0):
+            e_own = rng.normal(0.0, 1.0, (n, 3)) * own_sd
+        oth_sd = np.array([dist.others_noise, dist.others_noise, dist.others_heading_noise])
+        e_oth = np.zeros((n, n, 3))
+        if np.any(oth_sd > 0):
+            e_oth = rng.normal(0.0, 1.0, (n, n, 3)) * oth_sd
+        eye = np.eye(n, dtype=bool)
+        e_oth[eye] = 0.0
+        own = pose + e_own
+        others = self._held_pose + e_oth
+        others[eye] = own
+        vel = self._held_vel.copy()
+        vel[eye] = body
+        age[eye] = 0
+        # the observation as computed from the observed values
+        L, sl = self.layout, self.layout.slices
+        f = obs.astype(np.float64)
+        shift = e_own[:, :2]
+        f[:, sl["pose"]] = np.column_stack([own[:, :2], np.cos(own[:, 2]), np.sin(own[:, 2])])
+        f[:, sl["leader_rel"]] -= shift
+        f[:, sl["lookahead"]] -= np.tile(shift, L.shapes["lookahead"][0])
+        if n > 1:
+            idx = self._others_idx
+            rows = np.arange(n)[:, None]
+            oj = others[rows, idx]  # (n, n-1, 3)
+            vj = self._held_vel[rows, idx]
+            th = self._held_pose[rows, idx, 2]
+            blk = np.stack([oj[..., 0] - own[:, None, 0], oj[..., 1] - own[:, None, 1],
+                            np.cos(oj[..., 2]), np.sin(oj[..., 2]),
+                            vj[..., 0] * np.cos(th), vj[..., 0] * np.sin(th)], axis=-1)
+            f[:, sl["others"]] = blk.reshape(n, -1)
+        m, width = L.shapes["obstacles"]
+        if m:
+            # per slot dx, dy, vx, vy, radius, present: shift the offsets, padding stays zero
+            ob = f[:, sl["obstacles"]].reshape(n, m, width)
+            ob[..., :2] -= shift[:, None, :] * ob[..., width - 1 : width]
+            f[:, sl["obstacles"]] = ob.reshape(n, -1)
+        obs[:] = f
+        return {"own": own, "others": others, "vel": vel, "age": age, "e_own": e_own,
+                "e_oth": e_oth, "dropped": ~recv}
+
+    def _report(self, infos: dict, dist: Disturbances, act: dict | None,
+                sensed: dict | None) -> None:
+        """Add the drawn and applied disturbance values to ``infos`` (documented in the class)."""
+        n = self.scenario.n_robots
+        noise = act["noise"] if act is not None else np.zeros((n, 2))
+        accel = act["accel_excess"].tolist() if act is not None else [0.0] * n
+        for i, a in enumerate(self.possible_agents):
+            info = infos[a]
+            info["saturation"]["accel_excess"] = accel[i]
+            rep = {"actuation_noise": noise[i].copy(), "wheel_base": self._true_b}
+            if sensed is not None:
+                info["observed"] = {
+                    "pose": sensed["own"][i].copy(),
+                    "others_pose": sensed["others"][i].copy(),
+                    "others_velocity": sensed["vel"][i].copy(),
+                    "others_age": sensed["age"][i].copy(),
+                }
+                rep["obs_noise"] = sensed["e_own"][i].copy()
+                rep["others_noise"] = sensed["e_oth"][i].copy()
+                rep["dropped"] = sensed["dropped"][i].copy()
+            info["disturbances"] = rep
+
     def state(self) -> np.ndarray:
-        """Global state: per robot (x, y, theta, leader x, leader y, v_r, v_l), then time."""
+        """Global state, float64: per robot (x, y, theta, leader x, leader y, v_r, v_l), then t.
+
+        theta is wrapped to [-pi, pi) here (the integrated heading in ``infos[a]["pose"]`` is
+        not wrapped, so that it stays continuous); float64 keeps its resolution over long
+        episodes.
+        """
         if not self._reset_done:
             raise RuntimeError("state() called before reset()")
         t = self._step * self.scenario.dt
         ref, _, _ = reference(self._leaders, t)
         per = np.column_stack([self._pose, ref, self._wheels])
-        return np.concatenate([per.ravel(), [t]]).astype(np.float32)
+        per[:, 2] = wrap_angle(per[:, 2])
+        return np.concatenate([per.ravel(), [t]])
 
     def decode_observation(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """Split an observation into its named fields (see :mod:`robotenv.observations`)."""

@@ -42,7 +42,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robotenv._vkernels import vec_step_kernel
-from robotenv.env import RobotTrackingEnv, check_reset_options, draw_reset
+from robotenv.env import RobotTrackingEnv, check_reset_options, draw_reset, resolve_disturbances
 from robotenv.scenario import Scenario
 
 __all__ = ["VectorRobotEnv", "vector_env"]
@@ -135,6 +135,11 @@ class VectorRobotEnv:
         self._ref = np.zeros((e, n, 2))
         self._trig = np.zeros((e, n, 2))
         m = len(sc.obstacles)
+        mo = env._motion
+        self._moving = not mo.static
+        self._motion = (mo._kind, mo.start, mo._vm, mo._travel_m, mo._path_m)
+        self._obs_c = np.repeat(mo.start[None], e, axis=0)
+        self._obs_v = np.zeros((e, m, 2))
         self._clr = np.zeros((e, m))
         self._order = np.zeros((e, m), dtype=np.int64)
         self._all = np.arange(e, dtype=np.int64)
@@ -153,6 +158,7 @@ class VectorRobotEnv:
         """
         seed = _seed_value(seed)
         noise = check_reset_options(options)
+        self._check_disturbances(options)
         if seed is not None:
             self._rngs = [np.random.default_rng(seed + k) for k in range(self.num_envs)]
         elif self._rngs is None:
@@ -166,6 +172,14 @@ class VectorRobotEnv:
     def set_autoreset_options(self, options: dict[str, Any] | None) -> None:
         """Use ``options`` for the automatic resets from now on (:meth:`reset` sets its own)."""
         self._noise = check_reset_options(options)
+        self._check_disturbances(options)
+
+    def _check_disturbances(self, options: dict[str, Any] | None) -> None:
+        if resolve_disturbances(self.scenario.disturbances, options).active:
+            raise ValueError(
+                "disturbances (scenario.disturbances or their reset options) are not supported "
+                "by the vector env yet; use robotenv.parallel_env"
+            )
 
     def _reset_worlds(self, idx: np.ndarray) -> None:
         """Draw new episodes for the worlds ``idx`` and observe them."""
@@ -188,7 +202,10 @@ class VectorRobotEnv:
             self._t,
             self._lead,
             env._look_t,
-            env._obs_c,
+            self._moving,
+            self._motion,
+            self._obs_c,
+            self._obs_v,
             env._obs_r,
             env._robot_row,
             env._weight_row,

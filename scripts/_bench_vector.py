@@ -1,7 +1,8 @@
 """Batched env step rate against num_envs beside VMAS on CPU, and PPO training throughput.
 
 Run: ``python scripts/benchmark.py vector [--num-envs 1,4,...] [--seconds S] [--repeats R]
-[--ppo-timesteps T | --no-ppo]``.
+[--ppo-timesteps T | --no-ppo] [--smoke]``; ``--smoke`` (1 and 16 worlds for 0.05 s, no PPO)
+checks that it runs with the installed versions, not its speed.
 
 Step rate: robot-steps/s (worlds x robots x steps per second) of
 :func:`robotenv.vector_env` (``paper``, 2 robots, ``collision_mode="continue"``, automatic
@@ -30,6 +31,7 @@ import tempfile
 import time
 
 import numpy as np
+from _bench_cli import ArgumentParser
 
 POOL = 8
 
@@ -124,7 +126,8 @@ def _ppo_rate(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="benchmark.py vector", description=__doc__)
+    p = ArgumentParser(prog="benchmark.py vector", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num-envs", default="1,4,16,64,256,1024,4096", help="comma-separated")
     p.add_argument("--seconds", type=float, default=1.0, help="time per measurement [s]")
     p.add_argument("--repeats", type=int, default=3, help="alternating measurements per env")
@@ -137,7 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         "--ppo-wide", type=int, default=16, help="worlds factor of the wide vector run (1: skip)"
     )
     p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads of VMAS")
+    p.add_argument("--smoke", action="store_true",
+                   help="a second or two of work (1 and 16 worlds, 0.05 s, 1 repeat, no PPO): "
+                   "checks it runs, not its speed")
     args = p.parse_args(argv)
+    if args.smoke:
+        args.num_envs, args.seconds, args.repeats, args.no_ppo = "1,16", 0.05, 1, True
     try:
         sizes = [int(s) for s in args.num_envs.split(",") if s.strip()]
     except ValueError:

@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize  #
 from agents.rl.rewards import ShapedReward  # noqa: E402
 from agents.rl.vec_env import EPISODE_METRICS, make_vec_env  # noqa: E402
 from agents.rl.vector import VectorVecEnv  # noqa: E402
-from robotenv import Lissajous, Obstacle, Scenario, get_scenario  # noqa: E402
+from robotenv import Lissajous, ObservationLayout, Obstacle, Scenario, get_scenario  # noqa: E402
 
 NOISE = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
 
@@ -90,7 +90,7 @@ def test_truncation_terminal_observation_and_monitor():
     for info in infos:
         assert info["TimeLimit.truncated"] is True
         assert info["episode"]["l"] == 4 and info["ep_length"] == 4
-        assert info["terminal_observation"].shape == (33,)
+        assert info["terminal_observation"].shape == (ObservationLayout(sc).size,)
 
 
 def test_set_options_for_one_reset_then_the_defaults():

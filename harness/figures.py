@@ -16,16 +16,18 @@ import numpy as np
 from robotenv import metrics
 from robotenv.io import atomic_write_bytes
 from robotenv.metrics import Episode
-from robotenv.rendering import COLORS, draw_scene
+from robotenv.rendering import COLORS, draw_scene, scene_limits
 from robotenv.scenario import Scenario
 
 __all__ = [
+    "animate_all",
     "comparison_figure",
     "episode_figure",
     "pareto_figure",
     "redraw",
     "save_figure",
     "write_animation",
+    "write_figures",
 ]
 
 _PANEL = "abcdefghijklmnopqrstuvwxyz"
@@ -75,10 +77,12 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
     else:
         k_close = None
     t_steps = ep.times[:-1]
+    limits = scene_limits(sc)
     for i in range(n):
         c = COLORS[i % len(COLORS)]
         ax = axes[i, 0]
-        draw_scene(ax, sc, ep.leader_params)
+        # obstacles where they were at the closest approach (the bodies drawn below)
+        draw_scene(ax, sc, ep.leader_params, time=0.0 if k_close is None else ep.times[k_close])
         for j in range(n):
             if j != i:
                 ax.plot(xy[:, j, 0], xy[:, j, 1], "-", color=COLORS[j % len(COLORS)], lw=0.8,
@@ -93,8 +97,8 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
                                     color=COLORS[j % len(COLORS)], alpha=0.6))
             ax.plot([], [], "o", color="0.5", alpha=0.6,
                     label=f"closest approach t={ep.times[k_close]:.1f} s")
-        ax.set_xlim(-1.4, 1.4)
-        ax.set_ylim(-1.4, 1.4)
+        ax.set_xlim(*limits[0])
+        ax.set_ylim(*limits[1])
         ax.legend(loc="upper right", fontsize=7)
         ax.set_title(f"({_PANEL[2 * i]}) robot_{i} trajectory", fontsize=10)
         ax = axes[i, 1]
@@ -250,9 +254,43 @@ def redraw(paths: Sequence[str | Path], out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     written = []
     first: dict[str, Episode] = {}
+    from harness.storage import safe_name
+
     for ep in eps:
         first.setdefault(ep.agent, ep)
-        written.append(save_figure(episode_figure(ep), out / f"{ep.agent}_seed{ep.seed}.png"))
+        written.append(save_figure(episode_figure(ep),
+                                   out / f"{safe_name(ep.agent)}_seed{ep.seed}.png"))
     if first:
         written.append(save_figure(comparison_figure(first), out / "comparison.png"))
     return written
+
+
+def write_figures(directory: str | Path, first: Mapping[str, Episode]) -> list[Path]:
+    """The figures of a summary into ``directory``: per agent its episode and Pareto fronts.
+
+    ``first`` maps each agent's label to one episode (its first seed); file names are the
+    labels made safe (:func:`harness.storage.safe_name`), plus ``comparison.png``.
+    """
+    from harness.storage import safe_name
+
+    d = Path(directory)
+    written = []
+    for name, ep in first.items():
+        sc = ep.rebuild_scenario()
+        stem = safe_name(name)
+        written.append(save_figure(episode_figure(ep, sc, title=f"{name} on {ep.scenario} "
+                                                  f"(seed {ep.seed})"), d / f"{stem}.png"))
+        fig = pareto_figure(ep)
+        if fig is not None:
+            written.append(save_figure(fig, d / f"{stem}_pareto.png"))
+    if first:
+        written.append(save_figure(comparison_figure(first), d / "comparison.png"))
+    return written
+
+
+def animate_all(directory: str | Path, first: Mapping[str, Episode], fmt: str) -> list[Path]:
+    """One animation per agent (``fmt``: ``"gif"`` or ``"mp4"``) into ``directory``."""
+    from harness.storage import safe_name
+
+    return [write_animation(ep, Path(directory) / f"{safe_name(name)}.{fmt}")
+            for name, ep in first.items()]
