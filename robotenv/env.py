@@ -27,6 +27,7 @@ from robotenv.scenario import (
 
 __all__ = [
     "RESET_OPTIONS",
+    "DisturbanceChannel",
     "RobotTrackingEnv",
     "check_reset_options",
     "draw_reset",
@@ -127,6 +128,161 @@ def draw_reset(
     if noise["phase_noise"] > 0:
         phases = phases + rng.uniform(-1, 1, n) * noise["phase_noise"]
     return starts, phases
+
+
+class DisturbanceChannel:
+    """One world's disturbances (see the env's class docstring): the true model, the buffers.
+
+    Built at each reset of a disturbed episode and fed the world's own generator, so that
+    :class:`RobotTrackingEnv` and every world of :class:`robotenv.vector.VectorRobotEnv` draw
+    the same values in the same order.
+
+    Args:
+        scenario: the world's scenario.
+        layout: its observation layout.
+        robot_row: the kernel's nominal robot row (see :func:`robotenv._kernels.env_step_kernel`).
+        dist: the episode's disturbances (from :func:`resolve_disturbances`).
+    """
+
+    def __init__(self, scenario: Scenario, layout: ObservationLayout, robot_row: np.ndarray,
+                 dist: Disturbances):
+        sc, n = scenario, scenario.n_robots
+        self.scenario, self.layout, self.dist = sc, layout, dist
+        rb = sc.robot
+        self.true_b = rb.wheel_base * dist.wheel_base_factor
+        """The true wheel base [m]."""
+        # the kernel integrates with the true wheel base; the angular-rate limit is applied
+        # beforehand with the nominal model (it is the controller's limit), so none here
+        self.true_row = robot_row.copy()
+        """The kernel's robot row of the true model (used when actuation is disturbed)."""
+        self.true_row[0] = self.true_b
+        self.true_row[3] = np.inf
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []
+        self._held_pose = np.zeros((n, n, 3))
+        self._held_vel = np.zeros((n, n, 2))
+        self._held_stamp = np.zeros((n, n), dtype=np.int64)
+        self._others_idx = np.array([[j for j in range(n) if j != i] for i in range(n)],
+                                    dtype=np.int64).reshape(n, n - 1)
+
+    def actuate(self, req: np.ndarray, last_wheels: np.ndarray,
+                rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """Nominal saturation, then the wheel acceleration limit, then actuation noise.
+
+        ``last_wheels`` ``(n, 2)``: the wheels applied in the last step (zeros after a reset).
+        """
+        sc, n, dist = self.scenario, self.scenario.n_robots, self.dist
+        rb = sc.robot
+        sat = saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+        w = sat.wheels
+        accel = np.zeros(n)
+        if dist.wheel_accel_limit > 0:
+            lim = dist.wheel_accel_limit * sc.dt
+            limited = last_wheels + np.clip(w - last_wheels, -lim, lim)
+            accel = np.max(np.abs(w - limited), axis=1)
+            w = limited
+        noise = np.zeros((n, 2))
+        if dist.actuation_noise > 0:
+            noise = rng.normal(0.0, dist.actuation_noise, (n, 2))
+            w = w + noise
+        return {
+            "wheels": np.ascontiguousarray(w),
+            "excess": np.column_stack([sat.wheel_excess, sat.omega_excess]),
+            "accel_excess": accel,
+            "noise": noise,
+        }
+
+    def sense(self, pose: np.ndarray, wheels: np.ndarray, obs: np.ndarray, step: int,
+              rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """Noisy own pose, delayed / dropped / noisy others; rewrites ``obs`` in place.
+
+        ``step``: steps since the reset (0 at the reset itself).
+        """
+        dist = self.dist
+        n, k = self.scenario.n_robots, dist.delay_steps
+        b = self.true_b
+        body = np.column_stack([0.5 * (wheels[:, 0] + wheels[:, 1]),
+                                (wheels[:, 0] - wheels[:, 1]) / b])
+        if step == 0:
+            body[:] = 0.0  # at reset the kernel reports no motion
+        self._history.append((pose.copy(), body))
+        del self._history[: max(len(self._history) - (k + 1), 0)]
+        stamp = max(step - k, 0)
+        src_pose, src_vel = self._history[stamp - step - 1]
+        if step == 0:
+            recv = np.ones((n, n), dtype=bool)
+        elif dist.drop_prob > 0:
+            recv = rng.random((n, n)) >= dist.drop_prob
+        else:
+            recv = np.ones((n, n), dtype=bool)
+        np.fill_diagonal(recv, True)
+        self._held_pose = np.where(recv[..., None], src_pose[None], self._held_pose)
+        self._held_vel = np.where(recv[..., None], src_vel[None], self._held_vel)
+        self._held_stamp = np.where(recv, stamp, self._held_stamp)
+        age = step - self._held_stamp
+        own_sd = np.array([dist.obs_noise, dist.obs_noise, dist.obs_heading_noise])
+        e_own = np.zeros((n, 3))
+        if np.any(own_sd > 0):
+            e_own = rng.normal(0.0, 1.0, (n, 3)) * own_sd
+        oth_sd = np.array([dist.others_noise, dist.others_noise, dist.others_heading_noise])
+        e_oth = np.zeros((n, n, 3))
+        if np.any(oth_sd > 0):
+            e_oth = rng.normal(0.0, 1.0, (n, n, 3)) * oth_sd
+        eye = np.eye(n, dtype=bool)
+        e_oth[eye] = 0.0
+        own = pose + e_own
+        others = self._held_pose + e_oth
+        others[eye] = own
+        vel = self._held_vel.copy()
+        vel[eye] = body
+        age[eye] = 0
+        # the observation as computed from the observed values
+        L, sl = self.layout, self.layout.slices
+        f = obs.astype(np.float64)
+        shift = e_own[:, :2]
+        f[:, sl["pose"]] = np.column_stack([own[:, :2], np.cos(own[:, 2]), np.sin(own[:, 2])])
+        f[:, sl["leader_rel"]] -= shift
+        f[:, sl["lookahead"]] -= np.tile(shift, L.shapes["lookahead"][0])
+        if n > 1:
+            idx = self._others_idx
+            rows = np.arange(n)[:, None]
+            oj = others[rows, idx]  # (n, n-1, 3)
+            vj = self._held_vel[rows, idx]
+            th = self._held_pose[rows, idx, 2]
+            blk = np.stack([oj[..., 0] - own[:, None, 0], oj[..., 1] - own[:, None, 1],
+                            np.cos(oj[..., 2]), np.sin(oj[..., 2]),
+                            vj[..., 0] * np.cos(th), vj[..., 0] * np.sin(th)], axis=-1)
+            f[:, sl["others"]] = blk.reshape(n, -1)
+        m, width = L.shapes["obstacles"]
+        if m:
+            # per slot dx, dy, vx, vy, radius, present: shift the offsets, padding stays zero
+            ob = f[:, sl["obstacles"]].reshape(n, m, width)
+            ob[..., :2] -= shift[:, None, :] * ob[..., width - 1 : width]
+            f[:, sl["obstacles"]] = ob.reshape(n, -1)
+        obs[:] = f
+        return {"own": own, "others": others, "vel": vel, "age": age, "e_own": e_own,
+                "e_oth": e_oth, "dropped": ~recv}
+
+    def report(self, infos: dict, agents: list[str], act: dict | None,
+               sensed: dict | None) -> None:
+        """Add the drawn and applied disturbance values to ``infos`` (documented in the class)."""
+        n = self.scenario.n_robots
+        noise = act["noise"] if act is not None else np.zeros((n, 2))
+        accel = act["accel_excess"].tolist() if act is not None else [0.0] * n
+        for i, a in enumerate(agents):
+            info = infos[a]
+            info["saturation"]["accel_excess"] = accel[i]
+            rep = {"actuation_noise": noise[i].copy(), "wheel_base": self.true_b}
+            if sensed is not None:
+                info["observed"] = {
+                    "pose": sensed["own"][i].copy(),
+                    "others_pose": sensed["others"][i].copy(),
+                    "others_velocity": sensed["vel"][i].copy(),
+                    "others_age": sensed["age"][i].copy(),
+                }
+                rep["obs_noise"] = sensed["e_own"][i].copy()
+                rep["others_noise"] = sensed["e_oth"][i].copy()
+                rep["dropped"] = sensed["dropped"][i].copy()
+            info["disturbances"] = rep
 
 
 class RobotTrackingEnv(ParallelEnv):
@@ -332,8 +488,9 @@ class RobotTrackingEnv(ParallelEnv):
         self._cum_sat = np.zeros(n, dtype=np.int64)
         self._dist = dist
         self._dist_flags = (dist.actuation, dist.sensing)
-        if dist.active:
-            self._reset_disturbances(dist)
+        self._channel = (
+            DisturbanceChannel(sc, self.layout, self._robot_row, dist) if dist.active else None
+        )
         self.agents = self.possible_agents[:]
         self._reset_done = True
         self._ended = False
@@ -422,13 +579,12 @@ class RobotTrackingEnv(ParallelEnv):
         """Step (unless ``req`` is None) and observe: obs, infos, contact flags, rewards."""
         sc = self.scenario
         t = self._step * sc.dt
-        dist = self._dist
         actuation, sensing = self._dist_flags
         robot_row = self._robot_row
         act = None
         if req is not None and actuation:
-            act = self._actuate(req, dist)
-            req, robot_row = act["wheels"], self._true_row
+            act = self._channel.actuate(req, self._wheels, self._np_random)
+            req, robot_row = act["wheels"], self._channel.true_row
         if self._motion.static:
             centres, velocities = self._obs_c, self._obs_v
         else:
@@ -453,7 +609,11 @@ class RobotTrackingEnv(ParallelEnv):
             self._wheels = wheels
         if act is not None:  # report the controller-level saturation, not the physical clip
             excess = act["excess"]
-        sensed = self._sense(pose, wheels, obs, dist) if sensing else None
+        sensed = (
+            self._channel.sense(pose, wheels, obs, self._step, self._np_random)
+            if sensing
+            else None
+        )
         reward = -terms.sum(axis=1)
         collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
@@ -484,138 +644,8 @@ class RobotTrackingEnv(ParallelEnv):
                 },
             }
         if actuation or sensing:
-            self._report(infos, dist, act, sensed)
+            self._channel.report(infos, self.possible_agents, act, sensed)
         return obs_d, infos, collided, reward
-
-    # --- disturbances ----------------------------------------------------------------------
-    def _reset_disturbances(self, dist: Disturbances) -> None:
-        """Per-episode state of the disturbances: the true model and the delay buffers."""
-        sc, n = self.scenario, self.scenario.n_robots
-        rb = sc.robot
-        self._true_b = rb.wheel_base * dist.wheel_base_factor
-        # the kernel integrates with the true wheel base; the angular-rate limit is applied
-        # beforehand with the nominal model (it is the controller's limit), so none here
-        self._true_row = self._robot_row.copy()
-        self._true_row[0] = self._true_b
-        self._true_row[3] = np.inf
-        self._history: list[tuple[np.ndarray, np.ndarray]] = []
-        self._held_pose = np.zeros((n, n, 3))
-        self._held_vel = np.zeros((n, n, 2))
-        self._held_stamp = np.zeros((n, n), dtype=np.int64)
-        self._others_idx = np.array([[j for j in range(n) if j != i] for i in range(n)],
-                                    dtype=np.int64).reshape(n, n - 1)
-
-    def _actuate(self, req: np.ndarray, dist: Disturbances) -> dict[str, np.ndarray]:
-        """Nominal saturation, then the wheel acceleration limit, then actuation noise."""
-        sc, n = self.scenario, self.scenario.n_robots
-        rb = sc.robot
-        sat = saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
-        w = sat.wheels
-        accel = np.zeros(n)
-        if dist.wheel_accel_limit > 0:
-            lim = dist.wheel_accel_limit * sc.dt
-            limited = self._wheels + np.clip(w - self._wheels, -lim, lim)
-            accel = np.max(np.abs(w - limited), axis=1)
-            w = limited
-        noise = np.zeros((n, 2))
-        if dist.actuation_noise > 0:
-            noise = self._np_random.normal(0.0, dist.actuation_noise, (n, 2))
-            w = w + noise
-        return {
-            "wheels": np.ascontiguousarray(w),
-            "excess": np.column_stack([sat.wheel_excess, sat.omega_excess]),
-            "accel_excess": accel,
-            "noise": noise,
-        }
-
-    def _sense(self, pose: np.ndarray, wheels: np.ndarray, obs: np.ndarray,
-               dist: Disturbances) -> dict[str, np.ndarray]:
-        """Noisy own pose, delayed / dropped / noisy others; rewrites ``obs`` in place."""
-        n, k, rng = self.scenario.n_robots, dist.delay_steps, self._np_random
-        b = self._true_b
-        body = np.column_stack([0.5 * (wheels[:, 0] + wheels[:, 1]),
-                                (wheels[:, 0] - wheels[:, 1]) / b])
-        if self._step == 0:
-            body[:] = 0.0  # at reset the kernel reports no motion
-        self._history.append((pose.copy(), body))
-        del self._history[: max(len(self._history) - (k + 1), 0)]
-        stamp = max(self._step - k, 0)
-        src_pose, src_vel = self._history[stamp - self._step - 1]
-        if self._step == 0:
-            recv = np.ones((n, n), dtype=bool)
-        elif dist.drop_prob > 0:
-            recv = rng.random((n, n)) >= dist.drop_prob
-        else:
-            recv = np.ones((n, n), dtype=bool)
-        np.fill_diagonal(recv, True)
-        self._held_pose = np.where(recv[..., None], src_pose[None], self._held_pose)
-        self._held_vel = np.where(recv[..., None], src_vel[None], self._held_vel)
-        self._held_stamp = np.where(recv, stamp, self._held_stamp)
-        age = self._step - self._held_stamp
-        own_sd = np.array([dist.obs_noise, dist.obs_noise, dist.obs_heading_noise])
-        e_own = np.zeros((n, 3))
-        if np.any(own_sd > 0):
-            e_own = rng.normal(0.0, 1.0, (n, 3)) * own_sd
-        oth_sd = np.array([dist.others_noise, dist.others_noise, dist.others_heading_noise])
-        e_oth = np.zeros((n, n, 3))
-        if np.any(oth_sd > 0):
-            e_oth = rng.normal(0.0, 1.0, (n, n, 3)) * oth_sd
-        eye = np.eye(n, dtype=bool)
-        e_oth[eye] = 0.0
-        own = pose + e_own
-        others = self._held_pose + e_oth
-        others[eye] = own
-        vel = self._held_vel.copy()
-        vel[eye] = body
-        age[eye] = 0
-        # the observation as computed from the observed values
-        L, sl = self.layout, self.layout.slices
-        f = obs.astype(np.float64)
-        shift = e_own[:, :2]
-        f[:, sl["pose"]] = np.column_stack([own[:, :2], np.cos(own[:, 2]), np.sin(own[:, 2])])
-        f[:, sl["leader_rel"]] -= shift
-        f[:, sl["lookahead"]] -= np.tile(shift, L.shapes["lookahead"][0])
-        if n > 1:
-            idx = self._others_idx
-            rows = np.arange(n)[:, None]
-            oj = others[rows, idx]  # (n, n-1, 3)
-            vj = self._held_vel[rows, idx]
-            th = self._held_pose[rows, idx, 2]
-            blk = np.stack([oj[..., 0] - own[:, None, 0], oj[..., 1] - own[:, None, 1],
-                            np.cos(oj[..., 2]), np.sin(oj[..., 2]),
-                            vj[..., 0] * np.cos(th), vj[..., 0] * np.sin(th)], axis=-1)
-            f[:, sl["others"]] = blk.reshape(n, -1)
-        m, width = L.shapes["obstacles"]
-        if m:
-            # per slot dx, dy, vx, vy, radius, present: shift the offsets, padding stays zero
-            ob = f[:, sl["obstacles"]].reshape(n, m, width)
-            ob[..., :2] -= shift[:, None, :] * ob[..., width - 1 : width]
-            f[:, sl["obstacles"]] = ob.reshape(n, -1)
-        obs[:] = f
-        return {"own": own, "others": others, "vel": vel, "age": age, "e_own": e_own,
-                "e_oth": e_oth, "dropped": ~recv}
-
-    def _report(self, infos: dict, dist: Disturbances, act: dict | None,
-                sensed: dict | None) -> None:
-        """Add the drawn and applied disturbance values to ``infos`` (documented in the class)."""
-        n = self.scenario.n_robots
-        noise = act["noise"] if act is not None else np.zeros((n, 2))
-        accel = act["accel_excess"].tolist() if act is not None else [0.0] * n
-        for i, a in enumerate(self.possible_agents):
-            info = infos[a]
-            info["saturation"]["accel_excess"] = accel[i]
-            rep = {"actuation_noise": noise[i].copy(), "wheel_base": self._true_b}
-            if sensed is not None:
-                info["observed"] = {
-                    "pose": sensed["own"][i].copy(),
-                    "others_pose": sensed["others"][i].copy(),
-                    "others_velocity": sensed["vel"][i].copy(),
-                    "others_age": sensed["age"][i].copy(),
-                }
-                rep["obs_noise"] = sensed["e_own"][i].copy()
-                rep["others_noise"] = sensed["e_oth"][i].copy()
-                rep["dropped"] = sensed["dropped"][i].copy()
-            info["disturbances"] = rep
 
     def state(self) -> np.ndarray:
         """Global state, float64: per robot (x, y, theta, leader x, leader y, v_r, v_l), then t.

@@ -23,6 +23,19 @@ returned          shape, dtype     meaning
 ``saturation`` ``{"wheel_excess", "omega_excess"}`` and ``reward_terms`` ``{"tracking",
 "effort", "proximity", "collision"}`` of ``(E, n)`` arrays. The caller owns them (copies).
 
+Moving obstacles: each world's obstacle centres and velocities at its own time are computed in
+the compiled call by :func:`robotenv._kernels.obstacle_state_one`, the env's own definition.
+Disturbances (``scenario.disturbances`` or the reset options of the same name): each world
+has a :class:`robotenv.env.DisturbanceChannel`, the env's own code, fed the world's own
+generator in the env's draw order; the actuation and sensing parts run per world in Python
+(the kernel call stays one batched call), which makes a disturbed step cost O(E) numpy calls.
+The infos then gain the env's keys with a leading world axis: ``saturation["accel_excess"]
+(E, n)``, ``disturbances`` (``actuation_noise (E, n, 2)``, ``wheel_base (E, n)`` and with
+sensing ``obs_noise (E, n, 3)``, ``others_noise (E, n, n, 3)``, ``dropped (E, n, n)``) and
+with sensing ``observed`` (``pose (E, n, 3)``, ``others_pose (E, n, n, 3)``,
+``others_velocity (E, n, n, 2)``, ``others_age (E, n, n)``). All worlds share one disturbance
+model between two :meth:`VectorRobotEnv.reset` calls.
+
 Autoreset: Gymnasium 1.x's ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``). A world
 whose episode ends in ``step`` is reset in the same call: ``obs[k]`` and the infos of world k
 are those of its new episode, while ``infos["final_obs"]`` (an object array of E entries,
@@ -42,7 +55,13 @@ import numpy as np
 from gymnasium import spaces
 
 from robotenv._vkernels import vec_step_kernel
-from robotenv.env import RobotTrackingEnv, check_reset_options, draw_reset, resolve_disturbances
+from robotenv.env import (
+    DisturbanceChannel,
+    RobotTrackingEnv,
+    check_reset_options,
+    draw_reset,
+    resolve_disturbances,
+)
 from robotenv.scenario import Scenario
 
 __all__ = ["VectorRobotEnv", "vector_env"]
@@ -145,6 +164,11 @@ class VectorRobotEnv:
         self._all = np.arange(e, dtype=np.int64)
         self._rngs: list[np.random.Generator] | None = None
         self._noise = check_reset_options(None)
+        self._dist = resolve_disturbances(sc.disturbances, None)
+        self._row = env._robot_row  # the kernel's robot row while stepping (true model)
+        self._channels: list[DisturbanceChannel | None] = [None] * e
+        self._act: list[dict[str, np.ndarray] | None] = [None] * e
+        self._sensed: list[dict[str, np.ndarray] | None] = [None] * e
         self._reset_done = False
 
     # --- episode ---------------------------------------------------------------------------
@@ -154,32 +178,41 @@ class VectorRobotEnv:
         """Reset every world: world ``k`` from ``seed + k`` (``None``: continue, or entropy).
 
         ``options`` are the single env's reset options (``start_noise``, ``heading_noise``,
-        ``phase_noise``); they also apply to every automatic reset until the next call.
+        ``phase_noise`` and the disturbance fields); they also apply to every automatic reset
+        until the next call.
         """
         seed = _seed_value(seed)
         noise = check_reset_options(options)
-        self._check_disturbances(options)
+        dist = resolve_disturbances(self.scenario.disturbances, options)
         if seed is not None:
             self._rngs = [np.random.default_rng(seed + k) for k in range(self.num_envs)]
         elif self._rngs is None:
             root = np.random.SeedSequence()
             self._rngs = [np.random.default_rng(s) for s in root.spawn(self.num_envs)]
         self._noise = noise
+        self._dist = dist
+        self._row = DisturbanceChannel(
+            self.scenario, self.layout, self._env._robot_row, dist
+        ).true_row if dist.actuation else self._env._robot_row
         self._reset_worlds(self._all)
         self._reset_done = True
         return self._obs.copy(), self._infos()
 
     def set_autoreset_options(self, options: dict[str, Any] | None) -> None:
-        """Use ``options`` for the automatic resets from now on (:meth:`reset` sets its own)."""
-        self._noise = check_reset_options(options)
-        self._check_disturbances(options)
+        """Use ``options`` for the automatic resets from now on (:meth:`reset` sets its own).
 
-    def _check_disturbances(self, options: dict[str, Any] | None) -> None:
-        if resolve_disturbances(self.scenario.disturbances, options).active:
+        The disturbances they resolve to must be those of the last :meth:`reset` (every world
+        shares one model); to change them, call :meth:`reset` with the new options.
+        """
+        noise = check_reset_options(options)
+        dist = resolve_disturbances(self.scenario.disturbances, options)
+        if dist != self._dist:
             raise ValueError(
-                "disturbances (scenario.disturbances or their reset options) are not supported "
-                "by the vector env yet; use robotenv.parallel_env"
+                "set_autoreset_options cannot change the disturbances (all worlds share one "
+                f"model): {dist} differs from the last reset's {self._dist}; call "
+                "reset(options=...) instead"
             )
+        self._noise = noise
 
     def _reset_worlds(self, idx: np.ndarray) -> None:
         """Draw new episodes for the worlds ``idx`` and observe them."""
@@ -188,11 +221,25 @@ class VectorRobotEnv:
             starts, phases = draw_reset(self.scenario, self._rngs[k], self._noise)
             self._pose[k] = starts
             self._lead[k, 1] = phases
+            if self._dist.active:
+                self._channels[k] = DisturbanceChannel(
+                    self.scenario, self.layout, self._env._robot_row, self._dist
+                )
+                self._act[k] = None
         self._steps[idx] = 0
         self._t[idx] = 0.0
-        self._kernel(idx, False)
+        self._kernel(idx, False, self._env._robot_row)
+        if self._dist.sensing:
+            self._sense(idx)
 
-    def _kernel(self, idx: np.ndarray, do_step: bool) -> None:
+    def _sense(self, idx: np.ndarray) -> None:
+        """The sensing disturbances of the worlds ``idx``, per world in Python (see below)."""
+        for k in idx.tolist():
+            self._sensed[k] = self._channels[k].sense(
+                self._pose[k], self._wheels[k], self._obs[k], int(self._steps[k]), self._rngs[k]
+            )
+
+    def _kernel(self, idx: np.ndarray, do_step: bool, robot_row: np.ndarray) -> None:
         env = self._env
         vec_step_kernel(
             idx,
@@ -207,7 +254,7 @@ class VectorRobotEnv:
             self._obs_c,
             self._obs_v,
             env._obs_r,
-            env._robot_row,
+            robot_row,
             env._weight_row,
             self.scenario.n_obstacle_obs,
             self._pose,
@@ -230,12 +277,21 @@ class VectorRobotEnv:
         if not self._reset_done:
             raise RuntimeError("step() called before reset(): call venv.reset(seed=...) first")
         self._req[...] = self._check_actions(actions)
-        # Disturbances (robotenv.scenario.Disturbances, issue 8) go here: drawn per world from
-        # self._rngs[k] in the single env's order, applied to self._req / the observations.
         sc = self.scenario
+        dist = self._dist
+        if dist.actuation:
+            for k in range(self.num_envs):
+                act = self._channels[k].actuate(self._req[k], self._wheels[k], self._rngs[k])
+                self._act[k] = act
+                self._req[k] = act["wheels"]
         self._steps += 1
         np.multiply(self._steps, sc.dt, out=self._t)
-        self._kernel(self._all, True)
+        self._kernel(self._all, True, self._row)
+        if dist.actuation:  # the controller-level saturation, not the physical clip
+            for k in range(self.num_envs):
+                self._excess[k] = self._act[k]["excess"]
+        if dist.sensing:
+            self._sense(self._all)
         rewards = -self._terms.sum(axis=2)
         collided = ((self._scal[..., 3] + self._scal[..., 4]) > 0).any(axis=1)
         if self.collision_mode == "terminate":
@@ -289,7 +345,7 @@ class VectorRobotEnv:
     def _infos(self) -> dict[str, Any]:
         """The single env's infos as arrays with a leading world axis (copies)."""
         scal, terms, ex = self._scal, self._terms, self._excess
-        return {
+        infos = {
             "time": self._t.copy(),
             "pose": self._pose.copy(),
             "reference": self._ref.copy(),
@@ -308,6 +364,32 @@ class VectorRobotEnv:
                 "collision": terms[..., 3].copy(),
             },
         }
+        if self._dist.active:
+            self._disturbance_infos(infos)
+        return infos
+
+    def _disturbance_infos(self, infos: dict[str, Any]) -> None:
+        """The single env's disturbance infos, stacked over the worlds (copies)."""
+        n = self.n_robots
+        acts = [a if a is not None else {"noise": np.zeros((n, 2)), "accel_excess": np.zeros(n)}
+                for a in self._act]
+        infos["saturation"]["accel_excess"] = np.stack([a["accel_excess"] for a in acts])
+        rep = {
+            "actuation_noise": np.stack([a["noise"] for a in acts]),
+            "wheel_base": np.stack([np.full(n, c.true_b) for c in self._channels]),
+        }
+        if self._dist.sensing:
+            sn = self._sensed
+            infos["observed"] = {
+                "pose": np.stack([x["own"] for x in sn]),
+                "others_pose": np.stack([x["others"] for x in sn]),
+                "others_velocity": np.stack([x["vel"] for x in sn]),
+                "others_age": np.stack([x["age"] for x in sn]),
+            }
+            rep["obs_noise"] = np.stack([x["e_own"] for x in sn])
+            rep["others_noise"] = np.stack([x["e_oth"] for x in sn])
+            rep["dropped"] = np.stack([x["dropped"] for x in sn])
+        infos["disturbances"] = rep
 
     @property
     def time(self) -> np.ndarray:

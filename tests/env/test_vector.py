@@ -8,6 +8,21 @@ from robotenv import Lissajous, Obstacle, Scenario
 from robotenv.vector import VectorRobotEnv, vector_env
 
 NOISE = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
+DISTURBED = {
+    **NOISE,
+    "obs_noise": 0.01,
+    "obs_heading_noise": 0.02,
+    "others_noise": 0.02,
+    "others_heading_noise": 0.03,
+    "actuation_noise": 0.03,
+    "wheel_base_factor": 1.05,
+    "wheel_accel_limit": 3.0,
+    "delay_steps": 2,
+    "drop_prob": 0.2,
+}
+ACTUATION_ONLY = {**NOISE, "actuation_noise": 0.03, "wheel_accel_limit": 3.0}
+SENSING_ONLY = {**NOISE, "others_noise": 0.02, "drop_prob": 0.3, "delay_steps": 1}
+MOVING = "suite:v1/train/2"  # a line and a Lissajous obstacle, 3 robots
 
 
 def tight_scenario():
@@ -44,12 +59,25 @@ def _assert_world_equals(vinfo, k, single_infos, agents):
 
 
 @pytest.mark.parametrize(
-    "scenario, mode, steps",
-    [("paper-fast", "continue", 400), ("tight", "terminate", 300), ("tight", "continue", 300)],
+    "scenario, mode, steps, options",
+    [
+        ("paper-fast", "continue", 400, NOISE),
+        ("tight", "terminate", 300, NOISE),
+        ("tight", "continue", 300, NOISE),
+        (MOVING, "continue", 250, NOISE),
+        ("paper-fast", "continue", 250, DISTURBED),
+        ("tight", "terminate", 250, DISTURBED),
+        (MOVING, "continue", 250, DISTURBED),
+        ("tight", "terminate", 150, ACTUATION_ONLY),
+        ("tight", "terminate", 150, SENSING_ONLY),
+    ],
 )
-def test_every_world_is_the_single_env_bit_for_bit(scenario, mode, steps):
+def test_every_world_is_the_single_env_bit_for_bit(scenario, mode, steps, options):
     sc = tight_scenario() if scenario == "tight" else robotenv.get_scenario(scenario)
     sc = sc.replace(max_steps=min(sc.max_steps, 120))
+    if scenario == MOVING:
+        assert any(not o.is_static for o in sc.obstacles)
+    NOISE = options  # noqa: N806  (the reset options of this case)
     E, seed = 4, 11
     venv = vector_env(E, scenario=sc, collision_mode=mode)
     singles = [robotenv.parallel_env(scenario=sc, collision_mode=mode) for _ in range(E)]
@@ -82,6 +110,8 @@ def test_every_world_is_the_single_env_bit_for_bit(scenario, mode, steps):
             np.testing.assert_array_equal(vobs[k], stacked)
             _assert_world_equals(vinfo, k, infos, agents)
     assert n_end["truncated"] > 0
+    if scenario == MOVING:  # the obstacles' velocities are observed
+        assert np.any(venv.decode_observation(vobs)["obstacles"][..., 2:4] != 0)
     if mode == "terminate":
         assert n_end["terminated"] > 0
 
@@ -227,3 +257,24 @@ def test_obstacle_order_is_numbas_argsort_ties_and_nan_included():
             v = rng.integers(0, 4, m).astype(float)  # many ties
             v[rng.random(m) < 0.2] = np.nan
             np.testing.assert_array_equal(ours(v), reference(v))
+
+
+def test_scenario_disturbances_and_their_fixed_model_across_autoresets():
+    sc = robotenv.get_scenario("paper-fast").replace(
+        max_steps=5, disturbances=robotenv.Disturbances(actuation_noise=0.05, obs_noise=0.01)
+    )
+    venv = vector_env(2, scenario=sc)
+    env = robotenv.parallel_env(scenario=sc)
+    vobs, vinfo = venv.reset(seed=3)
+    obs, infos = env.reset(seed=3)
+    np.testing.assert_array_equal(vobs[0], np.stack([obs[a] for a in env.possible_agents]))
+    assert vinfo["disturbances"]["obs_noise"].shape == (2, 2, 3)
+    np.testing.assert_array_equal(
+        vinfo["observed"]["pose"][0, 1], infos["robot_1"]["observed"]["pose"]
+    )
+    venv.set_autoreset_options({"start_noise": 0.1})  # same disturbances: allowed
+    with pytest.raises(ValueError, match="cannot change the disturbances"):
+        venv.set_autoreset_options({"actuation_noise": 0.2})
+    venv.reset(options={"actuation_noise": 0.2})  # a reset may change them
+    _, _, _, _, vinfo = venv.step(np.zeros((2, 2, 2)))
+    assert np.all(vinfo["disturbances"]["actuation_noise"] != 0)
