@@ -44,6 +44,8 @@ from robotenv.scenario import Scenario
 __all__ = [
     "CONSTRAINT_TOL",
     "DEFAULT_CROSSING_FACTOR",
+    "DEFAULT_RECOVERY_FROM",
+    "DEFAULT_RECOVERY_TO",
     "DEFAULT_SETTLING_FRACTION",
     "DEFAULT_SPEED_SMOOTHING",
     "DEFAULT_STANDSTILL_SPEED",
@@ -67,6 +69,8 @@ __all__ = [
     "near_misses",
     "omega_total_variation",
     "path_deviation",
+    "recovery_time",
+    "recovery_times",
     "reference_speeds",
     "resolve_settling_time",
     "smoothness",
@@ -416,6 +420,62 @@ def obstacle_recovery_time(ep: Episode, recovered: float = 0.1) -> float:
     return worst
 
 
+DEFAULT_RECOVERY_FROM = 0.1
+"""Tracking error [m] above which a robot is off its leader (a detour), :func:`recovery_times`."""
+DEFAULT_RECOVERY_TO = 0.01
+"""Tracking error [m] below which a robot is back with its leader for :func:`recovery_times`."""
+
+
+def recovery_times(
+    ep: Episode, high: float = DEFAULT_RECOVERY_FROM, low: float = DEFAULT_RECOVERY_TO
+) -> list[list[tuple[float, float]]]:
+    """How long each robot takes to get back to its leader after every detour [s].
+
+    A detour ends at the last sample with tracking error ``> high`` before the error next
+    drops below ``low``; its recovery time is the time from that sample to the first later
+    sample with error ``< low``. An error that comes down from ``high`` but rises above it
+    again before reaching ``low`` belongs to the next detour, so each return to the leader is
+    counted once, from the last time the robot was ``high`` off. The initial convergence from
+    the start pose counts like any other detour. A detour after which the error never drops
+    below ``low`` has recovery ``inf`` if at least 10 s of the episode remain after it, else it
+    is left out (nothing to judge).
+
+    Returns:
+        Per robot, a list of ``(t_end, recovery)``: the time of the detour's last sample above
+        ``high`` and the recovery time, in time order.
+    """
+    if not 0 < low < high:
+        raise ValueError(f"need 0 < low < high, got low={low!r}, high={high!r}")
+    err = tracking_errors(ep)
+    out: list[list[tuple[float, float]]] = []
+    t_last = float(ep.times[-1])
+    for i in range(ep.n_robots):
+        e = err[:, i]
+        events = np.flatnonzero((e > high) | (e < low))
+        res = []
+        for a, b in zip(events, np.append(events[1:], -1), strict=True):
+            if e[a] <= high:  # a sample below low: not the end of a detour
+                continue
+            if b >= 0 and e[b] < low:  # the next decisive sample is a return: a <= the last
+                res.append((float(ep.times[a]), float(ep.times[b] - ep.times[a])))
+            elif b < 0 and t_last - float(ep.times[a]) >= 10.0:
+                res.append((float(ep.times[a]), math.inf))
+        out.append(res)
+    return out
+
+
+def recovery_time(
+    ep: Episode, high: float = DEFAULT_RECOVERY_FROM, low: float = DEFAULT_RECOVERY_TO
+) -> np.ndarray:
+    """The longest recovery of each robot over its detours (:func:`recovery_times`), ``(n,)`` [s].
+
+    NaN for a robot that never was more than ``high`` off its leader (or whose only detour
+    ends less than 10 s before the end of the episode without a return).
+    """
+    return np.array([max((r for _, r in rt), default=math.nan) for rt in
+                     recovery_times(ep, high, low)])
+
+
 # --- safety --------------------------------------------------------------------------------
 def _pair_distances(ep: Episode) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Centre distances ``(T + 1, n_pairs)`` for every robot pair ``i < j``."""
@@ -735,6 +795,15 @@ class CrossingBehaviour(NamedTuple):
     """Longest standstill [s] (see :func:`longest_standstill`)."""
     min_robot_distance: float
     """Smallest centre distance between any two robots in the window [m]."""
+    min_speed: np.ndarray
+    """Smallest forward speed, averaged over :data:`DEFAULT_SPEED_SMOOTHING` seconds [m/s];
+    negative when the robot drives backwards."""
+    reverse_distance: np.ndarray
+    """Distance driven backwards, ``sum_k max(0, -v_k) dt`` of the applied speed [m]."""
+    max_reverse_speed: np.ndarray
+    """Largest backward speed of that averaged speed, ``max(0, -min_speed)`` [m/s]."""
+    yielding: int
+    """The robot that gave way: the one of least ``min_speed_ratio`` (-1 with one robot)."""
 
 
 def _moving_mean(x: np.ndarray, width: int) -> np.ndarray:
@@ -756,8 +825,11 @@ def crossing_behaviour(
 ) -> list[CrossingBehaviour]:
     """Per crossing window (:func:`crossing_windows`): speeds, deviations and distances.
 
-    ``smoothing`` is the averaging time of the speed ratio [s] (default
-    :data:`DEFAULT_SPEED_SMOOTHING`).
+    ``smoothing`` is the averaging time of the speed ratio and of the speeds behind
+    ``min_speed`` and ``max_reverse_speed`` [s] (default :data:`DEFAULT_SPEED_SMOOTHING`), so
+    that step-to-step jitter is neither a slowdown nor reversing; ``reverse_distance`` is the
+    exact distance driven backwards. The yielding robot's values tell slowing down
+    (``min_speed >= 0``) from backing up (``reverse_distance > 0``).
     """
     smoothing = DEFAULT_SPEED_SMOOTHING if smoothing is None else smoothing
     width = max(1, int(round(smoothing / ep.dt)))
@@ -775,9 +847,9 @@ def crossing_behaviour(
         if not steps.any():
             continue
         ratio = v[steps] / np.maximum(v_ref[steps], 1e-12)
-        smooth = _moving_mean(v[steps], width) / np.maximum(
-            _moving_mean(v_ref[steps], width), 1e-12
-        )
+        v_smooth = _moving_mean(v[steps], width)
+        smooth = v_smooth / np.maximum(_moving_mean(v_ref[steps], width), 1e-12)
+        slowest = v_smooth.min(axis=0)
         out.append(
             CrossingBehaviour(
                 window=w,
@@ -787,6 +859,10 @@ def crossing_behaviour(
                 max_tracking_error=err[samples].max(axis=0),
                 longest_standstill=longest_standstill(ep, standstill_speed, (w[0], w[2])),
                 min_robot_distance=float(dist[samples].min()),
+                min_speed=slowest,
+                reverse_distance=np.maximum(-v[steps], 0.0).sum(axis=0) * ep.dt,
+                max_reverse_speed=np.maximum(-slowest, 0.0),
+                yielding=int(np.argmin(smooth.min(axis=0))) if ep.n_robots > 1 else -1,
             )
         )
     return out
@@ -821,6 +897,10 @@ WORST: dict[str, str] = {
     "crossing_standstill_s": "max",
     "crossing_min_speed_ratio": "min",
     "crossing_max_path_deviation_m": "max",
+    "crossing_yield_min_speed_mps": "min",
+    "crossing_yield_reverse_m": "max",
+    "crossing_yield_max_reverse_mps": "max",
+    "recovery_time_s": "max",
 }
 """How each scalar of :func:`episode_metrics` is combined over seeds into the headline value:
 ``sum`` (counts), ``min`` (distances and margins: the worst case) or ``max`` (the worst case of
@@ -837,6 +917,7 @@ _PER_ROBOT = (
     "omega_tv",
     "cost",
     "longest_standstill_s",
+    "recovery_time_s",
 )
 
 
@@ -848,7 +929,10 @@ def episode_metrics(
     """Every metric of one episode as a flat record of scalars, plus ``"robots"`` detail.
 
     Scalars over robots: RMSE is the root mean square over all robots and samples, minima are
-    the smallest over robots, smoothness and ``omega_tv`` the mean over robots, cost the sum.
+    the smallest over robots, smoothness and ``omega_tv`` the mean over robots, cost the sum,
+    ``recovery_time_s`` the longest over robots and detours (:func:`recovery_time`; NaN if no
+    robot was ever 0.1 m off). The ``crossing_yield_*`` values are those of the robot that gave
+    way in each crossing (:attr:`CrossingBehaviour.yielding`), the worst over crossings.
     """
     settle = resolve_settling_time(ep, settling_time)
     rmse = tracking_rmse(ep)
@@ -866,6 +950,8 @@ def episode_metrics(
     cost = closed_loop_cost(ep)
     still = longest_standstill(ep, standstill_speed)
     cross = crossing_behaviour(ep, standstill_speed=standstill_speed)
+    recovery = recovery_time(ep)
+    yielder = [(c, c.yielding) for c in cross if c.yielding >= 0]
     rec: dict[str, Any] = {
         "agent": ep.agent,
         "scenario": ep.scenario,
@@ -906,6 +992,17 @@ def episode_metrics(
         "crossing_max_path_deviation_m": max(
             (float(np.max(c.max_path_deviation)) for c in cross), default=math.nan
         ),
+        "crossing_yield_min_speed_mps": min(
+            (float(c.min_speed[i]) for c, i in yielder), default=math.nan
+        ),
+        "crossing_yield_reverse_m": max(
+            (float(c.reverse_distance[i]) for c, i in yielder), default=math.nan
+        ),
+        "crossing_yield_max_reverse_mps": max(
+            (float(c.max_reverse_speed[i]) for c, i in yielder), default=math.nan
+        ),
+        "recovery_time_s": max((float(r) for r in recovery if not math.isnan(r)),
+                               default=math.nan),
     }
     per = {
         "rmse_m": rmse,
@@ -918,6 +1015,7 @@ def episode_metrics(
         "omega_tv": tv,
         "cost": cost,
         "longest_standstill_s": still,
+        "recovery_time_s": recovery,
     }
     rec["robots"] = {
         f"robot_{i}": {k: float(per[k][i]) for k in _PER_ROBOT} for i in range(ep.n_robots)

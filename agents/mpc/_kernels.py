@@ -74,7 +74,9 @@ P_W_SIDE = 14  # right-hand rule weight
 P_SIDE_RANGE = 15  # right-hand rule range [m] (symmetric pairs; per pair: ``pair``)
 P_W_HARD = 16  # penalty per metre of hard violation (PSO scalarization)
 P_W_HEAD = 17  # heading alignment weight
-N_PRM = 18
+P_HEAD_LOOK = 18  # look-ahead of the heading's line-of-sight target [m] (0: the leader's heading)
+P_HEAD_GATE = 19  # tracking error [m] at which the heading weight has halved (0: no gate)
+N_PRM = 20
 
 
 
@@ -224,6 +226,8 @@ def _eval_swarm(
     r_obs = prm[P_R_OBS]
     h_obs = prm[P_H_OBS]
     w_head = prm[P_W_HEAD]
+    look = prm[P_HEAD_LOOK]
+    gate = prm[P_HEAD_GATE]
     for p in range(P):
         for c in range(C):
             i = ctrl[b, c]
@@ -238,6 +242,13 @@ def _eval_swarm(
             obs = 0.0
             hard = 0.0
             head = 0.0
+            w_hi = w_head
+            if gate > 0.0:
+                # the heading acts near the reference only: weight / (1 + (e / gate)^2) with
+                # e the current tracking error (against the first reference of the horizon)
+                gx = (x - ref[i, 0, 0]) / gate
+                gy = (y - ref[i, 0, 1]) / gate
+                w_hi = w_head / (1.0 + gx * gx + gy * gy)
             pr = u_prev[i, 0]
             pl = u_prev[i, 1]
             cur = -1
@@ -278,7 +289,15 @@ def _eval_swarm(
                     track += qn * (ex * ex + ey * ey)
                 else:
                     track += q * (ex * ex + ey * ey)
-                head += 1.0 - (cc * ref[i, k, 2] + ss * ref[i, k, 3])
+                hx = ref[i, k, 2]
+                hy = ref[i, k, 3]
+                if look > 0.0:
+                    # line of sight: the path direction turned towards the path by
+                    # atan(lat / look), lat the reference's offset to the robot's left
+                    lat = ex * hy - ey * hx
+                    inv = 1.0 / math.sqrt(look * look + lat * lat)
+                    hx, hy = (look * hx - lat * hy) * inv, (look * hy + lat * hx) * inv
+                head += 1.0 - (cc * hx + ss * hy)
                 for m in range(M):
                     dx = x - obst[m, 0]
                     dy = y - obst[m, 1]
@@ -291,7 +310,7 @@ def _eval_swarm(
                         rh = obst[m, 2] + h_obs
                         if d < rh:
                             hard += rh - d
-            F[p, c] = track + w_head * head + r_u * eff + r_du * rate + w_obs * obs
+            F[p, c] = track + w_hi * head + r_u * eff + r_du * rate + w_obs * obs
             G[p, c] = hard
     if n > 1:
         _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G)

@@ -19,7 +19,9 @@ from agents.mpc.problem import MPCWeights, NMPCProblem
 from agents.optim.pso import PSOOptions
 from robotenv.scenario import Scenario
 
-__all__ = ["MPCController", "check_float", "check_int", "pso_options", "safe_actions"]
+__all__ = [
+    "MPCController", "check_choice", "check_float", "check_int", "pso_options", "safe_actions",
+]
 
 
 def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
@@ -30,6 +32,13 @@ def check_int(name: str, value: Any, lo: int, hi: int | None = None) -> int:
         rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
         raise ValueError(f"{name} must be in {rng}, got {value!r}")
     return int(value)
+
+
+def check_choice(name: str, value: Any, allowed: Sequence[str]) -> str:
+    """Return ``value`` if it is one of ``allowed``, else raise naming the option."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
+    return value
 
 
 def check_float(
@@ -96,6 +105,8 @@ class MPCController(Controller):
     """
 
     name = "mpc"
+    variant = "default"
+    """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
 
     def __init__(
         self,

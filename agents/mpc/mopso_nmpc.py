@@ -24,6 +24,9 @@ Decision rules (``decision=``):
 * ``"compromise"``: the member closest to the utopia point (normalised objectives).
 * ``"knee"``: the knee point of the front.
 * ``"weighted"``: achievement scalarisation with ``objective_weights``.
+* ``"sum"``: the member of least ``sum_i objective_weights[i] J_i`` (equal weights by
+  default), on the raw objectives: the robots' costs are in the same units, so no
+  normalisation is needed (the decision of the ``paper`` variant).
 
 Only members (candidates) with the least constraint violation are eligible.
 
@@ -66,16 +69,19 @@ from typing import Any
 
 import numpy as np
 
-from agents.mpc.controller import MPCController, check_float, check_int
-from agents.mpc.problem import MPCWeights
+from agents.mpc.controller import MPCController, check_choice, check_float, check_int
+from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmMOPSO
 from agents.optim import pareto
 from agents.optim.mopso import MOPSOOptions
+from agents.optim.pso import BOUND_VELOCITY
 from robotenv.scenario import Scenario
 
-__all__ = ["DECISIONS", "MOPSONMPC"]
+__all__ = ["DECISIONS", "MOPSONMPC", "PaperMOPSONMPC"]
 
-DECISIONS = ("stable", "compromise", "knee", "weighted")
+BOUND_VELOCITIES = tuple(BOUND_VELOCITY)
+
+DECISIONS = ("stable", "compromise", "knee", "weighted", "sum")
 
 
 class MOPSONMPC(MPCController):
@@ -100,6 +106,8 @@ class MOPSONMPC(MPCController):
         c1: cognitive coefficient.
         c2: social coefficient.
         mutation_rate: Coello's mutation rate p_M (default 0: off, see the module docstring).
+        bound_velocity: velocity of a coordinate clipped to the box: ``"clip"`` (kept),
+            ``"absorb"`` (zeroed) or ``"reflect"`` (reversed, as in Coello et al.).
         warm_fraction: fraction of the swarm started at and around the shifted plan and
             standstill (the rest uniform over the box).
         warm_spread: std of that cloud as a fraction of the box width.
@@ -129,6 +137,7 @@ class MOPSONMPC(MPCController):
         c1: float = 1.25,
         c2: float = 1.25,
         mutation_rate: float = 0.0,
+        bound_velocity: str = "clip",
         warm_fraction: float = 0.8,
         warm_spread: float = 0.01,
         backend: str = "fused",
@@ -167,6 +176,7 @@ class MOPSONMPC(MPCController):
             c1=check_float("c1", c1, 0.0, 10.0),
             c2=check_float("c2", c2, 0.0, 10.0),
             p_mut=check_float("mutation_rate", mutation_rate, 0.0, 1.0),
+            bound_velocity=check_choice("bound_velocity", bound_velocity, BOUND_VELOCITIES),
             warm_fraction=check_float("warm_fraction", warm_fraction, 0.0, 1.0),
             warm_spread=check_float("warm_spread", warm_spread, 0.0, 10.0, open_lo=True),
         )
@@ -257,5 +267,59 @@ class MOPSONMPC(MPCController):
             return pareto.compromise(F)
         if self.decision == "knee":
             return pareto.knee(F)
+        if self.decision == "sum":
+            return int(np.argmin(F @ self.objective_weights))
         return pareto.weighted(F, self.objective_weights)
 
+
+
+class PaperMOPSONMPC(MOPSONMPC):
+    """MOPSO-NMPC as the paper states it (``agents.make("mopso:paper", ...)``).
+
+    The same arguments as :class:`MOPSONMPC` with the paper's defaults (``docs/variants.md``):
+    the cost :data:`~agents.mpc.problem.PAPER_WEIGHTS`, the full control sequence, symmetric
+    avoidance, MOPSO as Coello et al. (2004) (:meth:`agents.optim.MOPSOOptions.paper`: inertia
+    0.4, ``c1 = c2 = 1``, mutation rate 0.5, velocities reflected at the bounds) and the applied
+    plan the repository member of least equal-weight sum of the robots' costs
+    (``decision="sum"``). ``weights=None`` means :data:`~agents.mpc.problem.PAPER_WEIGHTS`;
+    every option passed explicitly replaces the paper's value.
+    """
+
+    name = "mopso:paper"
+    variant = "paper"
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        horizon: int = 10,
+        move_blocking: int | Sequence[int] | None = None,
+        n_particles: int = 40,
+        iterations: int = 40,
+        weights: MPCWeights | None = None,
+        coordination: str = "symmetric",
+        priority: Sequence[float] | None = None,
+        decision: str = "sum",
+        decision_tolerance: float = 0.1,
+        objective_weights: Sequence[float] | None = None,
+        repository_size: int = 30,
+        n_div: int = 30,
+        inertia: float = 0.4,
+        c1: float = 1.0,
+        c2: float = 1.0,
+        mutation_rate: float = 0.5,
+        bound_velocity: str = "reflect",
+        warm_fraction: float = 0.8,
+        warm_spread: float = 0.01,
+        backend: str = "fused",
+        seed: int | None = None,
+    ):
+        super().__init__(
+            scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
+            iterations=iterations, weights=PAPER_WEIGHTS if weights is None else weights,
+            coordination=coordination, priority=priority, decision=decision,
+            decision_tolerance=decision_tolerance, objective_weights=objective_weights,
+            repository_size=repository_size, n_div=n_div, inertia=inertia, c1=c1, c2=c2,
+            mutation_rate=mutation_rate, bound_velocity=bound_velocity,
+            warm_fraction=warm_fraction, warm_spread=warm_spread, backend=backend, seed=seed,
+        )

@@ -64,6 +64,10 @@ Coordination (``coordination=``, who gives way to whom at an encounter):
   depends on the leaders only, so it puts no barrier in the robots' way (the right-hand penalty
   grows as the robots approach, and in the centralized WS-MOMPC both robots waited at the edge of
   its range on ``paper``). Default of WS-MOMPC.
+* ``"symmetric"``: the paper's plain avoidance: every robot keeps the soft distance to every
+  other (proximity term) and nothing else; no side rule, no lanes, no priority. Two robots that
+  meet head-on may stop facing each other (see the right-hand rule above). The ``paper``
+  variant of every controller (``docs/variants.md``).
 * ``"priority"``: prioritized avoidance. Each robot has a rank (``priority=``, default its
   index: the higher index has right of way, the paper's "the second robot continues its
   tracking while the first avoids it by decreasing its velocity"). Robot ``i``'s proximity and
@@ -105,7 +109,8 @@ from agents.mpc import _kernels as K
 from robotenv.leaders import LeaderParams, reference
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "MPCWeights", "NMPCProblem", "avoidance", "check_coordination",
+__all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "MPCWeights", "NMPCProblem", "avoidance",
+           "check_coordination",
            "make_blocks"]
 
 _TABLE = 256
@@ -133,7 +138,15 @@ class MPCWeights:
     proximity_buffer: float = 0.05
     """Extra distance beyond the scenario's safety distance where w_prox starts [m]."""
     heading: float = 0.02
-    """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the leader's heading psi_k."""
+    """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the target heading psi_k."""
+    heading_lookahead: float = 0.0
+    """Look-ahead L of the line-of-sight target heading [m]: ``psi_k`` is the leader's direction
+    turned towards its path by ``atan(lat_k / L)`` (``lat_k`` the robot's lateral offset from
+    the reference); 0 uses the leader's direction itself."""
+    heading_gate: float = 0.0
+    """e_g: the heading weight is ``w_head / (1 + (e / e_g)^2)`` with ``e`` the robot's current
+    tracking error [m], so it holds the heading near the reference and leaves the robot free to
+    turn towards it when it is off; 0 keeps the full weight everywhere."""
     right_hand: float = 1.0
     """w_side: weight of the right-hand rule (0 disables it)."""
     right_hand_range: float = 1.0
@@ -156,7 +169,12 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-COORDINATIONS = ("priority", "right-hand", "lanes")
+PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, right_hand=0.0)
+"""The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
+control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
+
+
+COORDINATIONS = ("priority", "right-hand", "lanes", "symmetric")
 """How robots share the road at an encounter (``coordination=``); see the module docstring."""
 
 
@@ -188,12 +206,12 @@ def check_coordination(
 def avoidance(coordination: str, priority: Sequence[float]) -> np.ndarray:
     """``(n, n)`` weights of robot ``i``'s soft proximity and right-hand terms against ``j``.
 
-    1 for every pair under ``"right-hand"``; under ``"priority"`` 1 where
-    ``priority[j] >= priority[i]`` (``i`` gives way to ``j``, equal ranks avoid each other),
-    else 0. The diagonal is 0.
+    1 for every pair under ``"right-hand"``, ``"lanes"`` and ``"symmetric"``; under
+    ``"priority"`` 1 where ``priority[j] >= priority[i]`` (``i`` gives way to ``j``, equal
+    ranks avoid each other), else 0. The diagonal is 0.
     """
     rank = np.asarray(priority, dtype=np.float64)
-    if coordination in ("right-hand", "lanes"):
+    if coordination in ("right-hand", "lanes", "symmetric"):
         out = np.ones((len(rank), len(rank)))
     else:
         out = (rank[None, :] >= rank[:, None]).astype(np.float64)
@@ -353,11 +371,14 @@ class NMPCProblem:
         p[K.P_W_PROX] = w.proximity
         p[K.P_D_PROX] = sc.safety_distance + w.proximity_buffer
         p[K.P_D_HARD] = sc.safety_distance
-        # under "lanes" the side is chosen in the reference (see _reference_at), not by a term
-        p[K.P_W_SIDE] = 0.0 if self.coordination == "lanes" else w.right_hand
+        # under "lanes" the side is chosen in the reference (see _reference_at), not by a term;
+        # "symmetric" has no side rule at all
+        p[K.P_W_SIDE] = 0.0 if self.coordination in ("lanes", "symmetric") else w.right_hand
         p[K.P_SIDE_RANGE] = max(w.right_hand_range, sc.safety_distance + w.proximity_buffer)
         p[K.P_W_HARD] = w.hard
         p[K.P_W_HEAD] = w.heading
+        p[K.P_HEAD_LOOK] = w.heading_lookahead
+        p[K.P_HEAD_GATE] = w.heading_gate
         return p
 
     def _pairs(self) -> np.ndarray:

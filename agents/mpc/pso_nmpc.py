@@ -40,11 +40,11 @@ from typing import Any
 import numpy as np
 
 from agents.mpc.controller import MPCController, pso_options
-from agents.mpc.problem import MPCWeights
+from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
-__all__ = ["PSONMPC"]
+__all__ = ["PSONMPC", "PaperPSONMPC"]
 
 
 class PSONMPC(MPCController):
@@ -125,3 +125,47 @@ class PSONMPC(MPCController):
         if np.any(sol.G > 0):
             rec["status"] = "infeasible"
         return plans, rec
+
+
+class PaperPSONMPC(PSONMPC):
+    """PSO-NMPC as the paper states it (``agents.make("pso:paper", ...)``).
+
+    The same arguments as :class:`PSONMPC` with the paper's defaults (``docs/variants.md``):
+    the cost :data:`~agents.mpc.problem.PAPER_WEIGHTS` (position tracking and effort), the
+    full control sequence (no move blocking), symmetric avoidance and the update rule of the
+    paper's eq. (8) with the global best as leader: constant inertia, ``c1 = c2 = 1``, no
+    velocity clamp (1 = the box width), velocities reflected at the bounds. ``weights=None``
+    means :data:`~agents.mpc.problem.PAPER_WEIGHTS`; every option passed explicitly replaces
+    the paper's value.
+    """
+
+    name = "pso:paper"
+    variant = "paper"
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        horizon: int = 10,
+        move_blocking: int | Sequence[int] | None = None,
+        n_particles: int = 24,
+        iterations: int = 20,
+        weights: MPCWeights | None = None,
+        coordination: str = "symmetric",
+        priority: Sequence[float] | None = None,
+        inertia: float | tuple[float, float] = 0.4,
+        c1: float = 1.0,
+        c2: float = 1.0,
+        velocity_clamp: float = 1.0,
+        warm_fraction: float = 0.8,
+        warm_spread: float = 0.01,
+        backend: str = "fused",
+        seed: int | None = None,
+    ):
+        super().__init__(
+            scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
+            iterations=iterations, weights=PAPER_WEIGHTS if weights is None else weights,
+            coordination=coordination, priority=priority, inertia=inertia, c1=c1, c2=c2,
+            velocity_clamp=velocity_clamp, warm_fraction=warm_fraction,
+            warm_spread=warm_spread, backend=backend, seed=seed,
+        )

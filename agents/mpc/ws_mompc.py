@@ -25,11 +25,11 @@ from typing import Any
 import numpy as np
 
 from agents.mpc.controller import MPCController, check_float, pso_options
-from agents.mpc.problem import MPCWeights
+from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
-__all__ = ["WSMOMPC"]
+__all__ = ["PaperWSMOMPC", "WSMOMPC"]
 
 
 class WSMOMPC(MPCController):
@@ -128,3 +128,47 @@ class WSMOMPC(MPCController):
         if np.any(sol.G > 0):
             rec["status"] = "infeasible"
         return plans, rec
+
+
+class PaperWSMOMPC(WSMOMPC):
+    """WS-MOMPC as the paper states it (``agents.make("ws:paper", ...)``).
+
+    The same arguments as :class:`WSMOMPC` with the paper's defaults (``docs/variants.md``):
+    equal weights (eq. (10)), the cost :data:`~agents.mpc.problem.PAPER_WEIGHTS`, the full
+    control sequence, symmetric avoidance and the PSO update rule of :class:`PaperPSONMPC
+    <agents.mpc.pso_nmpc.PaperPSONMPC>`. ``weights=None`` means
+    :data:`~agents.mpc.problem.PAPER_WEIGHTS`; every option passed explicitly replaces the
+    paper's value.
+    """
+
+    name = "ws:paper"
+    variant = "paper"
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        horizon: int = 10,
+        move_blocking: int | Sequence[int] | None = None,
+        n_particles: int = 48,
+        iterations: int = 36,
+        weights: MPCWeights | None = None,
+        coordination: str = "symmetric",
+        priority: Sequence[float] | None = None,
+        objective_weights: Sequence[float] | None = None,
+        inertia: float | tuple[float, float] = 0.4,
+        c1: float = 1.0,
+        c2: float = 1.0,
+        velocity_clamp: float = 1.0,
+        warm_fraction: float = 0.8,
+        warm_spread: float = 0.01,
+        backend: str = "fused",
+        seed: int | None = None,
+    ):
+        super().__init__(
+            scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
+            iterations=iterations, weights=PAPER_WEIGHTS if weights is None else weights,
+            coordination=coordination, priority=priority, objective_weights=objective_weights,
+            inertia=inertia, c1=c1, c2=c2, velocity_clamp=velocity_clamp,
+            warm_fraction=warm_fraction, warm_spread=warm_spread, backend=backend, seed=seed,
+        )

@@ -138,11 +138,21 @@ class _GroupNLP:
         for c, i in enumerate(group):
             up = p_up[:, c]
             ref = p_ref[i]
+            w_head = w.heading
+            if w.heading_gate > 0:  # as agents.mpc._kernels: the heading acts near the reference
+                e2 = (p_x0[0, i] - ref[0, 0]) ** 2 + (p_x0[1, i] - ref[1, 0]) ** 2
+                w_head = w.heading / (1 + e2 / w.heading_gate**2)
             for k in range(N):
                 px, py, cc, ss = pos[c][k]
                 ex, ey = px - ref[0, k], py - ref[1, k]
                 cost += (w.terminal if k == N - 1 else w.tracking) * (ex * ex + ey * ey)
-                cost += w.heading * (1 - (cc * ref[2, k] + ss * ref[3, k]))
+                rc, rs_ = ref[2, k], ref[3, k]
+                if w.heading_lookahead > 0:  # line-of-sight heading, as agents.mpc._kernels
+                    lat = ex * rs_ - ey * rc
+                    inv = 1 / ca.sqrt(w.heading_lookahead**2 + lat * lat)
+                    rc, rs_ = ((w.heading_lookahead * rc - lat * rs_) * inv,
+                               (w.heading_lookahead * rs_ + lat * rc) * inv)
+                cost += w_head * (1 - (cc * rc + ss * rs_))
                 uk = u[c][:, k]
                 cost += w.effort * ca.sumsqr(uk) + w.rate * ca.sumsqr(uk - up)
                 up = uk

@@ -335,3 +335,89 @@ def test_final_error_and_obstacle_recovery():
     assert metrics.obstacle_recovery_time(never) == 0.0  # the episode ends < 10 s after the exit
     no_obstacles = episode(one_robot(), poses, references=refs)
     assert metrics.obstacle_recovery_time(no_obstacles) == 0.0
+
+
+# --- recovery after a detour -----------------------------------------------------------------
+def _errors_episode(errors):
+    """One robot whose tracking error follows ``errors`` (the leader at the origin)."""
+    e = np.asarray(errors, float)
+    sc = one_robot().replace(max_steps=len(e) - 1)
+    poses = np.zeros((len(e), 1, 3))
+    poses[:, 0, 0] = e
+    return episode(sc, poses, references=np.zeros((len(e), 1, 2)))
+
+
+def test_recovery_time_from_the_last_sample_above_high():
+    # 0.3 m off, down to 0.05 (still off), up to 0.2 again, then 0.05, 0.02 and 0.005:
+    # one recovery, from the last sample above 0.1 (k = 4) to the first below 0.01 (k = 7)
+    ep = _errors_episode([0.3, 0.3, 0.05, 0.2, 0.2, 0.05, 0.02, 0.005, 0.005, 0.005])
+    (rt,) = metrics.recovery_times(ep)
+    assert rt == [(pytest.approx(0.4), pytest.approx(0.3))]
+    np.testing.assert_allclose(metrics.recovery_time(ep), [0.3])
+    # two detours: the longest counts
+    ep = _errors_episode([0.2, 0.0, 0.0, 0.15, 0.05, 0.05, 0.05, 0.0, 0.0])
+    (rt,) = metrics.recovery_times(ep)
+    assert [r for _, r in rt] == [pytest.approx(0.1), pytest.approx(0.4)]
+    np.testing.assert_allclose(metrics.recovery_time(ep), [0.4])
+    # never off by more than 0.1 m: nothing to recover from
+    assert np.isnan(metrics.recovery_time(_errors_episode([0.05] * 5))).all()
+    # thresholds are arguments
+    ep = _errors_episode([0.5, 0.3, 0.2, 0.1, 0.0])
+    np.testing.assert_allclose(metrics.recovery_time(ep, high=0.25, low=0.15), [0.2])
+    with pytest.raises(ValueError, match="low"):
+        metrics.recovery_time(ep, high=0.1, low=0.2)
+
+
+def test_recovery_time_that_never_ends():
+    short = _errors_episode([0.2] + [0.05] * 20)  # 2 s left after the detour: not judged
+    assert metrics.recovery_times(short) == [[]]
+    long = _errors_episode([0.2] + [0.05] * 120)  # 12 s left and never back: inf
+    np.testing.assert_array_equal(metrics.recovery_time(long), [math.inf])
+    rec = metrics.episode_metrics(long)
+    assert rec["recovery_time_s"] == math.inf
+    assert rec["robots"]["robot_0"]["recovery_time_s"] == math.inf
+
+
+def test_recovery_time_in_the_episode_record():
+    ep = _errors_episode([0.3, 0.3, 0.05, 0.2, 0.2, 0.05, 0.02, 0.005, 0.005, 0.005])
+    rec = metrics.episode_metrics(ep)
+    assert rec["recovery_time_s"] == pytest.approx(0.3)
+    assert rec["robots"]["robot_0"]["recovery_time_s"] == pytest.approx(0.3)
+    agg = metrics.aggregate([rec, metrics.episode_metrics(_errors_episode([0.2, 0.0, 0.0]))])
+    assert agg["stats"]["recovery_time_s"]["worst"] == pytest.approx(0.3)
+    assert agg["stats"]["recovery_time_s"]["mean"] == pytest.approx(0.2)
+
+
+# --- slowing against reversing at the crossing ---------------------------------------------------
+def test_crossing_tells_slowing_from_reversing():
+    sc = get_scenario("paper-fast")
+    from robotenv.leaders import reference
+
+    t = DT * np.arange(sc.max_steps + 1)
+    refs, vel, heading = reference(sc.leaders, t[:, None])
+    poses = np.concatenate([refs, heading[..., None]], -1)
+    v = np.hypot(vel[:-1, :, 0], vel[:-1, :, 1])
+    t_c = math.pi / 0.4
+    # robot 0 drives backwards at 0.05 m/s for 2 s around the first crossing
+    back = np.abs(t[:-1] - t_c) < 1.0 - 1e-9
+    v_rev = v.copy()
+    v_rev[back, 0] = -0.05
+    first = metrics.crossing_behaviour(episode(sc, poses, np.repeat(v_rev[..., None], 2, -1)))[0]
+    assert first.yielding == 0
+    # the 1 s moving mean is at -0.05 m/s while its whole width is inside the 2 s of reversing
+    assert first.min_speed[0] == pytest.approx(-0.05)
+    assert first.max_reverse_speed[0] == pytest.approx(0.05)
+    assert first.max_reverse_speed[1] == 0.0 and first.reverse_distance[1] == 0.0
+    # 20 steps of 0.1 s at 0.05 m/s backwards
+    assert first.reverse_distance[0] == pytest.approx(0.1)
+    # slowing to a standstill instead: no reversing, smallest speed 0
+    v_stop = v.copy()
+    v_stop[back, 0] = 0.0
+    stop = metrics.crossing_behaviour(episode(sc, poses, np.repeat(v_stop[..., None], 2, -1)))[0]
+    assert stop.yielding == 0
+    assert stop.min_speed[0] == pytest.approx(0.0, abs=1e-12)
+    assert stop.reverse_distance[0] == 0.0 and stop.max_reverse_speed[0] == 0.0
+    rec = metrics.episode_metrics(episode(sc, poses, np.repeat(v_rev[..., None], 2, -1)))
+    assert rec["crossing_yield_max_reverse_mps"] == pytest.approx(0.05)
+    assert rec["crossing_yield_min_speed_mps"] == pytest.approx(-0.05)
+    assert rec["crossing_yield_reverse_m"] == pytest.approx(0.1)
