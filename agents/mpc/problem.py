@@ -16,7 +16,7 @@ Cost of robot ``i`` (one objective per controlled robot), with ``p_k`` its predi
 after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k`` its wheels:
 
     J_i = sum_{k=1}^{N-1} q |p_k - r_k|^2 + q_N |p_N - r_N|^2            tracking, terminal F
-        + sum_{k=1}^{N} w_head (1 - cos(theta_k - psi_k))                  heading
+        + w_head g(e_0) sum_{k=1}^{N} (1 - cos(theta_k - psi_k))           heading
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
         + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m|)^2          obstacle intrusion
         + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
@@ -31,8 +31,15 @@ over the horizon], for feasibility-first optimizers; single-objective solvers ad
 
 The heading term is not in the paper's position-only cost: without it the heading is free
 wherever the position error is small, and on the slow ``paper`` scenario the optimizer let the
-robots spin idly in place (2.5x rougher wheel speeds); a small weight on the misalignment with
-the leader's direction of motion removes that.
+robots spin idly in place (2.5x rougher wheel speeds). A fixed weight on the misalignment with
+the leader's direction, though, fights every lateral correction (the robot must turn to move
+sideways), which at the leader speeds of ``paper`` made the return from 0.1 m to 0.01 m after a
+detour take 10-19 s. So the target ``psi_k`` is the leader's direction turned towards the path
+by ``atan(lat_k / L)`` (line of sight, ``lat_k`` the reference's lateral offset from the
+predicted position, ``L = heading_lookahead``), and the weight fades with the current tracking
+error ``e_0``: ``g(e_0) = 1 / (1 + (e_0 / heading_gate)^2)``. On the reference the term holds
+the heading as before; off it the robot is free to turn back. Measured on ``paper`` in
+``docs/variants.md``.
 
 Right-hand rule (the symmetry breaker at the head-on crossing). Two robots that meet head-on
 on the same path under symmetric costs stop facing each other at the soft distance and wait:
@@ -139,11 +146,11 @@ class MPCWeights:
     """Extra distance beyond the scenario's safety distance where w_prox starts [m]."""
     heading: float = 0.02
     """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the target heading psi_k."""
-    heading_lookahead: float = 0.0
+    heading_lookahead: float = 0.03
     """Look-ahead L of the line-of-sight target heading [m]: ``psi_k`` is the leader's direction
     turned towards its path by ``atan(lat_k / L)`` (``lat_k`` the robot's lateral offset from
     the reference); 0 uses the leader's direction itself."""
-    heading_gate: float = 0.0
+    heading_gate: float = 0.01
     """e_g: the heading weight is ``w_head / (1 + (e / e_g)^2)`` with ``e`` the robot's current
     tracking error [m], so it holds the heading near the reference and leaves the robot free to
     turn towards it when it is off; 0 keeps the full weight everywhere."""
@@ -169,7 +176,8 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, right_hand=0.0)
+PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
+                           right_hand=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
