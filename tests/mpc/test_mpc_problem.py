@@ -1,5 +1,6 @@
 """The NMPC problem: compiled twin of the dynamics, repair, blocks, warm start, cost terms."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -248,3 +249,41 @@ def test_priority_keeps_the_soft_terms_against_higher_priority_only(centralized)
     assert f_pr[0] == pytest.approx(f_rh[0]) and f_pr[1] == 0.0
     np.testing.assert_allclose(g_pr, g_rh)
     assert np.all(g_pr > 0)  # 0.28 m < the 0.30 m safety distance, for both robots
+
+
+@pytest.mark.parametrize("gate", [0.0, 0.01])
+def test_heading_line_of_sight_and_gate(gate):
+    """Standing 0.05 m to the right of the reference: the heading target turns left by
+    atan(0.05 / L), and the weight is w_head / (1 + (0.05 / gate)^2)."""
+    sc = Scenario(leaders=(Lissajous(w0=0.2),), starts=((0.0, 0.0, 0.0),), max_steps=10)
+    L, w_head = 0.03, 0.7
+    w = MPCWeights(tracking=0, terminal=0, effort=0, rate=0, heading=w_head,
+                   heading_lookahead=L, heading_gate=gate)
+    prob = NMPCProblem(sc, [(0,)], weights=w)
+    N = prob.horizon
+    prob.ref = np.zeros((1, N, 4))
+    prob.ref[..., 2] = 1.0  # the reference at the origin, moving along +x
+    turn = math.atan2(0.05, L)
+    weight = w_head / (1 + (0.05 / gate) ** 2) if gate else w_head
+    still = np.zeros((1, 1, prob.n_dims))
+    for theta, expected in ((turn, 0.0), (0.0, N * weight * (1 - math.cos(turn)))):
+        prob.x0 = np.array([[0.0, -0.05, theta]])
+        F, _ = prob.evaluate(still)
+        assert F[0, 0, 0] == pytest.approx(expected, abs=1e-12)
+    # without the look-ahead the target is the leader's direction
+    prob = NMPCProblem(sc, [(0,)], weights=dataclasses.replace(w, heading_lookahead=0.0))
+    prob.ref = np.zeros((1, N, 4))
+    prob.ref[..., 2] = 1.0
+    prob.x0 = np.array([[0.0, -0.05, 0.0]])
+    assert prob.evaluate(still)[0][0, 0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_symmetric_coordination_has_no_side_rule_and_no_lanes():
+    sc = get_scenario("paper")
+    prob = NMPCProblem(sc, [(0,), (1,)], coordination="symmetric")
+    np.testing.assert_array_equal(prob.pair[..., 0], 1 - np.eye(2))
+    assert prob.prm[K.P_W_SIDE] == 0.0 and prob.weights.right_hand > 0
+    times = np.linspace(70.0, 90.0, 21)  # the leaders meet head-on at t = 78.5 s
+    plain = NMPCProblem(sc, [(0,), (1,)], coordination="right-hand")
+    np.testing.assert_array_equal(prob._reference_at(times, np.zeros(2)),
+                                  plain._reference_at(times, np.zeros(2)))
