@@ -453,7 +453,8 @@ def recovery_times(
         e = err[:, i]
         events = np.flatnonzero((e > high) | (e < low))
         res = []
-        for a, b in zip(events, np.append(events[1:], -1), strict=True):
+        for n, a in enumerate(events):
+            b = events[n + 1] if n + 1 < len(events) else -1
             if e[a] <= high:  # a sample below low: not the end of a detour
                 continue
             if b >= 0 and e[b] < low:  # the next decisive sample is a return: a <= the last
