@@ -97,7 +97,8 @@ class MOPSONMPC(MPCController):
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
-        coordination: ``"priority"``, ``"lanes"`` or ``"right-hand"`` (see the module docstring).
+        coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the
+            module docstring).
         priority: one rank per robot, the higher has right of way (default: the index).
         objective_weights: weights of the ``"weighted"`` rule (default equal).
         repository_size: MOPSO repository limit.

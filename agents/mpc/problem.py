@@ -277,9 +277,10 @@ class NMPCProblem:
         move_blocking: see :func:`make_blocks`.
         weights: cost weights (default :class:`MPCWeights`).
         coordination: ``"right-hand"`` (every robot keeps its soft distance to every other and
-            follows the right-hand rule) or ``"priority"`` (a robot keeps them only against
-            robots of higher priority); see the module docstring. The hard safety distance
-            holds for every pair either way.
+            follows the right-hand rule), ``"lanes"`` (the side chosen in the reference),
+            ``"symmetric"`` (the soft distance only) or ``"priority"`` (a robot keeps them only
+            against robots of higher priority); see the module docstring. The hard safety
+            distance holds for every pair in every mode.
         priority: with ``"priority"``, one rank per robot, the higher rank has right of way
             (equal ranks avoid each other); default ``(0, 1, ..., n - 1)``: the higher index
             has right of way.

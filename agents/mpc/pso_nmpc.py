@@ -59,7 +59,7 @@ class PSONMPC(MPCController):
         iterations: PSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
         coordination: ``"priority"`` (robots give way to robots of higher rank; the paper's
-            crossing), ``"lanes"`` or ``"right-hand"`` (symmetric); see
+            crossing), ``"lanes"``, ``"right-hand"`` or ``"symmetric"``; see
             :mod:`agents.mpc.problem`.
         priority: one rank per robot, the higher has right of way (default: the index).
         inertia: PSO inertia, a constant or ``(start, end)`` decreasing linearly.

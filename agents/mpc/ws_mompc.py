@@ -44,7 +44,7 @@ class WSMOMPC(MPCController):
         iterations: PSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
         coordination: ``"lanes"`` (symmetric, the paper's WS-MOMPC: both robots deviate),
-            ``"right-hand"`` or ``"priority"``; see :mod:`agents.mpc.problem`.
+            ``"right-hand"``, ``"symmetric"`` or ``"priority"``; see :mod:`agents.mpc.problem`.
         priority: one rank per robot with ``"priority"`` (default: the index).
         objective_weights: ``w_i`` of the robots' costs, non-negative, normalised to sum 1
             (default equal).
