@@ -832,7 +832,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--agent", nargs="+", required=True, metavar="NAME",
-                   help=f"one or more of: {', '.join(names)}; or 'all' (every agent that can "
+                   help=f"one or more of: {', '.join(names)} (pso, mopso, ws also as "
+                   "NAME:paper, the paper's formulation); or 'all' (every agent that can "
                    "be built; ppo/sac/td3 only with --model NAME=PATH)")
     p.add_argument("--scenario", default="paper",
                    help=f"preset ({', '.join(preset_names())}) or a .toml file")
@@ -908,7 +909,8 @@ def _plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> _Plan:
         except ImportError:
             parser.error("--video needs imageio and ffmpeg: pip install imageio imageio-ffmpeg "
                          "(or use --gif)")
-    unknown = [a for a in args.agent if a != "all" and a not in names]
+    unknown = [a for a in args.agent
+               if a != "all" and a not in agents.available(with_variants=True)]
     if unknown:
         parser.error(f"unknown agent(s) {', '.join(map(repr, unknown))}; valid: "
                      f"{', '.join(names)}, all")
@@ -975,7 +977,7 @@ def _plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> _Plan:
 def _target(name: str) -> str:
     import agents
 
-    return agents.target(name) if name in agents.available() else "?"
+    return agents.target(name) if name in agents.available(with_variants=True) else "?"
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:

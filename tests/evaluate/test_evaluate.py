@@ -205,6 +205,18 @@ def test_failed_write_leaves_previous_results_intact(tmp_path):
     assert not list(out.glob(".staging-*"))
 
 
+def test_paper_variant_by_name(tmp_path, capsys):
+    out = tmp_path / "variant"
+    rc = main(["--agent", "mopso:paper", "--scenario", "paper-fast", "--steps", "3", "--out",
+               str(out), "--no-figures", "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert list(summary["agents"]) == ["mopso:paper"]
+    with open(out / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows[0]["agent"] == "mopso:paper" and "recovery_time_s" in rows[0]
+
+
 def test_agent_all_skips_rl_without_model(tmp_path, capsys):
     out = tmp_path / "all"
     rc = main(["--agent", "all", "--scenario", "paper-fast", "--steps", "3", "--out", str(out),
