@@ -3,7 +3,9 @@
 ``python tests/mpc/record_actions.py`` writes ``tests/mpc/data/actions_v0.npz``: for each
 controller, the wheel speeds it chose over a short ``paper-fast`` episode (seed 0, reset
 noise). ``test_stale_info.py`` requires the same actions to the last bit with the
-disturbances off, so the support for stale information changed nothing else.
+disturbances off, so the support for stale information changed nothing else. The fixture
+predates the line-of-sight heading term, so the controllers are built with its two weights
+(``heading_lookahead``, ``heading_gate``) at 0, which is exactly the older cost.
 """
 
 from __future__ import annotations
@@ -11,10 +13,13 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import dataclasses
+
 import numpy as np
 
 import agents
 import robotenv
+from agents.mpc.problem import MPCWeights
 from robotenv.io import atomic_write_bytes
 
 AGENTS = ("pso", "ws", "mopso")
@@ -26,7 +31,8 @@ PATH = Path(__file__).with_name("data") / "actions_v0.npz"
 def actions(name: str, steps: int = STEPS) -> np.ndarray:
     """``(steps, n, 2)`` actions of controller ``name`` on paper-fast, seed 0."""
     env = robotenv.parallel_env(scenario="paper-fast")
-    ctrl = agents.make(name, "paper-fast", seed=0)
+    v0 = dataclasses.replace(MPCWeights(), heading_lookahead=0.0, heading_gate=0.0)
+    ctrl = agents.make(name, "paper-fast", seed=0, weights=v0)
     obs, infos = env.reset(seed=0, options=OPTIONS)
     ctrl.reset(seed=0)
     out = []
