@@ -10,10 +10,9 @@ predates the line-of-sight heading term, so the controllers are built with its t
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from pathlib import Path
-
-import dataclasses
 
 import numpy as np
 
