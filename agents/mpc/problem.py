@@ -16,7 +16,7 @@ Cost of robot ``i`` (one objective per controlled robot), with ``p_k`` its predi
 after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k`` its wheels:
 
     J_i = sum_{k=1}^{N-1} q |p_k - r_k|^2 + q_N |p_N - r_N|^2            tracking, terminal F
-        + sum_{k=1}^{N} w_head (1 - cos(theta_k - psi_k))                  heading
+        + w_head g(e_0) sum_{k=1}^{N} (1 - cos(theta_k - psi_k))           heading
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
         + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m|)^2          obstacle intrusion
         + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
@@ -31,8 +31,15 @@ over the horizon], for feasibility-first optimizers; single-objective solvers ad
 
 The heading term is not in the paper's position-only cost: without it the heading is free
 wherever the position error is small, and on the slow ``paper`` scenario the optimizer let the
-robots spin idly in place (2.5x rougher wheel speeds); a small weight on the misalignment with
-the leader's direction of motion removes that.
+robots spin idly in place (2.5x rougher wheel speeds). A fixed weight on the misalignment with
+the leader's direction, though, fights every lateral correction (the robot must turn to move
+sideways), which at the leader speeds of ``paper`` made the return from 0.1 m to 0.01 m after a
+detour take 10-19 s. So the target ``psi_k`` is the leader's direction turned towards the path
+by ``atan(lat_k / L)`` (line of sight, ``lat_k`` the reference's lateral offset from the
+predicted position, ``L = heading_lookahead``), and the weight fades with the current tracking
+error ``e_0``: ``g(e_0) = 1 / (1 + (e_0 / heading_gate)^2)``. On the reference the term holds
+the heading as before; off it the robot is free to turn back. Measured on ``paper`` in
+``docs/variants.md``.
 
 Right-hand rule (the symmetry breaker at the head-on crossing). Two robots that meet head-on
 on the same path under symmetric costs stop facing each other at the soft distance and wait:
@@ -64,6 +71,10 @@ Coordination (``coordination=``, who gives way to whom at an encounter):
   depends on the leaders only, so it puts no barrier in the robots' way (the right-hand penalty
   grows as the robots approach, and in the centralized WS-MOMPC both robots waited at the edge of
   its range on ``paper``). Default of WS-MOMPC.
+* ``"symmetric"``: the paper's plain avoidance: every robot keeps the soft distance to every
+  other (proximity term) and nothing else; no side rule, no lanes, no priority. Two robots that
+  meet head-on may stop facing each other (see the right-hand rule above). The ``paper``
+  variant of every controller (``docs/variants.md``).
 * ``"priority"``: prioritized avoidance. Each robot has a rank (``priority=``, default its
   index: the higher index has right of way, the paper's "the second robot continues its
   tracking while the first avoids it by decreasing its velocity"). Robot ``i``'s proximity and
@@ -105,7 +116,8 @@ from agents.mpc import _kernels as K
 from robotenv.leaders import LeaderParams, reference
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "MPCWeights", "NMPCProblem", "avoidance", "check_coordination",
+__all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "MPCWeights", "NMPCProblem", "avoidance",
+           "check_coordination",
            "make_blocks"]
 
 _TABLE = 256
@@ -133,7 +145,15 @@ class MPCWeights:
     proximity_buffer: float = 0.05
     """Extra distance beyond the scenario's safety distance where w_prox starts [m]."""
     heading: float = 0.02
-    """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the leader's heading psi_k."""
+    """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the target heading psi_k."""
+    heading_lookahead: float = 0.03
+    """Look-ahead L of the line-of-sight target heading [m]: ``psi_k`` is the leader's direction
+    turned towards its path by ``atan(lat_k / L)`` (``lat_k`` the robot's lateral offset from
+    the reference); 0 uses the leader's direction itself."""
+    heading_gate: float = 0.01
+    """e_g: the heading weight is ``w_head / (1 + (e / e_g)^2)`` with ``e`` the robot's current
+    tracking error [m], so it holds the heading near the reference and leaves the robot free to
+    turn towards it when it is off; 0 keeps the full weight everywhere."""
     right_hand: float = 1.0
     """w_side: weight of the right-hand rule (0 disables it)."""
     right_hand_range: float = 1.0
@@ -156,7 +176,13 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-COORDINATIONS = ("priority", "right-hand", "lanes")
+PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
+                           right_hand=0.0)
+"""The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
+control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
+
+
+COORDINATIONS = ("priority", "right-hand", "lanes", "symmetric")
 """How robots share the road at an encounter (``coordination=``); see the module docstring."""
 
 
@@ -188,12 +214,12 @@ def check_coordination(
 def avoidance(coordination: str, priority: Sequence[float]) -> np.ndarray:
     """``(n, n)`` weights of robot ``i``'s soft proximity and right-hand terms against ``j``.
 
-    1 for every pair under ``"right-hand"``; under ``"priority"`` 1 where
-    ``priority[j] >= priority[i]`` (``i`` gives way to ``j``, equal ranks avoid each other),
-    else 0. The diagonal is 0.
+    1 for every pair under ``"right-hand"``, ``"lanes"`` and ``"symmetric"``; under
+    ``"priority"`` 1 where ``priority[j] >= priority[i]`` (``i`` gives way to ``j``, equal
+    ranks avoid each other), else 0. The diagonal is 0.
     """
     rank = np.asarray(priority, dtype=np.float64)
-    if coordination in ("right-hand", "lanes"):
+    if coordination in ("right-hand", "lanes", "symmetric"):
         out = np.ones((len(rank), len(rank)))
     else:
         out = (rank[None, :] >= rank[:, None]).astype(np.float64)
@@ -251,9 +277,10 @@ class NMPCProblem:
         move_blocking: see :func:`make_blocks`.
         weights: cost weights (default :class:`MPCWeights`).
         coordination: ``"right-hand"`` (every robot keeps its soft distance to every other and
-            follows the right-hand rule) or ``"priority"`` (a robot keeps them only against
-            robots of higher priority); see the module docstring. The hard safety distance
-            holds for every pair either way.
+            follows the right-hand rule), ``"lanes"`` (the side chosen in the reference),
+            ``"symmetric"`` (the soft distance only) or ``"priority"`` (a robot keeps them only
+            against robots of higher priority); see the module docstring. The hard safety
+            distance holds for every pair in every mode.
         priority: with ``"priority"``, one rank per robot, the higher rank has right of way
             (equal ranks avoid each other); default ``(0, 1, ..., n - 1)``: the higher index
             has right of way.
@@ -373,11 +400,14 @@ class NMPCProblem:
         p[K.P_W_PROX] = w.proximity
         p[K.P_D_PROX] = sc.safety_distance + w.proximity_buffer
         p[K.P_D_HARD] = sc.safety_distance
-        # under "lanes" the side is chosen in the reference (see _reference_at), not by a term
-        p[K.P_W_SIDE] = 0.0 if self.coordination == "lanes" else w.right_hand
+        # under "lanes" the side is chosen in the reference (see _reference_at), not by a term;
+        # "symmetric" has no side rule at all
+        p[K.P_W_SIDE] = 0.0 if self.coordination in ("lanes", "symmetric") else w.right_hand
         p[K.P_SIDE_RANGE] = max(w.right_hand_range, sc.safety_distance + w.proximity_buffer)
         p[K.P_W_HARD] = w.hard
         p[K.P_W_HEAD] = w.heading
+        p[K.P_HEAD_LOOK] = w.heading_lookahead
+        p[K.P_HEAD_GATE] = w.heading_gate
         return p
 
     def _pairs(self) -> np.ndarray:
