@@ -112,6 +112,7 @@ def write_summary(
     animation: str | None = None,
     report: Report | None = None,
     keep_drawings: bool = False,
+    progress: bool = False,
     say: Callable[[str], None] = lambda s: None,
 ) -> dict[str, Any]:
     """Summarize every stored episode of ``setting`` and write the outputs atomically.
@@ -120,7 +121,8 @@ def write_summary(
     are they renamed into place one by one (see :meth:`OutputFolder.commit`). On any error,
     the staging folder is removed and the previous outputs stay as they were. With
     ``keep_drawings`` the previous figures and animations stay where none are drawn (after an
-    interrupt, so that stopping a run is quick and costs no earlier figure).
+    interrupt, so that stopping a run is quick and costs no earlier figure). Each drawing
+    stage shows a tqdm bar (``progress``) or says one line.
     """
     mine, labels, other = _select(folder, setting, order)
     ok, episodes = [], []
@@ -158,11 +160,10 @@ def write_summary(
             from harness import figures as fg
 
             if figures:
-                say(f"drawing figures of {len(first)} agent(s)")
-                fg.write_figures(stage / "figures", first)
+                fg.write_figures(stage / "figures", first, progress=progress, say=say)
             if animation:
-                say(f"writing {len(first)} animation(s) ({animation})")
-                fg.animate_all(stage / "animations", first, animation)
+                fg.animate_all(stage / "animations", first, animation, progress=progress,
+                               say=say)
         if report is not None:
             report(stage, summary, records, episodes)
         keep = []
@@ -292,7 +293,8 @@ def evaluate(
             bar.close()
     setting = _setting(keys[0]) if keys else ("", 0, "{}")
     common = dict(setting=setting, order=list(dict.fromkeys(agents_)),
-                  settling_time=settling_time, skipped=skipped, report=report, say=say)
+                  settling_time=settling_time, skipped=skipped, report=report,
+                  progress=progress, say=say)
     try:
         summary = write_summary(
             folder, figures=figures and interrupted is None,

@@ -515,8 +515,7 @@ def write_animation(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(ks, desc=f"animating {path.name}", unit="frame", file=sys.stderr,
-                   leave=False)
+        bar = tqdm(ks, desc=f"animating {path.name}", unit="frame", file=sys.stderr)
         it = bar
     try:
         for k in it:
@@ -583,7 +582,7 @@ def _steps(items: Sequence, desc: str, unit: str, progress: bool,
     if progress and items:
         from tqdm import tqdm
 
-        return tqdm(items, desc=desc, unit=unit, file=sys.stderr, leave=False)
+        return tqdm(items, desc=desc, unit=unit, file=sys.stderr)
     if say is not None and items:
         say(f"{desc}: {len(items)} {unit}(s)")
     return items

@@ -612,15 +612,37 @@ class Scenario:
         d["obstacles"] = [o.to_dict() for o in self.obstacles]
         return d
 
-    def to_toml(self) -> str:
-        """Serialise to TOML text (readable back with :func:`load_scenario`)."""
-        return _dump_toml(self.to_dict())
+    def to_toml(self, comments: bool = False) -> str:
+        """Serialise to TOML text (readable back with :func:`load_scenario`).
+
+        ``comments``: a ``#`` line above each field with its meaning and unit (from the field
+        docstrings), as :meth:`save` writes; the data read back are the same either way. Without
+        them the text is the canonical form that episode records and scenario hashes use.
+        """
+        if not comments:
+            return _dump_toml(self.to_dict())
+        from robotenv._fielddocs import field_docs
+
+        top = field_docs(Scenario)
+        docs = {
+            "": top,
+            "robot": field_docs(RobotSpec),
+            "weights": field_docs(RewardWeights),
+            "disturbances": field_docs(Disturbances),
+            "robots": {"start": top.get("starts", ""), "leader": top.get("leaders", "")},
+            "robots.leader": field_docs(Lissajous),
+            "obstacles": field_docs(Obstacle),
+            "obstacles.path": field_docs(Lissajous),
+        }
+        head = (f"# robotenv scenario {self.name!r}: one '#' line per field says what it is "
+                "and its unit.\n# Read back with robotenv.load_scenario(path).\n")
+        return head + _dump_toml(self.to_dict(), docs)
 
     def save(self, path: str | Path) -> None:
         """Write the scenario as TOML atomically."""
         from robotenv.io import atomic_write_text
 
-        atomic_write_text(path, self.to_toml())
+        atomic_write_text(path, self.to_toml(comments=True))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, source: str = "scenario") -> Scenario:
@@ -811,24 +833,54 @@ def _toml_value(v: Any) -> str:
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
-def _dump_toml(d: Mapping[str, Any]) -> str:
-    """Write the scenario layout: scalars, sub-tables and arrays of tables (one level)."""
-    lines = []
+def _dump_toml(d: Mapping[str, Any], docs: Mapping[str, Mapping[str, str]] | None = None) -> str:
+    """Write the scenario layout: scalars, sub-tables and arrays of tables (one level).
+
+    ``docs`` maps a table (``""`` for the top level, ``"robots.leader"`` for an inline table)
+    to ``{field: text}``; each text becomes ``#`` lines above its field (in an array of tables,
+    where the field first appears).
+    """
+    import textwrap
+
+    lines: list[str] = []
+
+    def note(table: str, key: str, label: str | None = None) -> None:
+        text = (docs or {}).get(table, {}).get(key, "")
+        if text:
+            lines.extend(textwrap.wrap(f"{label or key}: {text}", width=96,
+                                       initial_indent="# ", subsequent_indent="#   "))
+
     for k, v in d.items():
         if not isinstance(v, (Mapping, list)) or (
             isinstance(v, list) and not (v and isinstance(v[0], Mapping))
         ):
+            note("", k)
             lines.append(f"{k} = {_toml_value(v)}")
     for k, v in d.items():
         if isinstance(v, Mapping):
-            lines.append(f"\n[{k}]")
-            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+            lines.append("")
+            note("", k)
+            lines.append(f"[{k}]")
+            for kk, vv in v.items():
+                note(k, kk)
+                lines.append(f"{kk} = {_toml_value(vv)}")
     for k, v in d.items():
         if isinstance(v, list) and v and isinstance(v[0], Mapping):
-            for item in v:
-                lines.append(f"\n[[{k}]]")
+            seen: set[str] = set()
+            for n_item, item in enumerate(v):
+                lines.append("")
+                if n_item == 0:
+                    note("", k)
+                lines.append(f"[[{k}]]")
                 for kk, vv in item.items():
+                    first = kk not in seen
+                    seen.add(kk)
+                    if first:
+                        note(k, kk)
                     if isinstance(vv, Mapping):
+                        if first:
+                            for a in vv:
+                                note(f"{k}.{kk}", a, f"{kk}.{a}")
                         inner = ", ".join(f"{a} = {_toml_value(b)}" for a, b in vv.items())
                         lines.append(f"{kk} = {{ {inner} }}")
                     else:
