@@ -124,14 +124,27 @@ def _closest_approach(ep: Episode) -> tuple[int, float] | None:
     return k, float(d[k])
 
 
-def _limit_view(ax, data: np.ndarray, limit: float, floor: float) -> None:
-    """Fit ``ax``'s y range to ``data``; draw ``+-limit`` where the data come near it."""
-    data = np.asarray(data, dtype=float)
+def _limit_view(ax, series: Sequence[tuple[np.ndarray, np.ndarray, str]], limit: float,
+                floor: float, unit: str) -> str:
+    """Fit ``ax``'s y range to the signal and return a note for the panel's title.
+
+    ``series``: ``(t, y, colour)``. The range holds the bulk of the samples (0.5 to 99.5 %);
+    when a few peaks reach much further (more than 3x that range), they are left beyond the
+    view and marked by triangles at its edge in their colour, so a 0.04 m/s signal with 0.7
+    m/s spikes shows both. ``+-limit`` is drawn where the view comes near it.
+    """
+    data = np.concatenate([np.asarray(y, dtype=float) for _, y, _ in series] or [np.zeros(1)])
     data = data[np.isfinite(data)]
-    lo, hi = (float(data.min()), float(data.max())) if data.size else (0.0, 0.0)
+    if not data.size:
+        data = np.zeros(1)
+    lo, hi = float(data.min()), float(data.max())
+    qlo, qhi = (float(v) for v in np.percentile(data, [0.5, 99.5]))
+    note = ""
+    if hi - lo > 3 * max(qhi - qlo, floor):
+        lo, hi = qlo, qhi
     span = max(hi - lo, floor)
     mid = 0.5 * (lo + hi)
-    lo, hi = mid - 0.55 * span, mid + 0.55 * span
+    lo, hi = mid - 0.58 * span, mid + 0.58 * span
     for s in (1.0, -1.0):
         if s * (hi if s > 0 else lo) >= NEAR_LIMIT * limit:
             ax.axhline(s * limit, color="tab:red", ls=":", lw=1.0)
@@ -139,7 +152,22 @@ def _limit_view(ax, data: np.ndarray, limit: float, floor: float) -> None:
                 hi = max(hi, limit + 0.06 * span)
             else:
                 lo = min(lo, -limit - 0.06 * span)
+    out_hi = out_lo = 0.0
+    for t, y, c in series:
+        y = np.asarray(y, dtype=float)
+        up, down = y > hi, y < lo
+        if up.any():
+            ax.plot(t[up], np.full(up.sum(), hi), "^", color=c, ms=4, clip_on=False, zorder=5)
+            out_hi = max(out_hi, float(y[up].max()))
+        if down.any():
+            ax.plot(t[down], np.full(down.sum(), lo), "v", color=c, ms=4, clip_on=False,
+                    zorder=5)
+            out_lo = min(out_lo, float(y[down].min()))
+    if out_hi or out_lo:
+        parts = [f"{v:+.2g}" for v in (out_hi, out_lo) if v]
+        note = f"; \u25b2\u25bc peaks beyond the view, to {' / '.join(parts)} {unit}"
     ax.set_ylim(lo, hi)
+    return note
 
 
 # --- one episode -------------------------------------------------------------------------------
@@ -198,28 +226,25 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
                      fontsize=10)
         ax = fig.add_subplot(gs[2 * i, 1])
         ax_w = fig.add_subplot(gs[2 * i + 1, 1], sharex=ax)
-        shown = []
+        shown, w_shown = [], []
         if ep.n_steps:
             for w, ls in ((0, "-"), (1, "--")):
+                cw = c if w == 0 else "0.3"
                 if not np.allclose(ep.requested[:, i, w], ep.wheels[:, i, w], atol=1e-6):
                     ax.step(t_steps, ep.requested[:, i, w], where="post", color=c, ls=ls,
                             lw=0.7, alpha=0.35)
-                    shown.append(ep.requested[:, i, w])
+                    shown.append((t_steps, ep.requested[:, i, w], cw))
                     any_requested = True
-                ax.step(t_steps, ep.wheels[:, i, w], where="post", color=c if w == 0 else "0.3",
-                        ls=ls, lw=1.0)
-                shown.append(ep.wheels[:, i, w])
+                ax.step(t_steps, ep.wheels[:, i, w], where="post", color=cw, ls=ls, lw=1.0)
+                shown.append((t_steps, ep.wheels[:, i, w], cw))
             if not np.allclose(omega_req[:, i], omega[:, i], atol=1e-5):
                 ax_w.step(t_steps, omega_req[:, i], where="post", color=c, lw=0.7, alpha=0.35)
+                w_shown.append((t_steps, omega_req[:, i], c))
                 any_requested = True
-                w_data = np.concatenate([omega[:, i], omega_req[:, i]])
-            else:
-                w_data = omega[:, i]
             ax_w.step(t_steps, omega[:, i], where="post", color=c, lw=1.0)
-        else:
-            w_data = np.zeros(1)
-        _limit_view(ax, np.concatenate(shown) if shown else np.zeros(1), vmax, 0.05 * vmax)
-        _limit_view(ax_w, w_data, wmax, 0.05 * wmax)
+            w_shown.append((t_steps, omega[:, i], c))
+        note_v = _limit_view(ax, shown, vmax, 0.05 * vmax, "m/s")
+        note_w = _limit_view(ax_w, w_shown, wmax, 0.05 * wmax, "rad/s")
         ax_w.axhline(0.0, color="0.7", lw=0.5, zorder=0)
         ax.set_ylabel("wheel speed [m/s]", fontsize=9)
         ax_w.set_ylabel(r"$\omega$ [rad/s]", fontsize=9)
@@ -228,9 +253,9 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
         _ticks(ax, 5)
         _ticks(ax_w, 5)
         ax.set_title(f"({_PANEL[3 * i + 1]}) robot_{i} wheel speeds $v_r$, $v_l$ "
-                     f"(limit \u00b1{vmax:g} m/s)", fontsize=10)
+                     f"(limit \u00b1{vmax:g} m/s{note_v})", fontsize=9)
         ax_w.set_title(f"({_PANEL[3 * i + 2]}) robot_{i} angular rate $\\omega$ "
-                       f"(limit \u00b1{wmax:g} rad/s)", fontsize=10)
+                       f"(limit \u00b1{wmax:g} rad/s{note_w})", fontsize=9)
     handles = [(Line2D([], [], color=COLORS[j % len(COLORS)], lw=1.8), f"robot_{j}")
                for j in range(n)]
     handles += [(Line2D([], [], color="k", ls="--", lw=0.9), "reference of the row's robot"),

@@ -8,8 +8,6 @@ Example:
 
 from __future__ import annotations
 
-from typing import Any
-
 from robotenv.env import RobotTrackingEnv
 from robotenv.observations import ObservationLayout
 from robotenv.scenario import (
@@ -54,16 +52,37 @@ raw_env = RobotTrackingEnv
 """The parallel environment class (``raw_env(**kwargs)`` builds it)."""
 
 
-def parallel_env(**kwargs: Any) -> RobotTrackingEnv:
-    """Build the parallel environment; see :class:`RobotTrackingEnv` for the arguments."""
-    return RobotTrackingEnv(**kwargs)
+def parallel_env(
+    scenario: str | Scenario | None = None,
+    render_mode: str | None = None,
+    collision_mode: str = "terminate",
+    max_cycles: int | None = None,
+) -> RobotTrackingEnv:
+    """Build the parallel environment.
+
+    Args:
+        scenario: preset name (``robotenv.preset_names()``), a suite name such as
+            ``"suite:v1/test/7"``, a TOML path or a :class:`Scenario` (default ``"paper"``).
+        render_mode: ``None``, ``"rgb_array"`` (``render()`` returns an RGB image) or
+            ``"human"`` (a matplotlib window; a warning where none can open).
+        collision_mode: ``"terminate"`` (a contact ends the episode) or ``"continue"``.
+        max_cycles: episode length in steps, overriding the scenario's ``max_steps``.
+    """
+    return RobotTrackingEnv(scenario=scenario, render_mode=render_mode,
+                            collision_mode=collision_mode, max_cycles=max_cycles)
 
 
-def env(**kwargs: Any):
-    """Build the AEC version (through PettingZoo's ``parallel_to_aec``)."""
+def env(
+    scenario: str | Scenario | None = None,
+    render_mode: str | None = None,
+    collision_mode: str = "terminate",
+    max_cycles: int | None = None,
+):
+    """Build the AEC version (through ``parallel_to_aec``); arguments as :func:`parallel_env`."""
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(RobotTrackingEnv(**kwargs))
+    return parallel_to_aec(parallel_env(scenario=scenario, render_mode=render_mode,
+                                        collision_mode=collision_mode, max_cycles=max_cycles))
 
 
 def _register() -> None:

@@ -83,3 +83,18 @@ def test_scene_limits_hold_paths_and_obstacles():
     (x0, x1), (y0, y1) = scene_limits(sc, points=np.array([[3.0, -2.0]]))
     assert x0 < -1.0 and x1 > 3.0 and y0 < -2.0 and y1 > 1.1
     assert np.isclose(x1 - x0, y1 - y0)  # square, for an equal aspect
+
+
+@pytest.mark.parametrize("factory", [robotenv.parallel_env, robotenv.env])
+def test_factories_have_the_env_parameters(factory):
+    import inspect
+
+    want = list(inspect.signature(robotenv.RobotTrackingEnv.__init__).parameters.values())[1:]
+    got = list(inspect.signature(factory).parameters.values())
+    assert [(p.name, p.default, str(p.annotation)) for p in got] == [
+        (p.name, p.default, str(p.annotation)) for p in want]
+    with pytest.raises(TypeError):
+        factory(senario="paper-fast")  # a misspelt option fails at once
+    e = factory(scenario="paper-fast", max_cycles=5)
+    e.reset(seed=0)
+    e.close()
