@@ -629,7 +629,8 @@ def write_figures(
     from harness.storage import safe_name
 
     d = Path(directory)
-    jobs = [(name, kind) for name in first for kind in ("episode", "pareto")]
+    jobs = [(name, kind) for name, ep in first.items()
+            for kind in (("episode", "pareto") if ep.fronts else ("episode",))]
     if first:
         jobs.append(("", "comparison"))
     written = []

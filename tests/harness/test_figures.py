@@ -98,4 +98,4 @@ def test_write_figures_says_what_it_draws(episodes, tmp_path):
     paths = fg.write_figures(tmp_path, first, say=said.append)
     assert {p.name for p in paths} == {"tracker.png", "mopso.png", "mopso_pareto.png",
                                        "comparison.png"}
-    assert said == ["drawing figures: 5 figure(s)"]
+    assert said == ["drawing figures: 4 figure(s)"]
