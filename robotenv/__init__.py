@@ -25,6 +25,7 @@ from robotenv.scenario import (
     preset_names,
 )
 from robotenv.suite import suite, suite_names  # noqa: E402  (after scenario: suite needs it)
+from robotenv.vector import VectorRobotEnv, vector_env
 
 __version__ = "0.1.0"
 
@@ -37,6 +38,7 @@ __all__ = [
     "RewardWeights",
     "RobotSpec",
     "RobotTrackingEnv",
+    "VectorRobotEnv",
     "Scenario",
     "env",
     "get_scenario",
@@ -46,6 +48,7 @@ __all__ = [
     "raw_env",
     "suite",
     "suite_names",
+    "vector_env",
 ]
 
 ENV_ID = "robotenv/RobotTracking-v0"
