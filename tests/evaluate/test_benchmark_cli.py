@@ -26,6 +26,7 @@ from _bench_cli import UserError  # noqa: E402
 # a line of each target's table (a target added to TARGETS without one here is still run)
 TABLE = {
     "env": "steps/s",
+    "vector": "robotenv vector",
     "optim": "us/iter",
     "mpc": "Controller time per env step",
 }
@@ -77,8 +78,9 @@ def test_missing_or_renamed_mpe2_is_one_clear_error(monkeypatch):
 @pytest.mark.parametrize(
     "args, message",
     [
-        ([], r"benchmark.py: error: give a target first \(env, optim, mpc or all\)"),
-        (["nope"], r"benchmark.py: error: unknown benchmark 'nope'; choose from env, optim, mpc"),
+        ([], r"benchmark.py: error: give a target first \(env, vector, optim, mpc or all\)"),
+        (["nope"], r"benchmark.py: error: unknown benchmark 'nope'; choose from env, vector, "
+                   r"optim, mpc"),
         (["env", "--steps", "0"], r"benchmark.py env: error: argument --steps: expected an "
                                   r"integer >= 1, got 0"),
         (["env", "--agents", "7"], r"benchmark.py env: error: argument --agents: invalid choice"),
