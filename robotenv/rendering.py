@@ -279,7 +279,7 @@ class Renderer:
             ax.add_patch(body)
             ax.add_patch(ring)
             (hd,) = ax.plot([], [], "k-", lw=1.5)
-            (rf,) = ax.plot([], [], "x", color=c, ms=8, mew=2)
+            (rf,) = ax.plot([], [], "+", color=c, ms=10, mew=2)  # "x" is a contact
             self._trail_lines.append(ln)
             self._bodies.append(body)
             self._safety.append(ring)
@@ -290,8 +290,8 @@ class Renderer:
         ax.set_ylim(*self._limits[1])
         handles = [(Line2D([], [], color=COLORS[i % len(COLORS)], lw=1.5, marker="o", ms=6),
                     f"robot_{i}") for i in range(sc.n_robots)]
-        handles += [(Line2D([], [], color="0.4", marker="x", ls="--", lw=0.8, ms=7, mew=2),
-                     "leader (x) and its curve"),
+        handles += [(Line2D([], [], color="0.4", marker="+", ls="--", lw=0.8, ms=9, mew=2),
+                     "leader (+) and its curve"),
                     (Line2D([], [], color="0.4", marker="o", ls="none", mfc="none", ms=11,
                             mew=0.6), "safety distance / 2")]
         handles += scene_legend_handles(sc)
