@@ -207,6 +207,18 @@ def test_rerun_adds_to_the_folder_and_replaces_only_its_own_outputs(tmp_path):
     assert len(list((out / "episodes").glob("tracker_seed0_*.json"))) == 2
 
 
+def test_paper_variant_by_name(tmp_path, capsys):
+    out = tmp_path / "variant"
+    rc = main(["--agent", "mopso:paper", "--scenario", "paper-fast", "--steps", "3", "--out",
+               str(out), "--no-figures", "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert list(summary["agents"]) == ["mopso:paper"]
+    with open(out / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows[0]["agent"] == "mopso:paper" and "recovery_time_s" in rows[0]
+
+
 def test_agent_all_skips_rl_without_model(tmp_path, capsys):
     out = tmp_path / "all"
     rc = main(["--agent", "all", "--scenario", "paper-fast", "--steps", "3", "--out", str(out),
