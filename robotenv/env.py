@@ -28,6 +28,7 @@ from robotenv.scenario import (
 __all__ = [
     "RESET_OPTIONS",
     "DisturbanceChannel",
+    "actuate_wheels",
     "RobotTrackingEnv",
     "check_reset_options",
     "draw_reset",
@@ -130,6 +131,36 @@ def draw_reset(
     return starts, phases
 
 
+def actuate_wheels(req: np.ndarray, last_wheels: np.ndarray, noise: np.ndarray | None,
+                   scenario: Scenario, dist: Disturbances) -> dict[str, np.ndarray]:
+    """The applied wheels of disturbed actuation, batched over leading axes ``(..., n, 2)``.
+
+    Nominal saturation (its cut is what the env reports), then the wheel acceleration limit
+    against ``last_wheels``, then the additive ``noise`` (drawn by the caller; None: none).
+    Elementwise, so a batch of worlds gets the bits each world would get alone.
+    """
+    sc = scenario
+    rb = sc.robot
+    sat = saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
+    w = sat.wheels
+    accel = np.zeros(w.shape[:-1])
+    if dist.wheel_accel_limit > 0:
+        lim = dist.wheel_accel_limit * sc.dt
+        limited = last_wheels + np.clip(w - last_wheels, -lim, lim)
+        accel = np.max(np.abs(w - limited), axis=-1)
+        w = limited
+    if noise is None:
+        noise = np.zeros(w.shape)
+    else:
+        w = w + noise
+    return {
+        "wheels": np.ascontiguousarray(w),
+        "excess": np.stack([sat.wheel_excess, sat.omega_excess], axis=-1),
+        "accel_excess": accel,
+        "noise": noise,
+    }
+
+
 class DisturbanceChannel:
     """One world's disturbances (see the env's class docstring): the true model, the buffers.
 
@@ -170,26 +201,14 @@ class DisturbanceChannel:
 
         ``last_wheels`` ``(n, 2)``: the wheels applied in the last step (zeros after a reset).
         """
-        sc, n, dist = self.scenario, self.scenario.n_robots, self.dist
-        rb = sc.robot
-        sat = saturate(req, rb.wheel_base, rb.max_wheel_speed, rb.max_angular_rate)
-        w = sat.wheels
-        accel = np.zeros(n)
-        if dist.wheel_accel_limit > 0:
-            lim = dist.wheel_accel_limit * sc.dt
-            limited = last_wheels + np.clip(w - last_wheels, -lim, lim)
-            accel = np.max(np.abs(w - limited), axis=1)
-            w = limited
-        noise = np.zeros((n, 2))
-        if dist.actuation_noise > 0:
-            noise = rng.normal(0.0, dist.actuation_noise, (n, 2))
-            w = w + noise
-        return {
-            "wheels": np.ascontiguousarray(w),
-            "excess": np.column_stack([sat.wheel_excess, sat.omega_excess]),
-            "accel_excess": accel,
-            "noise": noise,
-        }
+        return actuate_wheels(req, last_wheels, self.draw_actuation_noise(rng), self.scenario,
+                              self.dist)
+
+    def draw_actuation_noise(self, rng: np.random.Generator) -> np.ndarray | None:
+        """This step's additive wheel noise ``(n, 2)`` [m/s] (None when it is off)."""
+        if self.dist.actuation_noise > 0:
+            return rng.normal(0.0, self.dist.actuation_noise, (self.scenario.n_robots, 2))
+        return None
 
     def sense(self, pose: np.ndarray, wheels: np.ndarray, obs: np.ndarray, step: int,
               rng: np.random.Generator) -> dict[str, np.ndarray]:

@@ -27,8 +27,10 @@ Moving obstacles: each world's obstacle centres and velocities at its own time a
 the compiled call by :func:`robotenv._kernels.obstacle_state_one`, the env's own definition.
 Disturbances (``scenario.disturbances`` or the reset options of the same name): each world
 has a :class:`robotenv.env.DisturbanceChannel`, the env's own code, fed the world's own
-generator in the env's draw order; the actuation and sensing parts run per world in Python
-(the kernel call stays one batched call), which makes a disturbed step cost O(E) numpy calls.
+generator in the env's draw order. The actuation is batched (:func:`robotenv.env.actuate_wheels`,
+elementwise; only the noise draws are per world); the sensing runs per world in Python (the
+kernel call stays one batched call), which makes a step with sensing disturbances cost O(E)
+numpy calls.
 The infos then gain the env's keys with a leading world axis: ``saturation["accel_excess"]
 (E, n)``, ``disturbances`` (``actuation_noise (E, n, 2)``, ``wheel_base (E, n)`` and with
 sensing ``obs_noise (E, n, 3)``, ``others_noise (E, n, n, 3)``, ``dropped (E, n, n)``) and
@@ -58,6 +60,7 @@ from robotenv._vkernels import vec_step_kernel
 from robotenv.env import (
     DisturbanceChannel,
     RobotTrackingEnv,
+    actuate_wheels,
     check_reset_options,
     draw_reset,
     resolve_disturbances,
@@ -167,7 +170,8 @@ class VectorRobotEnv:
         self._dist = resolve_disturbances(sc.disturbances, None)
         self._row = env._robot_row  # the kernel's robot row while stepping (true model)
         self._channels: list[DisturbanceChannel | None] = [None] * e
-        self._act: list[dict[str, np.ndarray] | None] = [None] * e
+        self._act_noise = np.zeros((e, n, 2))  # this step's actuation draws, 0 after a reset
+        self._act_accel = np.zeros((e, n))
         self._sensed: list[dict[str, np.ndarray] | None] = [None] * e
         self._reset_done = False
 
@@ -225,9 +229,10 @@ class VectorRobotEnv:
                 self._channels[k] = DisturbanceChannel(
                     self.scenario, self.layout, self._env._robot_row, self._dist
                 )
-                self._act[k] = None
         self._steps[idx] = 0
         self._t[idx] = 0.0
+        self._act_noise[idx] = 0.0
+        self._act_accel[idx] = 0.0
         self._kernel(idx, False, self._env._robot_row)
         if self._dist.sensing:
             self._sense(idx)
@@ -279,17 +284,21 @@ class VectorRobotEnv:
         self._req[...] = self._check_actions(actions)
         sc = self.scenario
         dist = self._dist
-        if dist.actuation:
-            for k in range(self.num_envs):
-                act = self._channels[k].actuate(self._req[k], self._wheels[k], self._rngs[k])
-                self._act[k] = act
-                self._req[k] = act["wheels"]
+        act = None
+        if dist.actuation:  # the draws per world, the rest batched (elementwise: same bits)
+            noise = None
+            if dist.actuation_noise > 0:
+                pairs = zip(self._channels, self._rngs, strict=True)
+                noise = np.stack([c.draw_actuation_noise(r) for c, r in pairs])
+            act = actuate_wheels(self._req, self._wheels, noise, sc, dist)
+            self._req[...] = act["wheels"]
+            self._act_noise[...] = act["noise"]
+            self._act_accel[...] = act["accel_excess"]
         self._steps += 1
         np.multiply(self._steps, sc.dt, out=self._t)
         self._kernel(self._all, True, self._row)
-        if dist.actuation:  # the controller-level saturation, not the physical clip
-            for k in range(self.num_envs):
-                self._excess[k] = self._act[k]["excess"]
+        if act is not None:  # the controller-level saturation, not the physical clip
+            self._excess[...] = act["excess"]
         if dist.sensing:
             self._sense(self._all)
         rewards = -self._terms.sum(axis=2)
@@ -371,11 +380,9 @@ class VectorRobotEnv:
     def _disturbance_infos(self, infos: dict[str, Any]) -> None:
         """The single env's disturbance infos, stacked over the worlds (copies)."""
         n = self.n_robots
-        acts = [a if a is not None else {"noise": np.zeros((n, 2)), "accel_excess": np.zeros(n)}
-                for a in self._act]
-        infos["saturation"]["accel_excess"] = np.stack([a["accel_excess"] for a in acts])
+        infos["saturation"]["accel_excess"] = self._act_accel.copy()
         rep = {
-            "actuation_noise": np.stack([a["noise"] for a in acts]),
+            "actuation_noise": self._act_noise.copy(),
             "wheel_base": np.stack([np.full(n, c.true_b) for c in self._channels]),
         }
         if self._dist.sensing:
