@@ -180,6 +180,9 @@ def build_parser(prog: str | None = None) -> ArgumentParser:
                  ("heading-noise", "half-width of the start heading offset [rad]"),
                  ("phase-noise", "half-width of the leader phase offset [rad]")):
         p.add_argument(f"--{k}", type=float, default=0.0, help=f"env.reset option: {h}")
+    from harness import suite_cli
+
+    suite_cli.add_arguments(p)  # --suite, --sweep, --reset-noise, --disturbance
     p.add_argument("--paper", action="store_true",
                    help="reproduce the paper instead (harness.paper; its own options: "
                    "--out --seeds --steps --workers --agents --gif --quiet --resume)")
@@ -333,16 +336,18 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
 def _run(argv: list[str], prog: str | None) -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
+    from harness import suite_cli
+
+    suite = suite_cli.plan(args, parser)  # before _plan makes the output folder
     plan = _plan(args, parser)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     for w in plan.warnings:
         print(w, file=sys.stderr)
     for name, why in plan.skipped.items():
         say(f"skipping {name}: {why}")
-    reset_options = {
-        k: getattr(args, k) for k in ("start_noise", "heading_noise", "phase_noise")
-        if getattr(args, k) > 0
-    }
+    reset_options = suite.reset_options
+    if suite.is_suite:
+        return suite_cli.run(args, plan, suite, say)
     try:
         res = evaluate(
             plan.agents, plan.scenario, plan.seeds, out=plan.folder, steps=args.steps,

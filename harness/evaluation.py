@@ -28,10 +28,15 @@ from harness.sweep import Interrupted, run_sweep
 from robotenv.metrics import Episode
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["RunResult", "SUMMARY_FILES", "evaluate", "write_summary"]
+__all__ = ["SUITE_OUTPUTS", "SUMMARY_FILES", "RunResult", "TaskRun", "evaluate", "run_tasks",
+           "write_summary"]
 
 SUMMARY_FILES = ("summary.json", "summary.md", "episodes.csv")
 """The summary outputs always written."""
+
+SUITE_OUTPUTS = ("suite", "robustness", "figures/robustness_")
+"""Prefixes of the suite and robustness reports (:mod:`harness.suite_eval`): a summary of one
+scenario keeps them, and a suite report keeps the single-scenario summary."""
 
 Report = Callable[[Path, dict[str, Any], list[dict[str, Any]], Sequence[Episode]], None]
 
@@ -165,7 +170,7 @@ def write_summary(
                 fg.animate_all(stage / "animations", first, animation)
         if report is not None:
             report(stage, summary, records, episodes)
-        keep = []
+        keep = list(SUITE_OUTPUTS)  # a suite report in the same folder is not this summary's
         if keep_drawings and not figures:
             keep.append("figures/")
         if keep_drawings and not animation:
@@ -241,6 +246,63 @@ def evaluate(
         for a in agents_
         for s in seeds
     ]
+    ran = run_tasks(folder, tasks, workers=workers, backend=backend, ray_address=ray_address,
+                    progress=progress, resume=resume, fail_fast=fail_fast, say=say)
+    keys, interrupted = ran.keys, ran.interrupted
+    setting = _setting(keys[0]) if keys else ("", 0, "{}")
+    common = dict(setting=setting, order=list(dict.fromkeys(agents_)),
+                  settling_time=settling_time, skipped=skipped, report=report, say=say)
+    try:
+        summary = write_summary(
+            folder, figures=figures and interrupted is None,
+            animation=animation if interrupted is None else None,
+            keep_drawings=interrupted is not None, **common,
+        )
+    except Interrupted as exc:  # stopped while drawing: the summary without new drawings
+        if interrupted is not None:
+            raise
+        interrupted = exc
+        summary = write_summary(folder, figures=False, animation=None, keep_drawings=True,
+                                **common)
+    return RunResult(summary, len(tasks), ran.reused, ran.finished, ran.failed,
+                     interrupted, folder.path)
+
+
+@dataclass(frozen=True)
+class TaskRun:
+    """What :func:`run_tasks` did."""
+
+    keys: list[dict[str, Any]]
+    """The key of every task, in task order (:func:`harness.storage.episode_key`)."""
+    reused: int
+    """Tasks whose finished episode was found in the folder and kept (``resume``)."""
+    finished: int
+    """Episodes run and finished."""
+    failed: int
+    """Episodes that failed."""
+    interrupted: Interrupted | None
+    """The signal that stopped the sweep, if any."""
+
+
+def run_tasks(
+    folder: OutputFolder,
+    tasks: Sequence[EpisodeTask],
+    *,
+    workers: int = 1,
+    backend: str = "process",
+    ray_address: str | None = None,
+    progress: bool = False,
+    resume: bool = False,
+    fail_fast: bool = False,
+    say: Callable[[str], None] = lambda s: None,
+) -> TaskRun:
+    """Run ``tasks`` and store each episode in ``folder`` as it finishes (no summary).
+
+    With ``resume``, tasks whose finished episode is in the folder are not run again. A
+    failing episode is recorded as failed (``fail_fast``: the sweep stops). A signal ends the
+    sweep; it is returned, not raised, so that the caller can still write its summary.
+    ``progress`` shows one bar over all episodes (and one over steps when run serially).
+    """
     keys = [episode_key(t) for t in tasks]
     stored = folder.stored_episodes() if resume else {}
     def reusable(k: Mapping[str, Any]) -> bool:
@@ -290,20 +352,4 @@ def evaluate(
             step_bar.close()
         if bar is not None:
             bar.close()
-    setting = _setting(keys[0]) if keys else ("", 0, "{}")
-    common = dict(setting=setting, order=list(dict.fromkeys(agents_)),
-                  settling_time=settling_time, skipped=skipped, report=report, say=say)
-    try:
-        summary = write_summary(
-            folder, figures=figures and interrupted is None,
-            animation=animation if interrupted is None else None,
-            keep_drawings=interrupted is not None, **common,
-        )
-    except Interrupted as exc:  # stopped while drawing: the summary without new drawings
-        if interrupted is not None:
-            raise
-        interrupted = exc
-        summary = write_summary(folder, figures=False, animation=None, keep_drawings=True,
-                                **common)
-    return RunResult(summary, len(tasks), reused, counts["finished"], counts["failed"],
-                     interrupted, folder.path)
+    return TaskRun(keys, reused, counts["finished"], counts["failed"], interrupted)
