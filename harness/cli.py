@@ -139,9 +139,9 @@ def build_parser(prog: str | None = None) -> ArgumentParser:
         formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("--agent", nargs="+", required=True, metavar="NAME",
-                   help=f"one or more of: {', '.join(names)} (a ':variant' suffix is passed "
-                   "to agents.make as given); or 'all' (every agent that can be built; "
-                   "ppo/sac/td3 only with --model NAME=PATH)")
+                   help=f"one or more of: {', '.join(names)} (pso, mopso, ws also as "
+                   "NAME:paper, the paper's formulation: docs/variants.md); or 'all' "
+                   "(every agent that can be built; ppo/sac/td3 only with --model NAME=PATH)")
     p.add_argument("--scenario", default=None,
                    help=f"preset ({', '.join(preset_names())}) or a .toml file (default: the "
                    "scenario an RL --model was trained on, recorded in its .json, else 'paper')")
@@ -218,8 +218,14 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
 
     names = agents.available()
     warnings: list[str] = []
-    unknown = [a for a in args.agent if a != "all" and a not in names
-               and a.partition(":")[0] not in names]
+    unknown = []
+    for a in args.agent:
+        if a == "all":
+            continue
+        try:
+            agents.resolve(a)  # "mopso" or "mopso:paper"
+        except ValueError:
+            unknown.append(a)
     if unknown:
         parser.error(f"unknown agent(s) {', '.join(map(repr, unknown))}; valid: "
                      f"{', '.join(names)}, all")
