@@ -18,6 +18,12 @@ the script prints the ratios of controller time (median and max) and of closed-l
 Episodes are run by :func:`harness.runner.run_episode` and measured by
 :func:`robotenv.metrics.episode_metrics`, exactly as ``scripts/evaluate.py`` does.
 
+With ``--suite v1:test`` it measures instead how the controllers scale with the number of
+robots (issue #10 item 5): on the suite's scenarios with the fewest and the most robots (2 and
+6 in v1), each controller's ``act`` wall time per step divided by the number of robots (target:
+6-robot median no more than 1.5x the 2-robot one), and MOPSO-NMPC's longest step as a fraction
+of dt (target < 30 %).
+
 Run alone (``python scripts/_bench_mpc.py [--steps N]``) or as ``scripts/benchmark.py mpc``.
 Timings are wall times on a shared machine: run it when the machine is quiet, or read the ratios.
 """
@@ -97,11 +103,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-reference", action="store_true", help="skip the 40x40 references")
     ap.add_argument("--no-ipopt", action="store_true", help="skip the IPOPT references")
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process timing")
+    ap.add_argument("--suite", default=None, metavar="VERSION:SPLIT[:ITEMS]",
+                    help="time per robot per step on the suite's 2- vs 6-robot scenarios "
+                    "(e.g. v1:test) instead of the paper table")
+    ap.add_argument("--max-scenarios", type=positive_int, default=None,
+                    help="with --suite: at most this many scenarios per robot count")
     ap.add_argument("--smoke", action="store_true",
                     help="3 steps, defaults only, no fresh process: checks it runs, not its speed")
     args = ap.parse_args(argv)
     if args.smoke:
         args.steps, args.no_reference, args.no_cold = 3, True, True
+        args.max_scenarios = 1
+    if args.suite is not None:
+        return suite_scaling(args, ap)
 
     from robotenv.scenario import get_scenario
 
@@ -194,6 +208,76 @@ def main(argv: list[str] | None = None) -> int:
           f"{sc.obstacle_margin} m); smooth: mean |u_k - u_(k-1)| [m/s]; TV(om): total "
           "variation of omega [rad/s]; cost: closed-loop cost (negated env rewards); cross_s: "
           "longest standstill at a crossing [s].")
+    return 0
+
+
+def suite_scaling(args, ap) -> int:
+    """``--suite``: controller time per robot per step, fewest vs most robots; MOPSO's max/dt."""
+    import numpy as np
+
+    from harness.suite_eval import parse_suite
+
+    if args.scenario != "paper":
+        ap.error("give --suite or --scenario, not both")
+    try:
+        title, scenarios = parse_suite(args.suite)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PAPER_MS]
+    if not names or unknown:
+        ap.error(f"--controllers: unknown {unknown}; choose from {', '.join(PAPER_MS)}")
+    counts = sorted({sc.n_robots for sc in scenarios})
+    ends = [counts[0], counts[-1]] if len(counts) > 1 else counts
+    chosen = {n: [sc for sc in scenarios if sc.n_robots == n][:args.max_scenarios]
+              for n in ends}
+    steps = args.steps or 100
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    which = ", ".join(f"{len(v)} scenarios with {k} robots" for k, v in chosen.items())
+    print(f"NMPC controllers on {title}: {which}, "
+          f"{steps} steps each, seed {args.seed}, default settings, {os.cpu_count()} cores, "
+          f"load average {load:.2f} at start")
+    per: dict[tuple[str, int], list[float]] = {}
+    worst: dict[tuple[str, int], tuple[float, str]] = {}
+    dt = scenarios[0].dt
+    for name in names:
+        for n, scs in chosen.items():
+            for sc in scs:
+                ep, _m, wall = _run(name, sc, args.seed, min(steps, sc.max_steps), {})
+                ms = 1e3 * np.asarray(ep.act_times)
+                per.setdefault((name, n), []).extend((ms / n).tolist())
+                mx = float(ms.max())
+                if mx > worst.get((name, n), (-1.0, ""))[0]:
+                    worst[(name, n)] = (mx, sc.name)
+                dt = sc.dt
+                print(f"  {name:6s} {sc.name:18s} {n} robots done in {wall:.1f} s", flush=True)
+    print()
+    print("Controller time per robot per env step [ms] (act wall time / robots, all steps of "
+          "all scenarios pooled)")
+    hdr = (f"{'controller':10s} {'robots':>6s} {'steps':>6s} {'median':>8s} {'p95':>8s} "
+           f"{'max step [ms]':>14s} {'max/dt':>7s}  longest in")
+    print(hdr)
+    print("-" * len(hdr))
+    for name in names:
+        for n in chosen:
+            v = np.asarray(per[(name, n)])
+            mx, where = worst[(name, n)]
+            print(f"{name:10s} {n:6d} {len(v):6d} {np.median(v):8.3f} "
+                  f"{np.percentile(v, 95):8.3f} {mx:14.2f} {mx / 1e3 / dt:7.1%}  {where}")
+    print()
+    if len(ends) == 2:
+        lo, hi = ends
+        print(f"Ratio of the median time per robot per step, {hi} robots / {lo} robots "
+              "(target <= 1.5x):")
+        for name in names:
+            r = np.median(per[(name, hi)]) / np.median(per[(name, lo)])
+            print(f"  {name:6s} {r:.2f}x")
+    if "mopso" in names:
+        mx, where = max(worst[("mopso", n)] for n in chosen)
+        print(f"MOPSO-NMPC's longest step: {mx:.1f} ms = {mx / 1e3 / dt:.1%} of dt = {dt} s "
+              f"(on {where}; target < 30 %)")
+    print("Wall times on a shared machine: the ratios, measured in one run, say more than the "
+          "absolute figures.")
     return 0
 
 

@@ -108,3 +108,22 @@ def test_help_of_every_target(target):
     res = _bench(*args, timeout=120)
     assert res.returncode == 0 and res.stderr == ""
     assert "--smoke" in res.stdout
+
+
+def test_env_reference_comparison_skips_a_commit_not_in_the_clone(capsys):
+    assert _bench_env.compare_to_reference("0" * 40, "paper", 10, 1, 1) == 0
+    out = capsys.readouterr().out
+    assert "skipped:" in out and "not in this clone" in out or "not a git checkout" in out \
+        or "git is not installed" in out
+
+
+def test_mpc_suite_scaling_smoke():
+    res = _bench("mpc", "--suite", "v1:train:6,5", "--controllers", "mopso", "--smoke")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "Controller time per robot per env step" in res.stdout
+    assert "6 robots / 2 robots" in res.stdout and "MOPSO-NMPC's longest step" in res.stdout
+
+
+def test_mpc_suite_bad_spec_is_one_line():
+    res = _bench("mpc", "--suite", "v1:nope", "--smoke", timeout=120)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
