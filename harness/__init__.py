@@ -11,6 +11,11 @@ A layer above both packages, one job per module:
 * :mod:`harness.report`: summary, markdown table, ``episodes.csv``.
 * :mod:`harness.figures`: figures and animations of recorded episodes.
 * :mod:`harness.evaluation`: a whole evaluation (:func:`~harness.evaluation.evaluate`).
+* :mod:`harness.criteria`: what a successful episode is (:class:`~harness.criteria.SuccessCriteria`,
+  issue #10's thresholds) and the Wilson interval of a success rate.
+* :mod:`harness.suite_eval`: evaluation over a suite split and robustness sweeps;
+  :mod:`harness.suite_report` and :mod:`harness.robustness` its tables and figure;
+  :mod:`harness.suite_cli` its command-line options.
 * :mod:`harness.paper`: the paper's claims, Table 1 and its reproduction.
 * :mod:`harness.cli`: the command line (``python -m harness``, ``robotenv-evaluate``);
   :mod:`harness.args`: the argument checks it shares with the paper's command line.

@@ -295,9 +295,7 @@ def evaluate_suite(
         "seeds": _seed_text(seeds),
         "steps": "each scenario's" if steps is None else str(steps),
         "reset options": json.dumps(base, sort_keys=True) if base else "none",
-        "settling time": ("10 % of each episode" if settling_time is None and
-                          criteria.settling_fraction == 0.1 else
-                          f"{settling_time} s" if settling_time is not None else
+        "settling time": (f"{settling_time:g} s" if settling_time is not None else
                           f"{criteria.settling_fraction:.0%} of each episode"),
     }
     if field is not None:

@@ -102,7 +102,8 @@ def test_a_model_that_fails_to_load_is_one_line_before_any_episode(tmp_path, mon
 def test_storage_report_and_figures_need_no_controllers():
     """Reading, summarizing and drawing recorded episodes never imports the agents."""
     code = (
-        "import sys, harness.storage, harness.report, harness.figures, harness.evaluation\n"
+        "import sys, harness.storage, harness.report, harness.figures, harness.evaluation, "
+        "harness.criteria, harness.suite_report, harness.robustness, harness.suite_eval\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'agents'))"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
