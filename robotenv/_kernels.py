@@ -18,7 +18,14 @@ from robotenv._numba import ensure_cache_dir
 
 ensure_cache_dir(__file__)  # before the first @njit(cache=True)
 
-__all__ = ["env_step_kernel", "integrate_one", "obstacle_state_kernel", "saturate_one"]
+__all__ = [
+    "env_step_kernel",
+    "integrate_one",
+    "obstacle_state_kernel",
+    "obstacle_state_one",
+    "saturate_one",
+    "world_step",
+]
 
 
 @njit(cache=True, inline="always")
@@ -51,32 +58,68 @@ def integrate_one(x, y, th, v, om, dt):
     return x + chord * math.cos(mid), y + chord * math.sin(mid), th + 2.0 * half
 
 
-@njit(cache=True)
-def env_step_kernel(
-    pose, req, do_step, t, lead, look_t, obs_c, obs_v, obs_r, robot, weights, n_obs_slots, obs_size
+_SMALL_SORT = 15
+"""numba's ``np.argsort`` sorts up to this many values by a stable insertion sort."""
+
+
+@njit(cache=True, inline="always")
+def _insertion_argsort(values, order):
+    """``order[:] = np.argsort(values)`` without allocating, for ``len(values) <= 15``.
+
+    The insertion sort (and NaN-last comparison) numba's quicksort runs on arrays this short,
+    so the order, ties included, is the one ``np.argsort`` gave the env before.
+    """
+    m = values.shape[0]
+    for i in range(m):
+        order[i] = i
+    for i in range(1, m):
+        k = order[i]
+        v = values[k]
+        j = i
+        while j > 0:
+            w = values[order[j - 1]]
+            if v < w or (math.isnan(w) and not math.isnan(v)):
+                order[j] = order[j - 1]
+                j -= 1
+            else:
+                break
+        order[j] = k
+
+
+@njit(cache=True, inline="always")
+def world_step(
+    pose,
+    req,
+    do_step,
+    t,
+    lead,
+    look_t,
+    obs_c,
+    obs_v,
+    obs_r,
+    robot,
+    weights,
+    n_obs_slots,
+    new,
+    wheels,
+    excess,
+    vel,
+    obs,
+    terms,
+    scal,
+    ref,
+    trig,
+    clr,
+    order,
 ):
-    """Advance (if ``do_step``) and observe.
+    """One world's step and observation, written into the given output arrays.
 
-    Args:
-        pose: ``(n, 3)`` poses before the step.
-        req: ``(n, 2)`` requested wheel speeds (ignored when ``do_step`` is False).
-        do_step: integrate one step (False at reset: only observe).
-        t: time after the step [s].
-        lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
-        look_t: ``(K,)`` look-ahead offsets [s].
-        obs_c: obstacle centres at time ``t`` ``(m, 2)``.
-        obs_v: obstacle velocities at time ``t`` ``(m, 2)`` (observed only).
-        obs_r: obstacle radii ``(m,)``.
-        robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
-        weights: ``[tracking, effort, proximity, collision]``.
-        n_obs_slots: obstacles in the observation.
-        obs_size: observation length.
-
-    Returns:
-        new pose ``(n, 3)``, applied wheels ``(n, 2)``, excess ``(n, 2)`` (wheel, omega),
-        obs ``(n, obs_size)`` float32, weighted reward terms ``(n, 4)``, scalars ``(n, 5)``
-        (tracking error, nearest robot distance, min obstacle clearance, robot contact,
-        obstacle contact) and the leader points ``(n, 2)``.
+    The single definition of a step: :func:`env_step_kernel` (one world) and
+    :func:`robotenv._vkernels.vec_step_kernel` (a batch of worlds) both call it, so they cannot
+    disagree. Inputs as in :func:`env_step_kernel`; outputs (overwritten, zeros where nothing is
+    written): ``new (n, 3)``, ``wheels (n, 2)``, ``excess (n, 2)``, ``vel (n, 2)`` (v, omega),
+    ``obs (n, obs_size)``, ``terms (n, 4)``, ``scal (n, 5)``, ``ref (n, 2)``; ``trig (n, 2)``,
+    ``clr (m,)`` and ``order (m,)`` (int64) are scratch, so that a step allocates nothing.
     """
     n = pose.shape[0]
     m = obs_r.shape[0]
@@ -90,10 +133,6 @@ def env_step_kernel(
         robot[5],
         robot[6],
     )
-    new = np.empty((n, 3))
-    wheels = np.zeros((n, 2))
-    excess = np.zeros((n, 2))
-    vel = np.zeros((n, 2))  # v, omega
     for i in range(n):
         if do_step:
             cr, cl, wex, oex = saturate_one(req[i, 0], req[i, 1], b, vmax, omax)
@@ -110,15 +149,18 @@ def env_step_kernel(
             new[i, 1] = y
             new[i, 2] = th
         else:
+            wheels[i, 0] = 0.0
+            wheels[i, 1] = 0.0
+            excess[i, 0] = 0.0
+            excess[i, 1] = 0.0
+            vel[i, 0] = 0.0
+            vel[i, 1] = 0.0
             new[i, 0] = pose[i, 0]
             new[i, 1] = pose[i, 1]
             new[i, 2] = pose[i, 2]
-    obs = np.zeros((n, obs_size), dtype=np.float32)
-    terms = np.zeros((n, 4))
-    scal = np.zeros((n, 5))
-    ref = np.empty((n, 2))
-    cos_t = np.cos(new[:, 2])
-    sin_t = np.sin(new[:, 2])
+        trig[i, 0] = math.cos(new[i, 2])
+        trig[i, 1] = math.sin(new[i, 2])
+    obs[:, :] = 0.0
     for i in range(n):
         x = new[i, 0]
         y = new[i, 1]
@@ -166,8 +208,8 @@ def env_step_kernel(
         o = obs[i]
         o[0] = x
         o[1] = y
-        o[2] = cos_t[i]
-        o[3] = sin_t[i]
+        o[2] = trig[i, 0]
+        o[3] = trig[i, 1]
         o[4] = vel[i, 0]
         o[5] = vel[i, 1]
         o[6] = t
@@ -187,20 +229,22 @@ def env_step_kernel(
             if j != i:
                 o[p] = new[j, 0] - x
                 o[p + 1] = new[j, 1] - y
-                o[p + 2] = cos_t[j]
-                o[p + 3] = sin_t[j]
-                o[p + 4] = vel[j, 0] * cos_t[j]
-                o[p + 5] = vel[j, 0] * sin_t[j]
+                o[p + 2] = trig[j, 0]
+                o[p + 3] = trig[j, 1]
+                o[p + 4] = vel[j, 0] * trig[j, 0]
+                o[p + 5] = vel[j, 0] * trig[j, 1]
                 p += 6
         # nearest obstacles by clearance (selection; m is small)
         n_slots = min(n_obs_slots, m)
         if n_slots > 0:
-            clr = np.empty(m)
             for k in range(m):
                 dx = obs_c[k, 0] - x
                 dy = obs_c[k, 1] - y
                 clr[k] = math.sqrt(dx * dx + dy * dy) - obs_r[k]
-            order = np.argsort(clr)
+            if m <= _SMALL_SORT:
+                _insertion_argsort(clr, order)
+            else:
+                order[:] = np.argsort(clr)
             for s in range(n_slots):
                 k = order[s]
                 o[p] = obs_c[k, 0] - x
@@ -223,27 +267,85 @@ def env_step_kernel(
         scal[i, 2] = cmin
         scal[i, 3] = 1.0 if robot_hit else 0.0
         scal[i, 4] = 1.0 if obst_hit else 0.0
-    return new, wheels, excess, obs, terms, scal, ref
 
 
 @njit(cache=True)
-def obstacle_state_kernel(t, kind, start, v, travel, path):
-    """Scalar-time :meth:`robotenv.obstacles.ObstacleMotion.states` (the env's fast path).
+def env_step_kernel(
+    pose, req, do_step, t, lead, look_t, obs_c, obs_v, obs_r, robot, weights, n_obs_slots, obs_size
+):
+    """Advance (if ``do_step``) and observe.
 
     Args:
-        t: time [s].
-        kind: ``(m,)`` 0 static, 1 line, 2 lissajous.
-        start: ``(m, 2)`` centres at t = 0.
-        v: ``(m, 2)`` line velocities (0 for the others).
-        travel: ``(m,)`` line strokes (0: unbounded).
-        path: ``(m, 7)`` Lissajous rows w0, phase, ax, ay, ratio, cx, cy (0 for the others).
+        pose: ``(n, 3)`` poses before the step.
+        req: ``(n, 2)`` requested wheel speeds (ignored when ``do_step`` is False).
+        do_step: integrate one step (False at reset: only observe).
+        t: time after the step [s].
+        lead: ``(7, n)`` leader parameters rows w0, phase, ax, ay, ratio, cx, cy.
+        look_t: ``(K,)`` look-ahead offsets [s].
+        obs_c: obstacle centres at time ``t`` ``(m, 2)``.
+        obs_v: obstacle velocities at time ``t`` ``(m, 2)`` (observed only).
+        obs_r: obstacle radii ``(m,)``.
+        robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
+        weights: ``[tracking, effort, proximity, collision]``.
+        n_obs_slots: obstacles in the observation.
+        obs_size: observation length.
 
     Returns:
-        centres ``(m, 2)`` and velocities ``(m, 2)`` at ``t``.
+        new pose ``(n, 3)``, applied wheels ``(n, 2)``, excess ``(n, 2)`` (wheel, omega),
+        obs ``(n, obs_size)`` float32, weighted reward terms ``(n, 4)``, scalars ``(n, 5)``
+        (tracking error, nearest robot distance, min obstacle clearance, robot contact,
+        obstacle contact) and the leader points ``(n, 2)``.
+    """
+    n = pose.shape[0]
+    new = np.empty((n, 3))
+    wheels = np.empty((n, 2))
+    excess = np.empty((n, 2))
+    vel = np.empty((n, 2))
+    obs = np.empty((n, obs_size), dtype=np.float32)
+    terms = np.empty((n, 4))
+    scal = np.empty((n, 5))
+    ref = np.empty((n, 2))
+    trig = np.empty((n, 2))
+    m = obs_r.shape[0]
+    clr = np.empty(m)
+    order = np.empty(m, dtype=np.int64)
+    world_step(
+        pose,
+        req,
+        do_step,
+        t,
+        lead,
+        look_t,
+        obs_c,
+        obs_v,
+        obs_r,
+        robot,
+        weights,
+        n_obs_slots,
+        new,
+        wheels,
+        excess,
+        vel,
+        obs,
+        terms,
+        scal,
+        ref,
+        trig,
+        clr,
+        order,
+    )
+    return new, wheels, excess, obs, terms, scal, ref
+
+
+@njit(cache=True, inline="always")
+def obstacle_state_one(t, kind, start, v, travel, path, pos, vel):
+    """Write the obstacle centres ``pos (m, 2)`` and velocities ``vel (m, 2)`` at time ``t``.
+
+    The one compiled definition of :meth:`robotenv.obstacles.ObstacleMotion.states` at a
+    scalar time, shared by :func:`obstacle_state_kernel` (the env) and the batched kernel of
+    :mod:`robotenv._vkernels`; arguments as in :func:`obstacle_state_kernel`.
     """
     m = kind.shape[0]
-    pos = np.empty((m, 2))
-    vel = np.zeros((m, 2))
     for k in range(m):
         if kind[k] == 1:
             speed = math.hypot(v[k, 0], v[k, 1])
@@ -281,4 +383,27 @@ def obstacle_state_kernel(t, kind, start, v, travel, path):
         else:
             pos[k, 0] = start[k, 0]
             pos[k, 1] = start[k, 1]
+            vel[k, 0] = 0.0
+            vel[k, 1] = 0.0
+
+
+@njit(cache=True)
+def obstacle_state_kernel(t, kind, start, v, travel, path):
+    """Scalar-time :meth:`robotenv.obstacles.ObstacleMotion.states` (the env's fast path).
+
+    Args:
+        t: time [s].
+        kind: ``(m,)`` 0 static, 1 line, 2 lissajous.
+        start: ``(m, 2)`` centres at t = 0.
+        v: ``(m, 2)`` line velocities (0 for the others).
+        travel: ``(m,)`` line strokes (0: unbounded).
+        path: ``(m, 7)`` Lissajous rows w0, phase, ax, ay, ratio, cx, cy (0 for the others).
+
+    Returns:
+        centres ``(m, 2)`` and velocities ``(m, 2)`` at ``t``.
+    """
+    m = kind.shape[0]
+    pos = np.empty((m, 2))
+    vel = np.empty((m, 2))
+    obstacle_state_one(t, kind, start, v, travel, path, pos, vel)
     return pos, vel
