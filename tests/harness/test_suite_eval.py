@@ -259,3 +259,24 @@ def test_suite_with_two_workers_matches_serial(tmp_path):
     assert main([*base, "--workers", "2", "--out", str(tmp_path / "b")]) == 0
     assert _csv(tmp_path / "a" / "suite_episodes.csv") == _csv(tmp_path / "b" /
                                                                "suite_episodes.csv")
+
+
+def test_an_interrupted_suite_reports_what_finished(tmp_path, monkeypatch):
+    import signal
+
+    import harness.evaluation as ev
+    from harness.runner import run_task
+    from harness.suite_eval import evaluate_suite
+    from harness.sweep import Interrupted
+
+    def one_then_stop(tasks, *, on_result=None, **kw):
+        on_result(0, run_task(tasks[0]))
+        raise Interrupted(signal.SIGINT)
+
+    monkeypatch.setattr(ev, "run_sweep", one_then_stop)
+    _, scs = parse_suite("v1:train:6")
+    res = evaluate_suite(["tracker"], scs, [0, 1], out=tmp_path / "i", steps=10)
+    assert res.exit_code == 130 and res.planned == 2 and len(res.episodes) == 1
+    md = (tmp_path / "i" / "suite.md").read_text()
+    assert "interrupted by SIGINT: 1 of 2 episodes" in md
+    assert res.agents[0]["episodes"] == 1
