@@ -549,8 +549,14 @@ class RobotTrackingEnv(ParallelEnv):
         acts = [actions[a] for a in self.possible_agents]
         req = None
         # only real numbers: numpy would turn "0.5" and True into 0.5 and 1.0, and drop the
-        # imaginary part of complex values
-        if all(_real_action(x) for x in acts):
+        # imaginary part of complex values. Fast path: every action a plain real ndarray (what
+        # the spaces and the agents give); anything else is checked element by element.
+        fast = True
+        for x in acts:
+            if type(x) is not np.ndarray or x.dtype.kind not in "fiu":
+                fast = False
+                break
+        if fast or all(_real_action(x) for x in acts):
             try:
                 req = np.array(acts, dtype=np.float64)
             except (ValueError, TypeError):
@@ -636,7 +642,8 @@ class RobotTrackingEnv(ParallelEnv):
         reward = -terms.sum(axis=1)
         collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
-        sl, tl, el, phl = scal.tolist(), terms.tolist(), excess.tolist(), self._lead_rows[1]
+        sl, tl, el = scal.tolist(), terms.tolist(), excess.tolist()
+        phl = self._lead_rows[1].tolist()
         # the caller owns what it gets: copies of the env's pose and wheels, never views
         pose_c, wheels_c = pose.copy(), self._wheels.copy()
         obs_d, infos = {}, {}
@@ -647,7 +654,7 @@ class RobotTrackingEnv(ParallelEnv):
                 "time": t,
                 "pose": pose_c[i],
                 "reference": ref[i],
-                "leader_phase": float(phl[i]),
+                "leader_phase": phl[i],
                 "tracking_error": si[0],
                 "robot_distance": si[1],
                 "obstacle_clearance": si[2],
