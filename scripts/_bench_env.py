@@ -11,7 +11,9 @@ under 10 %): that commit's ``robotenv/`` is extracted with ``git archive`` into 
 folder (``robotenv-bench-ref-<sha>``, kept for the next run), and one child process per tree
 (this one and the reference) measures the same scenario (``paper``) and steps, alternately
 ``--repeats`` times; the medians and their ratio are printed. Without git or without the
-commit (a shallow clone) this part is skipped with a note.
+commit (a shallow clone) this part is skipped with a note. ``--instructions`` also counts
+callgrind's instructions per step of both trees (warm-up excluded; repeatable on a loaded
+machine where the step rates are not); skipped with a note without valgrind.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import argparse
 import importlib
 import importlib.metadata
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -139,12 +142,16 @@ def _reference_tree(ref: str) -> tuple[Path | None, str]:
 
 
 class _Child:
-    """A process that steps one tree's env on demand: ``rate(n)`` -> steps/s."""
+    """A process that steps one tree's env on demand: ``rate(n)`` -> steps/s.
 
-    def __init__(self, tree: Path, scenario: str, warmup: int):
+    ``prefix``: a command the child runs under (valgrind for ``--instructions``).
+    """
+
+    def __init__(self, tree: Path, scenario: str, warmup: int, prefix: tuple[str, ...] = ()):
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env["PYTHONHASHSEED"] = "0"  # the same dict layouts in every run (instruction counts)
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", _CHILD, str(tree), scenario, str(warmup)],
+            [*prefix, sys.executable, "-c", _CHILD, str(tree), scenario, str(warmup)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             env=env, cwd=tree,
         )
@@ -159,14 +166,63 @@ class _Child:
         self.proc.stdin.flush()
         return float(self.proc.stdout.readline())
 
-    def close(self) -> None:
+    def close(self, timeout: float = 10.0) -> None:
         if self.proc.poll() is None:
             self.proc.stdin.close()
             try:
-                self.proc.wait(10)
+                self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+
+
+def _instructions_per_step(tree: Path, scenario: str, steps: int, warmup: int,
+                           valgrind: str, control: str) -> float:
+    """Callgrind's instruction count (Ir) per step of ``tree``'s env, warm-up excluded.
+
+    The child runs under callgrind with instrumentation off until its warm-up is done
+    (imports, numba cache loads, compilation), then ``callgrind_control -i on`` counts just the
+    ``steps`` steps (and one line of pipe I/O): repeatable whatever the machine's load.
+    """
+    with tempfile.TemporaryDirectory(prefix="robotenv-callgrind-") as tmp:
+        out = Path(tmp) / "callgrind.out"
+        child = _Child(tree, scenario, warmup, prefix=(
+            valgrind, "--tool=callgrind", "--instr-atstart=no", f"--callgrind-out-file={out}"))
+        try:
+            pid = str(child.proc.pid)
+            subprocess.run([control, "-i", "on", pid], check=True, capture_output=True)
+            child.rate(steps)
+            subprocess.run([control, "-i", "off", pid], check=True, capture_output=True)
+        finally:
+            child.close(timeout=300.0)  # callgrind writes its profile on exit
+        err = child.proc.stderr.read()
+    found = re.search(r"Collected\s*:\s*(\d+)", err)
+    if found is None:
+        raise RuntimeError(f"callgrind reported no instruction count: {err[-2000:]}")
+    return int(found.group(1)) / steps
+
+
+def compare_instructions(ref: str, scenario: str, steps: int, warmup: int) -> int:
+    """Print callgrind's instructions per step of this tree and ``ref`` and their ratio."""
+    print()
+    print(f"instructions per step (callgrind Ir, warm-up excluded) vs commit {ref}: "
+          f"'{scenario}', {steps} steps")
+    valgrind, control = shutil.which("valgrind"), shutil.which("callgrind_control")
+    if valgrind is None or control is None:
+        print("  skipped: valgrind (with callgrind_control) is not installed")
+        return 0
+    tree, why = _reference_tree(ref)
+    if tree is None:
+        print(f"  skipped: {why}")
+        return 0
+    now = _instructions_per_step(ROOT, scenario, steps, warmup, valgrind, control)
+    old = _instructions_per_step(tree, scenario, steps, warmup, valgrind, control)
+    print(f"{'tree':32s} {'Ir/step':>10s}")
+    print(f"{'this tree':32s} {now:10.0f}")
+    print(f"{'commit ' + ref:32s} {old:10.0f}")
+    print(f"ratio {ref} / this (a step rate ratio at equal cost per instruction): "
+          f"{old / now:.3f} (target: > 0.9)")
+    return 0
 
 
 def compare_to_reference(ref: str, scenario: str, steps: int, repeats: int,
@@ -212,6 +268,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reference", default=REFERENCE, metavar="COMMIT",
                    help="compare the step rate with this commit's robotenv (disturbances off)")
     p.add_argument("--no-reference", action="store_true", help="skip that comparison")
+    p.add_argument("--instructions", action="store_true",
+                   help="also count callgrind instructions per step of this tree and the "
+                        "reference (needs valgrind; slow but independent of the load)")
+    p.add_argument("--instruction-steps", type=positive_int, default=1000,
+                   help="steps counted under callgrind per tree")
     p.add_argument("--smoke", action="store_true",
                    help="a second of work (200 steps, 1 repeat): checks it runs, not its speed")
     args = p.parse_args(argv)
@@ -251,6 +312,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ratio robotenv / simple_spread: {mo / mm:.2f}x (target >= 3x)")
     if not args.no_reference:
         compare_to_reference(args.reference, "paper", args.steps, args.repeats, warmup)
+        if args.instructions:
+            compare_instructions(args.reference, "paper",
+                                 20 if args.smoke else args.instruction_steps, warmup)
     return 0
 
 

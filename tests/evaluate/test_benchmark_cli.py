@@ -129,3 +129,10 @@ def test_mpc_suite_scaling_smoke():
 def test_mpc_suite_bad_spec_is_one_line():
     res = _bench("mpc", "--suite", "v1:nope", "--smoke", timeout=120)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_env_instruction_count_is_skipped_with_a_note_without_valgrind(monkeypatch, capsys):
+    monkeypatch.setattr(_bench_env.shutil, "which", lambda name: None)
+    assert _bench_env.compare_instructions("303c608", "paper", 10, 5) == 0
+    out = capsys.readouterr().out
+    assert "skipped: valgrind (with callgrind_control) is not installed" in out
