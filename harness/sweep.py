@@ -223,7 +223,13 @@ def _run_ray(tasks: Sequence[EpisodeTask], workers: int, ray_address: str | None
             kwargs["address"] = ray_address
         else:
             kwargs["num_cpus"] = workers
+        # ray.init installs its own SIGTERM handler in the driver (it logs and aborts, exit 134,
+        # so no summary is written); put back the handlers that were in force before
+        handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         ray.init(**kwargs)
+        for s, h in handlers.items():
+            if h is not None:
+                signal.signal(s, h)
         started = True
     pending: list[Any] = []
     try:
