@@ -8,7 +8,7 @@ PIP_INSTALL := $(BIN)/pip install -q -c $(CONSTRAINTS)
 # must match torch's pin in $(CONSTRAINTS)
 TORCH_VERSION ?= 2.13.0
 
-.PHONY: setup setup-rl lock evaluate test test-slow lint bench clean
+.PHONY: setup setup-rl lock evaluate readme-claims test test-slow lint bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -26,9 +26,14 @@ setup-rl: setup
 lock:
 	$(BIN)/python scripts/lock.py --out $(CONSTRAINTS)
 
-# the main job: the paper's three controllers on the paper scenario -> results/paper/
+# the main job: the paper's three controllers in both variants (and the tracker) on the paper
+# scenario, nominal + 10 perturbed situations -> results/paper/ (paper.md, paper.json)
 evaluate: setup
-	$(BIN)/python scripts/reproduce_paper.py --out results/paper
+	$(BIN)/python scripts/reproduce_paper.py --out results/paper --workers 2
+
+# rewrite the README's claims section from results/paper/paper.json (after `make evaluate`)
+readme-claims:
+	$(BIN)/python scripts/readme_claims.py results/paper
 
 test: setup-rl
 	$(BIN)/python -m pytest -n 2 -q

@@ -11,7 +11,9 @@ A layer above both packages, one job per module:
 * :mod:`harness.report`: summary, markdown table, ``episodes.csv``.
 * :mod:`harness.figures`: figures and animations of recorded episodes.
 * :mod:`harness.evaluation`: a whole evaluation (:func:`~harness.evaluation.evaluate`).
-* :mod:`harness.paper`: the paper's claims, Table 1 and its reproduction.
+* :mod:`harness.paper`: the paper's claims per variant, Table 1 and its reproduction;
+  :mod:`harness.stats`: the intervals over episodes and the verdict rule it uses;
+  :mod:`harness.readme`: the README section generated from its output.
 * :mod:`harness.cli`: the command line (``python -m harness``, ``robotenv-evaluate``);
   :mod:`harness.args`: the argument checks it shares with the paper's command line.
 

@@ -28,10 +28,9 @@ import inspect
 import json
 import math
 import os
-import re
 import sys
 import textwrap
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -42,6 +41,7 @@ from harness.args import ArgumentParser, DefaultsHelpFormatter, agent_class, che
 from harness.evaluation import RunResult, evaluate
 from harness.report import summary_table
 from harness.runner import EpisodeTask
+from harness.stats import VERDICTS, bootstrap_ci, statistic, verdict, wilson_interval
 from harness.storage import OutputError, OutputFolder, check_free, episode_key, key_id
 from robotenv import metrics
 from robotenv.metrics import Episode
@@ -64,8 +64,6 @@ __all__ = [
     "measures",
     "paper_json",
     "paper_markdown",
-    "readme_section",
-    "replace_readme_section",
     "reproduce",
     "verdict",
     "wilson_interval",
@@ -81,8 +79,6 @@ LABELS = {"pso": "PSO-NMPC", "mopso": "MOPSO-NMPC", "ws": "WS-MOMPC", "tracker":
 """Names as the paper prints them."""
 TABLE1_MS = {"pso": ("<", 4.0), "mopso": ("<=", 11.0), "ws": ("<", 12.0)}
 """Table 1 of the paper: computation time per step [ms]."""
-VERDICTS = ("holds", "does not hold", "inconclusive")
-"""The possible verdicts of a check."""
 DEFAULT_SEEDS = "1-10"
 """Seeds of the perturbed situations (the nominal one always runs with seed 0)."""
 
@@ -228,92 +224,9 @@ class Situations:
                 "phase_noise": float(self.phase_noise)}
 
 
-# --- intervals and verdicts ----------------------------------------------------------------
-_STATS: dict[str, Callable[..., np.ndarray]] = {
-    "mean": np.mean, "median": np.median, "min": np.min, "max": np.max}
 BOOTSTRAP = {"resamples": 2000, "seed": 0, "level": 0.95,
              "method": "percentile (order statistics of the resampled statistic)"}
-"""How :func:`bootstrap_ci` is called for every check."""
-
-
-def bootstrap_ci(
-    values: Sequence[float] | np.ndarray,
-    statistic: str = "mean",
-    *,
-    resamples: int = 2000,
-    seed: int = 0,
-    level: float = 0.95,
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of ``statistic`` over the episodes' ``values``.
-
-    ``resamples`` resamples of the values with replacement (drawn from
-    ``numpy.random.default_rng(seed)``); the interval is the ``(1 - level) / 2`` and
-    ``(1 + level) / 2`` quantiles of the statistic over them, read off the order statistics
-    (``method="inverted_cdf"``, so infinite values stay usable). For the worst case (``min`` or
-    ``max``) the interval has the observed worst case at its end once there are a handful of
-    episodes. One value gives ``(v, v)``.
-    """
-    if statistic not in _STATS:
-        raise ValueError(f"statistic must be one of {sorted(_STATS)}, got {statistic!r}")
-    x = np.asarray(values, dtype=np.float64)
-    if x.ndim != 1 or not len(x):
-        raise ValueError(f"values must be a non-empty 1-D sequence, got shape {x.shape}")
-    if np.isnan(x).any():
-        raise ValueError("values must not contain NaN")
-    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
-        raise ValueError(f"resamples must be an int >= 1, got {resamples!r}")
-    if not 0 < level < 1:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(x), size=(resamples, len(x)))
-    with np.errstate(invalid="ignore"):
-        stats = _STATS[statistic](x[idx], axis=1)
-    lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
-    return float(lo), float(hi)
-
-
-def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a rate ``k / n`` (``z`` from the normal quantile of ``level``)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be an int >= 1, got {n!r}")
-    if not 0 <= k <= n:
-        raise ValueError(f"k must be in [0, n = {n}], got {k!r}")
-    if not 0 < level < 1:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
-    from statistics import NormalDist
-
-    z = NormalDist().inv_cdf((1 + level) / 2)
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-_OPS = ("<", "<=", ">", ">=")
-
-
-def verdict(ci95: tuple[float, float] | None, op: str, threshold: float) -> str:
-    """The verdict of a check from the interval of its statistic.
-
-    "holds" if every point of ``ci95`` satisfies ``value op threshold``, "does not hold" if
-    none does, else (or without an interval) "inconclusive".
-    """
-    if op not in _OPS:
-        raise ValueError(f"op must be one of {_OPS}, got {op!r}")
-    if ci95 is None:
-        return "inconclusive"
-    lo, hi = float(ci95[0]), float(ci95[1])
-    if lo > hi:
-        raise ValueError(f"ci95 must be (low, high) with low <= high, got {ci95!r}")
-    ok = {"<": lambda x: x < threshold, "<=": lambda x: x <= threshold,
-          ">": lambda x: x > threshold, ">=": lambda x: x >= threshold}[op]
-    # the interval is convex and the condition a half-line: its ends decide
-    if ok(lo) and ok(hi):
-        return "holds"
-    if not ok(lo) and not ok(hi):
-        return "does not hold"
-    return "inconclusive"
+"""How :func:`harness.stats.bootstrap_ci` is called for every check."""
 
 
 # --- the checks ----------------------------------------------------------------------------
@@ -404,10 +317,10 @@ def _finite(x: Any) -> Any:
     return x
 
 
-def _boot(values: Sequence[float], statistic: str = "mean") -> tuple[float, tuple[float, float]]:
+def _boot(values: Sequence[float], stat: str = "mean") -> tuple[float, tuple[float, float]]:
     x = np.asarray(values, dtype=np.float64)
-    value = float(_STATS[statistic](x))
-    ci = bootstrap_ci(x, statistic, resamples=BOOTSTRAP["resamples"], seed=BOOTSTRAP["seed"],
+    value = statistic(x, stat)
+    ci = bootstrap_ci(x, stat, resamples=BOOTSTRAP["resamples"], seed=BOOTSTRAP["seed"],
                       level=BOOTSTRAP["level"])
     return value, ci
 
@@ -990,72 +903,6 @@ def paper_json(
         "workers": int(workers),
         "machine": {"cpus": os.cpu_count(), "load": load},
     }
-
-
-# --- the README section --------------------------------------------------------------------
-README_BEGIN = ("<!-- paper-claims:begin (generated by scripts/readme_claims.py from "
-                "paper.json; do not edit) -->")
-"""The marker line before the generated README section."""
-README_END = "<!-- paper-claims:end -->"
-"""The marker line after it."""
-
-
-def readme_section(data: Mapping[str, Any], source: str = "results/paper/paper.json") -> str:
-    """The README's claims section (between the markers) from the content of a ``paper.json``."""
-    checks = data["checks"]
-    sit = data["situations"]
-    lines = [
-        f"Generated by `scripts/readme_claims.py {source}` from the run `{data['command']}` "
-        f"(scenario `{data['scenario']}`, {data['steps']} steps; "
-        f"{data['episodes_per_agent']} episodes per controller: the nominal situation and "
-        f"{len(sit['seeds'])} with start_noise {sit['start_noise']} m, heading_noise "
-        f"{sit['heading_noise']} rad, phase_noise {sit['phase_noise']} rad). Verdicts: "
-        "**holds** only if the whole 95 % interval is on the claim's side of the threshold. "
-        "Timings are machine-dependent (this run: "
-        f"{data['machine']['cpus']} CPUs, load {data['machine']['load']}, "
-        f"{data['workers']} episodes at once).",
-        "",
-    ]
-    for var in data["variants"]:
-        cs = [c for c in checks if c["variant"] == var]
-        n_ok = sum(c["verdict"] == "holds" for c in cs)
-        lines.append(f"- variant `{var}`: {n_ok} of {len(cs)} checks hold")
-    lines += ["", "| claim | variant | verdict | value [95 % interval] | n | rests on |",
-              "|---|---|---|---|---|---|"]
-    for c in checks:
-        ci = tuple(c["ci95"]) if c["ci95"] else None
-        val = c["value"] if isinstance(c["value"], (int, float)) else None
-        lines.append(f"| {c['claim']} | {c['variant']} | **{c['verdict']}** | "
-                     f"{_fmt_ci(val, ci)} {c.get('unit', '')} | {c['n']} | "
-                     f"{c.get('rests_on', '')} |")
-    lines += ["", "Recovery after a detour (not a claim of the paper; target "
-              f"{data['thresholds']['recovery_target_s']['value']:g} s):", ""]
-    lines += ["| agent | mean [95 % interval] [s] | worst [s] | n |", "|---|---|---|---|"]
-    for m in data["measures"]:
-        val = _fmt_ci(m["value"], m["ci95"]) if m["value"] is not None else "-"
-        worst = m["worst"] if m["worst"] is not None else "-"
-        worst = f"{worst:.2f}" if isinstance(worst, float) else str(worst)
-        lines.append(f"| `{m['agent']}` | {val} | {worst} | {m['n']} |")
-    lines += ["", "Table 1 (median / p95 / max controller time per step, all episodes pooled; "
-              "machine-dependent):", "", data["table1"]]
-    return "\n".join(lines) + "\n"
-
-
-def replace_readme_section(readme: str, section: str) -> str:
-    """``readme`` with the text between :data:`README_BEGIN` and :data:`README_END` replaced.
-
-    Raises:
-        ValueError: if the markers are missing, repeated or out of order.
-    """
-    pat = re.compile(r"^" + re.escape(README_BEGIN.split(" (")[0]) + r".*$", re.M)
-    begins = list(pat.finditer(readme))
-    ends = [m.start() for m in re.finditer(r"^" + re.escape(README_END) + r"\s*$", readme, re.M)]
-    if len(begins) != 1 or len(ends) != 1 or ends[0] < begins[0].end():
-        raise ValueError(
-            f"the README needs exactly one line starting {README_BEGIN.split(' (')[0]!r} "
-            f"followed by one line {README_END!r}; found {len(begins)} and {len(ends)}")
-    return (readme[:begins[0].start()] + README_BEGIN + "\n" + section.rstrip("\n") + "\n"
-            + readme[ends[0]:])
 
 
 # --- the run -------------------------------------------------------------------------------
