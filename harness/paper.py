@@ -487,8 +487,7 @@ def claims(
                     threshold=th.track_rmse_m, unit="m", rests_on=rests(a),
                     measured=(f"worst robot's settled RMSE beyond the forced error "
                               f"{min(unf):.3f}..{max(unf):.3f} m (raw settled RMSE "
-                              f"{min(raw):.3f}..{max(raw):.3f} m); mean <= "
-                              f"{th.track_rmse_m} m?"),
+                              f"{min(raw):.3f}..{max(raw):.3f} m)"),
                     details={"raw_settled_rmse_m": _summary(raw, "m")}))
             claim = f"{LABELS[a]}: the robots avoid all fixed obstacles"
             if why:
@@ -675,6 +674,17 @@ def measures(episodes: Sequence[Episode], *, thresholds: Thresholds = THRESHOLDS
     return out
 
 
+COORDINATION_TEXT = {
+    "priority": "prioritized: the higher-index robot has right of way, the other gives way; "
+                "built to produce the paper's PSO/MOPSO crossing",
+    "lanes": "each robot's reference shifts half a lane to its right while the leaders meet; "
+             "built to produce the paper's WS-MOMPC crossing",
+    "right-hand": "a right-hand-rule penalty for both robots",
+    "symmetric": "the paper's plain avoidance: both robots keep the safety distance, no rule",
+}
+"""What each coordination rule of :mod:`agents.mpc.problem` does, for the verdicts' texts."""
+
+
 def design_choices(agent: str, scenario: Scenario | str | None = None) -> str:
     """The design choices a verdict on ``agent``'s behaviour rests on, read off the controller.
 
@@ -687,7 +697,8 @@ def design_choices(agent: str, scenario: Scenario | str | None = None) -> str:
     parts = []
     coord = getattr(ctrl, "coordination", None)
     if coord is not None:
-        parts.append(f"coordination={coord!r}")
+        parts.append(f"coordination={coord!r}" + (f" ({COORDINATION_TEXT[coord]})"
+                                                   if coord in COORDINATION_TEXT else ""))
     dec = getattr(ctrl, "decision", None)
     if dec is not None:
         parts.append(f"decision={dec!r}")

@@ -814,9 +814,36 @@ def path_deviation(ep: Episode, spacing: float = 0.002) -> np.ndarray:
     curve, _, _ = reference(lp, np.linspace(0.0, t_end, m)[:, None])  # (m, n, 2)
     out = np.empty((len(ep.times), ep.n_robots))
     for i in range(ep.n_robots):
-        d = ep.poses[:, None, i, :2] - curve[None, :, i, :]
-        out[:, i] = np.sqrt(np.min(np.sum(d * d, axis=-1), axis=1))
+        out[:, i] = _nearest_distance(ep.poses[:, i, :2], curve[:, i, :])
     return out
+
+
+def _nearest_distance(points: np.ndarray, curve: np.ndarray, seg: int = 32) -> np.ndarray:
+    """Distance from each of ``points`` ``(T, 2)`` to the nearest of ``curve`` ``(m, 2)``.
+
+    Exact, and equal to the brute-force ``sqrt(min_k |p - c_k|^2)``: the curve is cut into
+    segments of ``seg`` points around a centre point; a segment whose lower bound
+    (distance to its centre minus its radius) exceeds the nearest centre cannot hold the
+    nearest point and is skipped, the others are searched point by point with the same
+    arithmetic. A full lap is searched in milliseconds instead of seconds.
+    """
+    m = len(curve)
+    n_seg = -(-m // seg)
+    idx = np.minimum(np.arange(n_seg * seg).reshape(n_seg, seg), m - 1)  # (S, seg)
+    centre = idx[:, seg // 2]
+    cpts = curve[centre]  # (S, 2)
+    radius = np.sqrt(np.max(np.sum((curve[idx] - cpts[:, None, :]) ** 2, axis=-1), axis=1))
+    dc = np.sqrt((points[:, None, 0] - cpts[None, :, 0]) ** 2
+                 + (points[:, None, 1] - cpts[None, :, 1]) ** 2)  # (T, S)
+    upper = dc.min(axis=1)
+    # a margin far above rounding keeps the segment of the true nearest point
+    rows, segs = np.nonzero(dc - radius[None, :] <= upper[:, None] + 1e-9)
+    cand = idx[segs]  # (K, seg)
+    dx = points[rows, 0:1] - curve[cand, 0]
+    dy = points[rows, 1:2] - curve[cand, 1]
+    best = np.full(len(points), np.inf)
+    np.minimum.at(best, rows, np.min(dx * dx + dy * dy, axis=1))
+    return np.sqrt(best)
 
 
 class CrossingBehaviour(NamedTuple):

@@ -421,3 +421,18 @@ def test_crossing_tells_slowing_from_reversing():
     assert rec["crossing_yield_max_reverse_mps"] == pytest.approx(0.05)
     assert rec["crossing_yield_min_speed_mps"] == pytest.approx(-0.05)
     assert rec["crossing_yield_reverse_m"] == pytest.approx(0.1)
+
+
+def test_nearest_distance_equals_brute_force():
+    """The pruned search of path_deviation gives exactly the brute-force distances."""
+    from robotenv.metrics import _nearest_distance
+
+    rng = np.random.default_rng(5)
+    s = np.linspace(0.0, 2 * np.pi, 7001)
+    curve = np.stack([np.cos(s), np.sin(2 * s)], axis=1)  # the figure-8, self-crossing at 0
+    pts = np.concatenate([rng.uniform(-1.5, 1.5, (500, 2)), curve[::37],
+                          curve[::41] + rng.normal(0, 1e-3, (len(curve[::41]), 2)),
+                          np.zeros((1, 2))])
+    brute = np.sqrt(np.min(np.sum((pts[:, None] - curve[None]) ** 2, axis=-1), axis=1))
+    for seg in (1, 7, 32, 64):
+        assert np.array_equal(_nearest_distance(pts, curve, seg=seg), brute)

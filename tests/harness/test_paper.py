@@ -5,11 +5,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harness import paper, readme
 from harness.cli import main as evaluate_main
 from harness.stats import VERDICTS
+from robotenv.leaders import LeaderParams, reference
+from robotenv.metrics import Episode
+from robotenv.scenario import get_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 CHECK_KEYS = {"claim", "variant", "verdict", "measured", "n", "value", "ci95", "statistic", "op",
@@ -57,6 +61,54 @@ def test_agent_names():
                                     "ws:paper", "tracker")
     with pytest.raises(ValueError, match="variant must be one of"):
         paper.agent_name("pso", "fast")
+
+
+def lagging_episode(rate_in_window, seed=0, agent="pso", t0=5.0, t1=8.0, steps=120):
+    """paper-fast: robot 1 on its leader, robot 0 0.45 m beside its track and, over [t0, t1),
+    moving along it at ``rate_in_window`` times its leader's pace (negative: backwards)."""
+    sc = get_scenario("paper-fast").replace(max_steps=steps)
+    t = sc.dt * np.arange(steps + 1)
+    rate = np.where((t >= t0) & (t < t1), rate_in_window, 1.0)
+    tau = np.concatenate([[0.0], np.cumsum(rate[:-1] * sc.dt)])
+    pos, vel, _ = reference(LeaderParams(sc.leaders), np.stack([tau, t], axis=1))
+    speed = np.hypot(vel[..., 0], vel[..., 1]) * np.stack([rate, np.ones_like(rate)], 1)
+    poses = np.concatenate([pos, np.zeros(pos.shape[:2] + (1,))], axis=-1)
+    poses[:, 0, :2] += 0.45 * np.array([2.0, -1.0]) / np.sqrt(5.0)  # off the head-on track
+    v = speed[:-1]
+    return Episode.from_trajectory(sc, poses, np.stack([v, v], axis=-1), agent=agent,
+                                   seed=seed)
+
+
+def crossing_check(checks, base="PSO-NMPC", variant="default"):
+    return [c for c in checks if c.claim.startswith(f"{base}: at the crossing")
+            and c.variant == variant][0]
+
+
+def test_crossing_check_tells_slowing_from_reversing():
+    slow = [lagging_episode(0.2, seed=k) for k in range(11)]
+    back = [lagging_episode(-0.3, seed=k) for k in range(11)]
+    design = {"pso": "coordination='priority'"}
+    c = crossing_check(paper.claims(slow, design=design))
+    assert (c.n, c.value, c.verdict) == (11, 1.0, "holds")
+    assert c.ci95 == pytest.approx(paper.wilson_interval(11, 11))
+    assert "coordination='priority'" in c.rests_on
+    d = c.details
+    assert d["yielding_reverse_distance_m"]["value"] == 0.0
+    assert d["yielding_min_forward_speed_mps"]["value"] > 0
+    c = crossing_check(paper.claims(back, design=design))
+    assert (c.n, c.value, c.verdict) == (11, 0.0, "does not hold")
+    d = c.details
+    # 3 s at -0.3 of a leader speed of about 0.1-0.45 m/s: centimetres backwards, > 1 cm
+    assert d["yielding_reverse_distance_m"]["value"] > paper.THRESHOLDS.reverse_tol_m
+    assert d["yielding_max_reverse_speed_mps"]["value"] > 0
+    assert d["yielding_min_forward_speed_mps"]["value"] < 0
+    # mixed: 6 of 11 slow is not enough to tell (Wilson interval around 0.5)
+    c = crossing_check(paper.claims(slow[:6] + back[6:]))
+    assert (c.n, c.verdict) == (11, "inconclusive")
+    # the paper variant was not run: inconclusive, with the reason
+    c = crossing_check(paper.claims(slow, skipped={"pso:paper": "ImportError: x"}),
+                       variant="paper")
+    assert (c.n, c.verdict) == (0, "inconclusive") and "ImportError: x" in c.measured
 
 
 @pytest.mark.slow  # 38 s on the loaded 2-core machine (figures, numba loads in each process)
