@@ -182,7 +182,8 @@ def build_parser(prog: str | None = None) -> ArgumentParser:
         p.add_argument(f"--{k}", type=float, default=0.0, help=f"env.reset option: {h}")
     p.add_argument("--paper", action="store_true",
                    help="reproduce the paper instead (harness.paper; its own options: "
-                   "--out --seeds --steps --workers --agents --gif --quiet --resume)")
+                   "--out --scenario --seeds --start-noise --heading-noise --phase-noise "
+                   "--steps --workers --agents --gif --quiet --resume)")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
     p.add_argument("--json", action="store_true",
                    help="print the summary as JSON on stdout (and nothing else there)")

@@ -333,10 +333,12 @@ def _summary(values: Sequence[float], unit: str, statistic: str = "mean") -> dic
             "statistic": statistic, "range": [float(np.min(values)), float(np.max(values))]}
 
 
-def _fmt_ci(value: float | None, ci: Sequence[float] | None, digits: int = 3) -> str:
+def _fmt_ci(value: float | str | None, ci: Sequence[float | str] | None, digits: int = 3) -> str:
+    """``value [lo, hi]``; ``"inf"`` as JSON writes an infinite value is read back as one."""
     if value is None or ci is None:
         return "-"
-    return f"{value:.{digits}g} [{ci[0]:.{digits}g}, {ci[1]:.{digits}g}]"
+    v, lo, hi = (float(x) for x in (value, ci[0], ci[1]))
+    return f"{v:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
 
 
 def _numeric(claim, variant, agents_, values, *, statistic, op, threshold, unit, rests_on,
@@ -799,7 +801,8 @@ def paper_markdown(data: Mapping[str, Any], *, figures: Sequence[str] = (),
     lines += ["", "## At the crossing: slowing, reversing, deviating", "",
               "Per episode the worst over its crossings (mean [95 % interval] over episodes); "
               "the yielding robot is the one of least smoothed speed ratio "
-              "(`metrics.CrossingBehaviour.yielding`).", "",
+              "(`metrics.CrossingBehaviour.yielding`)."
+              + (HEAD_ON if str(data["scenario"]).startswith("paper") else ""), "",
               "| agent | smallest forward speed [m/s] | driven backwards [m] | largest reverse "
               "speed [m/s] | other robot's least speed ratio | less deviating robot off its "
               "path [m] | min distance [m] (worst) | n |",
@@ -863,6 +866,15 @@ def paper_markdown(data: Mapping[str, Any], *, figures: Sequence[str] = (),
                                          or "-paper_" in stem else "")
         lines += [f"**{cap}**", "", f"![{stem}]({f})", ""]
     return "\n".join(lines) + "\n"
+
+
+HEAD_ON = (
+    " On `paper` (and `paper-fast`) the leaders run the same figure-8 in opposite directions "
+    "(phases 0 and pi: leader 2 is at the point of leader 1's curve with parameter pi - w0 t) "
+    "and meet head-on on the same track; the paper does not give the phase. A yielding robot "
+    "that only slows down on its path therefore cannot keep the safety distance from one that "
+    "continues on its own: it has to step aside or back up.")
+"""A note on the geometry of the ``paper`` scenarios' crossing, for ``paper.md``."""
 
 
 def _seed_text(seeds: Sequence[int]) -> str:
