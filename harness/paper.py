@@ -333,6 +333,11 @@ def _summary(values: Sequence[float], unit: str, statistic: str = "mean") -> dic
             "statistic": statistic, "range": [float(np.min(values)), float(np.max(values))]}
 
 
+def _cell(text: Any) -> str:
+    """Text for a markdown table cell (``|`` escaped)."""
+    return str(text).replace("|", "\\|")
+
+
 def _fmt_ci(value: float | str | None, ci: Sequence[float | str] | None, digits: int = 3) -> str:
     """``value [lo, hi]``; ``"inf"`` as JSON writes an infinite value is read back as one."""
     if value is None or ci is None:
@@ -796,8 +801,8 @@ def paper_markdown(data: Mapping[str, Any], *, figures: Sequence[str] = (),
               "|---|---|---|---|---|---|---|"]
     for c in checks:
         thr = "-" if c.threshold is None else f"{c.statistic} {c.op} {c.threshold:g} {c.unit}"
-        lines.append(f"| {c.claim} | {c.variant} | **{c.verdict}** | "
-                     f"{_fmt_ci(c.value, c.ci95)} | {thr} | {c.n} | {c.measured} |")
+        lines.append(f"| {_cell(c.claim)} | {c.variant} | **{c.verdict}** | "
+                     f"{_fmt_ci(c.value, c.ci95)} | {thr} | {c.n} | {_cell(c.measured)} |")
     lines += ["", "## At the crossing: slowing, reversing, deviating", "",
               "Per episode the worst over its crossings (mean [95 % interval] over episodes); "
               "the yielding robot is the one of least smoothed speed ratio "
@@ -837,15 +842,16 @@ def paper_markdown(data: Mapping[str, Any], *, figures: Sequence[str] = (),
         lines.append(f"| `{m['agent']}` | {m['variant']} | {val} | {worst} | {m['n']} |")
     lines += ["", "## Thresholds", "", "| name | value | why |", "|---|---|---|"]
     for k, t in data["thresholds"].items():
-        lines.append(f"| `{k}` | {t['value']} | {t['why']} |")
+        lines.append(f"| `{k}` | {t['value']} | {_cell(t['why'])} |")
     lines += ["", "Also from the scenario: the safety distance (kept at the crossing), two body "
               "radii (contact), the sampling time (real time). Crossing windows: the leaders "
               f"closer than {metrics.DEFAULT_CROSSING_FACTOR:g} safety distances.", "",
               "## Table 1: computation time per step", "", data["table1"], "",
               f"All episodes of each controller pooled; measured on this machine "
               f"({data['machine']['cpus']} CPUs, load average {data['machine']['load']} at the "
-              f"start) with {data['workers']} episode(s) at once. Timings are machine-dependent;"
-              " the paper does not state its hardware, so only the ordering is comparable.", ""]
+              f"end of the run) with {data['workers']} episode(s) at once. Timings are "
+              "machine-dependent; the paper does not state its hardware, so only the ordering "
+              "is comparable.", ""]
     for name, table in (metric_tables or {}).items():
         lines += [f"## All metrics: {name} situation(s)", "", table, "",
                   f"Column definitions: `{name}/summary.md`.", ""]

@@ -20,6 +20,16 @@ from harness.args import ArgumentParser, DefaultsHelpFormatter
 __all__ = ["README_BEGIN", "README_END", "main", "readme_section", "replace_readme_section"]
 
 
+def _cell(text: Any) -> str:
+    """Text for a markdown table cell (``|`` escaped)."""
+    return str(text).replace("|", "\\|")
+
+
+def _short(rests_on: str) -> str:
+    """The design choices without their explanations in parentheses (kept in paper.md)."""
+    return re.sub(r"\s*\([^()]*\)", "", rests_on)
+
+
 def _fmt_ci(value: float | str | None, ci: Sequence[float | str] | None, digits: int = 3) -> str:
     """``value [lo, hi]``; ``"inf"`` as JSON writes an infinite value is read back as one."""
     if value is None or ci is None:
@@ -47,8 +57,9 @@ def readme_section(data: Mapping[str, Any], source: str = "results/paper/paper.j
         f"{sit['heading_noise']} rad, phase_noise {sit['phase_noise']} rad). Verdicts: "
         "**holds** only if the whole 95 % interval is on the claim's side of the threshold. "
         "Timings are machine-dependent (this run: "
-        f"{data['machine']['cpus']} CPUs, load {data['machine']['load']}, "
-        f"{data['workers']} episodes at once).",
+        f"{data['machine']['cpus']} CPUs, load average {data['machine']['load']} at its end, "
+        f"{data['workers']} episodes at once). Each number, its threshold and what the "
+        "verdict rests on in full: the run's `paper.md`.",
         "",
     ]
     for var in data["variants"]:
@@ -60,9 +71,9 @@ def readme_section(data: Mapping[str, Any], source: str = "results/paper/paper.j
     for c in checks:
         ci = tuple(c["ci95"]) if c["ci95"] else None
         val = c["value"] if isinstance(c["value"], (int, float)) else None
-        lines.append(f"| {c['claim']} | {c['variant']} | **{c['verdict']}** | "
+        lines.append(f"| {_cell(c['claim'])} | {c['variant']} | **{c['verdict']}** | "
                      f"{_fmt_ci(val, ci)} {c.get('unit', '')} | {c['n']} | "
-                     f"{c.get('rests_on', '')} |")
+                     f"{_cell(_short(c.get('rests_on', '')))} |")
     lines += ["", "Recovery after a detour (not a claim of the paper; target "
               f"{data['thresholds']['recovery_target_s']['value']:g} s):", ""]
     lines += ["| agent | mean [95 % interval] [s] | worst [s] | n |", "|---|---|---|---|"]
