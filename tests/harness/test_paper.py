@@ -111,7 +111,6 @@ def test_crossing_check_tells_slowing_from_reversing():
     assert (c.n, c.verdict) == (0, "inconclusive") and "ImportError: x" in c.measured
 
 
-@pytest.mark.slow  # 38 s on the loaded 2-core machine (figures, numba loads in each process)
 def test_reproduce_end_to_end_short(tmp_path):
     """Two controllers, 30 steps of paper-fast (before the crossing), nominal + 2 noisy."""
     out = tmp_path / "p"
@@ -148,7 +147,7 @@ def test_reproduce_end_to_end_short(tmp_path):
     assert again["checks"] == data["checks"]
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # 19 s: 21 episodes of 100 steps, two worker processes
 def test_reproduce_both_variants_through_a_crossing(tmp_path):
     """Every controller in both variants, 100 steps of paper-fast (the leaders meet at 7.9 s)."""
     out = tmp_path / "p"
