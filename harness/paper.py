@@ -695,8 +695,8 @@ COORDINATION_TEXT = {
 def design_choices(agent: str, scenario: Scenario | str | None = None) -> str:
     """The design choices a verdict on ``agent``'s behaviour rests on, read off the controller.
 
-    Builds the controller (no episode) and names its coordination, MOPSO decision rule and
-    move blocking, where it has them.
+    Builds the controller (no episode) and names its coordination, MOPSO decision rule,
+    heading and rate terms and move blocking, where it has them.
     """
     import agents
 
@@ -709,10 +709,15 @@ def design_choices(agent: str, scenario: Scenario | str | None = None) -> str:
     dec = getattr(ctrl, "decision", None)
     if dec is not None:
         parts.append(f"decision={dec!r}")
+    w = getattr(ctrl, "weights", None)
+    if w is not None:
+        parts.append(f"heading term {w.heading:g}" if w.heading else "no heading term")
+        if w.rate:
+            parts.append(f"rate term {w.rate:g}")
     problem = getattr(ctrl, "problem", None)
-    blocks = getattr(problem, "move_blocking", getattr(ctrl, "move_blocking", "?"))
-    if blocks != "?":
-        parts.append("full control sequence" if blocks is None else f"move blocking {blocks}")
+    if problem is not None and hasattr(problem, "n_blocks"):
+        parts.append("full control sequence" if problem.n_blocks == problem.horizon
+                     else f"{problem.n_blocks} move blocks over {problem.horizon} steps")
     return ", ".join(parts) or "no avoidance"
 
 
