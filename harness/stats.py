@@ -1,17 +1,19 @@
 """Intervals over episodes and the three-way verdict of a check against a threshold.
 
 :func:`bootstrap_ci` (percentile bootstrap of a statistic over episodes, seeded),
-:func:`wilson_interval` (a rate) and :func:`verdict`: "holds" only when the whole interval is on
-the claim's side of the threshold, "does not hold" when it is wholly on the other side, else
-"inconclusive". Used by :mod:`harness.paper`; pure functions of their arguments.
+:func:`wilson_interval` (a rate; the one of :mod:`harness.criteria`) and :func:`verdict`:
+"holds" only when the whole interval is on the claim's side of the threshold, "does not hold"
+when it is wholly on the other side, else "inconclusive". Used by :mod:`harness.paper`; pure
+functions of their arguments.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from harness.criteria import wilson_interval  # the one Wilson interval (also for success rates)
 
 __all__ = ["STATISTICS", "VERDICTS", "bootstrap_ci", "statistic", "verdict", "wilson_interval"]
 
@@ -65,24 +67,6 @@ def bootstrap_ci(
         stats = _STATS[statistic](x[idx], axis=1)
     lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
     return float(lo), float(hi)
-
-
-def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a rate ``k / n`` (``z`` from the normal quantile of ``level``)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be an int >= 1, got {n!r}")
-    if not 0 <= k <= n:
-        raise ValueError(f"k must be in [0, n = {n}], got {k!r}")
-    if not 0 < level < 1:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
-    from statistics import NormalDist
-
-    z = NormalDist().inv_cdf((1 + level) / 2)
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 _OPS = ("<", "<=", ">", ">=")

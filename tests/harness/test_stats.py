@@ -94,8 +94,8 @@ def test_wilson_known_values():
     assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
 
 
-@pytest.mark.parametrize("k, n, match", [(1, 0, "n must be"), (3, 2, "k must be"),
-                                         (-1, 2, "k must be")])
+@pytest.mark.parametrize("k, n, match", [(1, 0, "successes must be"), (3, 2, "successes must"),
+                                         (-1, 2, "successes must"), (1, -1, "n must be")])
 def test_wilson_bad_input(k, n, match):
     with pytest.raises(ValueError, match=match):
         wilson_interval(k, n)
