@@ -13,6 +13,7 @@ and only the parent decides what happens.
 from __future__ import annotations
 
 import contextlib
+import logging
 import signal
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -218,7 +219,8 @@ def _run_ray(tasks: Sequence[EpisodeTask], workers: int, ray_address: str | None
     ray = import_ray()
     started = False
     if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "logging_level": logging.WARNING}
         if ray_address:
             kwargs["address"] = ray_address
         else:

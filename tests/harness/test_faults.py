@@ -6,6 +6,7 @@ tool did not write are byte-for-byte unchanged, no staging folder is left.
 
 import csv
 import errno
+import importlib.util
 import json
 import os
 import signal
@@ -337,6 +338,10 @@ def test_resume_after_an_interrupt_gives_the_same_summary(tmp_path, monkeypatch,
     assert_clean(part)
 
 
+NEEDS_RAY = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                               reason="the ray backend needs Ray (pip install 'robotenv[scale]')")
+
+
 def _processes_with(tag: str) -> list[int]:
     out = []
     for p in Path("/proc").iterdir():
@@ -360,12 +365,15 @@ def _wait_for(cond, timeout: float) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs Linux /proc")
-@pytest.mark.parametrize("sig, workers", [
-    (signal.SIGINT, 1), (signal.SIGTERM, 1),
-    pytest.param(signal.SIGINT, 2, marks=pytest.mark.slow),
-    (signal.SIGTERM, 2),
+@pytest.mark.parametrize("sig, workers, backend", [
+    (signal.SIGINT, 1, "process"), (signal.SIGTERM, 1, "process"),
+    pytest.param(signal.SIGINT, 2, "process", marks=pytest.mark.slow),
+    (signal.SIGTERM, 2, "process"),
+    pytest.param(signal.SIGINT, 2, "ray", marks=[pytest.mark.slow, NEEDS_RAY]),
+    pytest.param(signal.SIGTERM, 2, "ray", marks=[pytest.mark.slow, NEEDS_RAY]),
 ])
-def test_signal_mid_sweep_keeps_finished_episodes_and_stops_workers(sig, workers, tmp_path):
+def test_signal_mid_sweep_keeps_finished_episodes_and_stops_workers(sig, workers, backend,
+                                                                     tmp_path):
     out = tmp_path / "o"
     tag = f"ROBOTENV_TEST_TAG={uuid.uuid4().hex}"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -375,7 +383,7 @@ def test_signal_mid_sweep_keeps_finished_episodes_and_stops_workers(sig, workers
     proc = subprocess.Popen(
         [sys.executable, "-m", "harness", "--agent", "tracker", "--scenario", "paper-fast",
          "--steps", "10", "--seeds", "0-999", "--workers", str(workers), "--out", str(out),
-         "--no-figures", "--quiet"],
+         "--no-figures", "--quiet", "--backend", backend],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )
@@ -393,6 +401,8 @@ def test_signal_mid_sweep_keeps_finished_episodes_and_stops_workers(sig, workers
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 128 + sig, err
     lines = err.strip().splitlines()
+    if backend == "ray":  # Ray's own C++ log lines (first start) may come before ours
+        lines = lines[-1:]
     assert len(lines) == 1 and lines[0].startswith(f"interrupted by {sig.name}"), err
     recs = finished(out)
     summary = json.loads((out / "summary.json").read_text())
