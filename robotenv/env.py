@@ -566,8 +566,8 @@ class RobotTrackingEnv(ParallelEnv):
         self._step += 1
         truncated = self._step >= sc.max_steps
         obs, infos, collided, reward = self._advance(req)
-        terminate = self.collision_mode == "terminate" and bool(collided.any())
-        rewards = dict(zip(self.possible_agents, reward.tolist(), strict=True))
+        terminate = self.collision_mode == "terminate" and collided
+        rewards = dict(zip(self.possible_agents, reward, strict=True))
         terms = dict.fromkeys(self.possible_agents, terminate)
         truncs = dict.fromkeys(self.possible_agents, truncated and not terminate)
         if terminate or truncated:
@@ -601,7 +601,7 @@ class RobotTrackingEnv(ParallelEnv):
         return "malformed actions"
 
     def _advance(self, req: np.ndarray | None):
-        """Step (unless ``req`` is None) and observe: obs, infos, contact flags, rewards."""
+        """Step (unless ``req`` is None) and observe: obs, infos, any contact, rewards (list)."""
         sc = self.scenario
         t = self._step * sc.dt
         actuation, sensing = self._dist_flags
@@ -639,10 +639,12 @@ class RobotTrackingEnv(ParallelEnv):
             if sensing
             else None
         )
-        reward = -terms.sum(axis=1)
-        collided = (scal[:, 3] + scal[:, 4]) > 0
         # python floats once per array: cheaper than per-element numpy scalar conversions
         sl, tl, el = scal.tolist(), terms.tolist(), excess.tolist()
+        # the rewards as numpy's -terms.sum(axis=1) gives them (a left-to-right sum of four
+        # terms, bit for bit), without a reduction per step
+        reward = [-(ti[0] + ti[1] + ti[2] + ti[3]) for ti in tl]
+        collided = any(si[3] > 0 or si[4] > 0 for si in sl)
         phl = self._lead_rows[1].tolist()
         # the caller owns what it gets: copies of the env's pose and wheels, never views
         pose_c, wheels_c = pose.copy(), self._wheels.copy()
