@@ -39,7 +39,8 @@ Layout conventions (all float64 unless noted):
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
-* ``obst (M, 3)``: obstacle centre x, y and contact radius (obstacle radius + robot radius).
+* ``obst (M, N, 3)``: obstacle centre x, y after steps ``1..N`` (predicted: obstacles may
+  move) and contact radius (obstacle radius + robot radius).
 * ``prm``: the packed parameters, indices ``P_*`` below (see :meth:`NMPCProblem.packed`).
 """
 
@@ -285,15 +286,15 @@ def _eval_swarm(
                     track += q * (ex * ex + ey * ey)
                 head += 1.0 - (cc * ref[i, k, 2] + ss * ref[i, k, 3])
                 for m in range(M):
-                    dx = x - obst[m, 0]
-                    dy = y - obst[m, 1]
+                    dx = x - obst[m, k, 0]
+                    dy = y - obst[m, k, 1]
                     d2 = dx * dx + dy * dy
-                    rs = obst[m, 2] + r_obs
+                    rs = obst[m, k, 2] + r_obs
                     if d2 < rs * rs:
                         d = math.sqrt(d2)
                         e = rs - d
                         obs += e * e
-                        rh = obst[m, 2] + h_obs
+                        rh = obst[m, k, 2] + h_obs
                         if d < rh:
                             hard += rh - d
             F[p, c] = track + w_head * head + r_u * eff + r_du * rate + w_obs * obs

@@ -18,12 +18,14 @@ after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k``
     J_i = sum_{k=1}^{N-1} q |p_k - r_k|^2 + q_N |p_N - r_N|^2            tracking, terminal F
         + sum_{k=1}^{N} w_head (1 - cos(theta_k - psi_k))                  heading
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
-        + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m|)^2          obstacle intrusion
+        + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m,k|)^2        obstacle intrusion
         + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
         + w_side sum_k sum_j rhr(p_k, psi_k, p^j_k, psi^j_k)              right-hand rule
 
-with ``psi_k`` the leader's direction of motion, ``R_m`` the contact radius (obstacle radius +
-robot radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
+with ``psi_k`` the leader's direction of motion, ``o_m,k`` obstacle ``m``'s centre at
+``t + k dt`` (moving obstacles follow the scenario's known motion, see
+:meth:`NMPCProblem.obstacles_at`), ``R_m`` the contact radius (obstacle radius + robot
+radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
 prediction (the candidate's own if ``j`` is controlled by the same sub-problem, else the fixed
 prediction). The hard limits -- obstacle contact radius plus the scenario's ``obstacle_margin``
 and the robots' ``safety_distance`` -- are returned separately as violations ``G`` [m summed
@@ -103,6 +105,7 @@ import numpy as np
 from agents.base import WorldView
 from agents.mpc import _kernels as K
 from robotenv.leaders import LeaderParams, reference
+from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
 __all__ = ["COORDINATIONS", "MPCWeights", "NMPCProblem", "avoidance", "check_coordination",
@@ -296,9 +299,13 @@ class NMPCProblem:
         self.block_start = np.searchsorted(self.blk, np.arange(self.n_blocks)).astype(np.int64)
         self.block_len = np.bincount(self.blk, minlength=self.n_blocks).astype(np.float64)
         rb = scenario.robot
-        self.obst = np.array(
+        self._motion = ObstacleMotion(scenario.obstacles)
+        obst = np.array(
             [[o.x, o.y, o.radius + rb.radius] for o in scenario.obstacles], dtype=np.float64
-        ).reshape(-1, 3)
+        ).reshape(-1, 1, 3)
+        self.obst = np.ascontiguousarray(np.repeat(obst, horizon, axis=1))
+        """``(M, N, 3)``: each obstacle's predicted centre after steps 1..N and its contact
+        radius (obstacle + robot radius); set by :meth:`update` when obstacles move."""
         self._leaders = LeaderParams(scenario.leaders)
         self._table: tuple | None = None
         self._times = scenario.dt * np.arange(1, horizon + 1, dtype=np.float64)
@@ -409,6 +416,8 @@ class NMPCProblem:
         """
         self.x0 = np.ascontiguousarray(world.pose, dtype=np.float64)
         self.ref = self._reference(world.time, np.asarray(world.phases, dtype=np.float64))
+        if not self._motion.static:
+            self.obst = self.obstacles_at(world.time)
         if u_prev is None:
             # wheels from the observed (v, omega), as robotenv.dynamics.body_to_wheels
             half = (0.5 * self.scenario.robot.wheel_base) * world.velocity[:, 1]
@@ -418,6 +427,21 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
+
+    def obstacles_at(self, t: float) -> np.ndarray:
+        """``(M, N, 3)`` obstacle centres after steps 1..N from time ``t`` and contact radii.
+
+        Moving obstacles are predicted with the scenario's own motion
+        (:func:`robotenv.obstacles.obstacle_states` at ``t + k dt``): the controller is built
+        from the same :class:`~robotenv.scenario.Scenario` as the env, so the prediction is
+        exact, including the turns of a ping-pong line and the curve of a Lissajous path that a
+        constant-velocity extrapolation of the observed velocity would miss.
+        """
+        pos, _ = self._motion.states(t + self._times)  # (N, M, 2)
+        out = np.empty_like(self.obst)
+        out[..., :2] = pos.transpose(1, 0, 2)
+        out[..., 2] = self.obst[:, :1, 2]
+        return out
 
     def _reference(self, t: float, phases: np.ndarray) -> np.ndarray:
         """``(n, N, 4)`` reference position and direction of motion after steps 1..N.

@@ -85,9 +85,15 @@ class _GroupNLP:
         p_ref = [ca.SX.sym(f"ref{j}", 4, N) for j in range(n)]
         p_up = ca.SX.sym("uprev", 2, C)
         p_fix = [ca.SX.sym(f"fix{j}", 2, N) for j in range(n)]
+        # obstacle centres after steps 1..N (2, N) per obstacle: moving obstacles are predicted
+        # by NMPCProblem.obstacles_at, as in the PSO problem
+        obst = problem.obst
+        p_obs = [ca.SX.sym(f"obs{m}", 2, N) for m in range(obst.shape[0])]
         params = ca.vertcat(
-            ca.vec(p_x0), *[ca.vec(r) for r in p_ref], ca.vec(p_up), *[ca.vec(f) for f in p_fix]
+            ca.vec(p_x0), *[ca.vec(r) for r in p_ref], ca.vec(p_up), *[ca.vec(f) for f in p_fix],
+            *[ca.vec(o) for o in p_obs],
         )
+        self._problem = problem
 
         def sinc(h):
             return ca.if_else(ca.fabs(h) < 1e-3, 1 - h**2 / 6 + h**4 / 120, ca.sin(h) / h)
@@ -131,7 +137,6 @@ class _GroupNLP:
                 pk.append((prev[0], prev[1], ca.cos(prev[2]), ca.sin(prev[2])))
             pos.append(pk)
 
-        obst = problem.obst
         r_obs, h_obs = prm[K.P_R_OBS], prm[K.P_H_OBS]
         d_prox, d_hard = prm[K.P_D_PROX], prm[K.P_D_HARD]
         cost = 0
@@ -147,9 +152,9 @@ class _GroupNLP:
                 cost += w.effort * ca.sumsqr(uk) + w.rate * ca.sumsqr(uk - up)
                 up = uk
                 for m in range(obst.shape[0]):
-                    d = dist(px - obst[m, 0], py - obst[m, 1])
-                    cost += w.obstacle * ca.fmax(0, obst[m, 2] + r_obs - d) ** 2
-                    cost += elastic(d, obst[m, 2] + h_obs, f"so{c}_{k}_{m}")
+                    d = dist(px - p_obs[m][0, k], py - p_obs[m][1, k])
+                    cost += w.obstacle * ca.fmax(0, obst[m, k, 2] + r_obs - d) ** 2
+                    cost += elastic(d, obst[m, k, 2] + h_obs, f"so{c}_{k}_{m}")
                 for j in range(n):
                     if j == i:
                         continue
@@ -195,15 +200,17 @@ class _GroupNLP:
         self.lbg = np.array(lbg, float)
         self.ubg = np.array(ubg, float)
 
-    def _pack(self, x0, ref, u_prev, fixed, plans, poses):
+    def _pack(self, x0, ref, u_prev, fixed, plans, poses, obst=None):
         # CasADi's vec() stacks columns, so a (k, N) symbol matches a row-major (N, k) array
         grp = list(self.group)
+        obst = self._problem.obst if obst is None else obst
         p = np.concatenate(
             [
                 x0.ravel(),
                 *[ref[j].ravel() for j in range(self.n)],
                 u_prev[grp].ravel(),
                 *[fixed[j].ravel() for j in range(self.n)],
+                *[obst[m, :, :2].ravel() for m in range(obst.shape[0])],
             ]
         )
         w0 = np.concatenate(
@@ -215,17 +222,21 @@ class _GroupNLP:
         )
         return w0, p
 
-    def cost(self, x0, ref, u_prev, fixed, plans, poses) -> float:
-        """NLP objective of plans ``(C, N, 2)`` with their poses, slacks at their optimum."""
-        w0, p = self._pack(x0, ref, u_prev, fixed, plans, poses)
+    def cost(self, x0, ref, u_prev, fixed, plans, poses, obst=None) -> float:
+        """NLP objective of plans ``(C, N, 2)`` with their poses, slacks at their optimum.
+
+        ``obst (M, N, 3)``: the obstacles over the horizon (default the problem's current
+        :attr:`~agents.mpc.problem.NMPCProblem.obst`).
+        """
+        w0, p = self._pack(x0, ref, u_prev, fixed, plans, poses, obst)
         g = np.asarray(self._fg(w0, p)[1]).ravel()
         s = np.maximum(self.lbg[self._slack_rows] - g[self._slack_rows], 0.0)
         w0[self.n_u + self.n_x :] = s
         return float(np.asarray(self._fg(w0, p)[0]).item())
 
-    def solve(self, x0, ref, u_prev, fixed, plan_guess, pose_guess):
+    def solve(self, x0, ref, u_prev, fixed, plan_guess, pose_guess, obst=None):
         """Solve from the guesses; return plans ``(C, N, 2)``, poses, f, iterations, status."""
-        w0, p = self._pack(x0, ref, u_prev, fixed, plan_guess, pose_guess)
+        w0, p = self._pack(x0, ref, u_prev, fixed, plan_guess, pose_guess, obst)
         sol = self.solver(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         st = self.solver.stats()
         wv = np.asarray(sol["x"]).ravel()

@@ -154,6 +154,36 @@ def test_obstacle_terms_and_hard_violation():
     assert F[0, 2, 0] > F[0, 1, 0] > 0 or F[0, 1, 0] == 0
 
 
+@pytest.mark.parametrize("t", [0.0, 1.3])
+def test_moving_obstacle_predicted_over_the_horizon(t):
+    """A line obstacle approaching a robot at rest: its predicted centre is the scenario's
+    motion at t + k dt, and standing still violates the margin only in the steps it arrives."""
+    from robotenv.obstacles import obstacle_states
+
+    moving = Obstacle(1.0 + 0.2 * t, 0.0, 0.1, motion="line", vx=-0.2, vy=0.0)
+    sc = Scenario(
+        leaders=(Lissajous(w0=0.2),), starts=((0.0, 0.0, 0.0),), obstacles=(moving,),
+        max_steps=10,
+    )
+    prob = NMPCProblem(sc, [(0,)], horizon=40, weights=MPCWeights(tracking=0, terminal=0))
+    prob.update(_world(sc, [(0.0, 0.0, 0.0)], t=t))
+    pos, _ = obstacle_states(sc.obstacles, t + sc.dt * np.arange(1, 41))
+    np.testing.assert_array_equal(prob.obst[0, :, :2], pos[:, 0])
+    # centre at 1.0 - 0.2 (k + 1) dt: contact radius 0.1 + robot radius, plus the margin
+    rh = 0.1 + sc.robot.radius + sc.obstacle_margin
+    k = np.arange(1, 41)
+    d = 1.0 - 0.2 * k * sc.dt
+    want = np.sum(np.maximum(rh - d, 0.0))
+    assert want > 0
+    _, G = prob.evaluate(np.zeros((1, 1, prob.n_dims)))
+    assert G[0, 0, 0] == pytest.approx(want, rel=1e-9)
+    # the same obstacle held static at its centre at t never reaches the robot
+    still = sc.replace(obstacles=(Obstacle(moving.x - 0.2 * t, 0.0, 0.1),))
+    prob = NMPCProblem(still, [(0,)], horizon=40, weights=MPCWeights(tracking=0, terminal=0))
+    prob.update(_world(still, [(0.0, 0.0, 0.0)], t=t))
+    assert prob.evaluate(np.zeros((1, 1, prob.n_dims)))[1][0, 0, 0] == 0.0
+
+
 def test_proximity_and_right_hand_rule():
     """Two robots head-on: passing on the own right is cheaper than passing on the left."""
     sc = get_scenario("paper")

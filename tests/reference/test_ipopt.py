@@ -119,3 +119,40 @@ def test_nlp_cost_equals_the_pso_problem(name, scenario):
             assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
             active.append(G[b, 0].sum() > 0)
     assert any(active)  # the hard terms were exercised
+
+
+def test_nlp_cost_equals_the_pso_problem_with_moving_obstacles():
+    # a suite scenario whose obstacles move: both problems see the same predicted centres
+    from agents.base import read_world
+
+    scenario = "suite:v1/train/2"
+    ctrl = agents.make("ipopt", scenario)
+    env = robotenv.parallel_env(scenario=scenario)
+    sc = env.scenario
+    assert not all(o.is_static for o in sc.obstacles)
+    obs, infos = env.reset(seed=0)
+    for _ in range(20):
+        obs, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    prob = ctrl.problem
+    prob.update(read_world(obs, infos, sc, ctrl.layout))
+    moving = next(m for m, o in enumerate(sc.obstacles) if not o.is_static)
+    assert not np.allclose(prob.obst[moving, 0, :2], prob.obst[moving, -1, :2])
+    prob.x0[0, :2] = prob.obst[moving, 4, :2]  # robot 0 where the obstacle will be
+    rng = np.random.default_rng(1)
+    n, N = sc.n_robots, prob.horizon
+    fixed = prob.predict(prob.hold())[..., :2]
+    prob.fixed = fixed
+    active = []
+    for _ in range(3):
+        plans = prob.repair(rng.uniform(-0.1, 0.1, (n, N, 2)))
+        poses = prob.predict(plans)
+        for b, nlp in enumerate(ctrl._nlps):
+            grp = list(nlp.group)
+            got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
+            Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
+            Xb[b, 0] = prob.to_blocks(plans[grp][None])
+            F, G = prob.evaluate(Xb)
+            want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
+            assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
+            active.append(G[b, 0].sum() > 0)
+    assert any(active)
