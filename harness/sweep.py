@@ -100,14 +100,14 @@ def import_ray():
 def _registry() -> dict[str, str]:
     import agents
 
-    return {n: agents.target(n) for n in agents.available()}
+    return {n: agents.target(n) for n in agents.available(with_variants=True)}
 
 
 def _remote_task(registry: Mapping[str, str], task: EpisodeTask) -> Episode:
     """Run a task in a worker, with the agents registered in the parent at submission."""
     import agents
 
-    known = set(agents.available())
+    known = set(agents.available(with_variants=True))
     for name, target in registry.items():
         if name not in known:
             agents.register(name, target)
