@@ -166,6 +166,10 @@ class MPCWeights:
     priority (``coordination="priority"``) [m]."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
+    detour: float = 1.0
+    """Fraction in [0, 1] of the way by which reference points inside an obstacle's soft zone
+    are moved onto its edge, around the obstacle (:meth:`NMPCProblem.detour`); 0 tracks the
+    leader itself."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -177,10 +181,12 @@ class MPCWeights:
         for name in ("right_hand_range", "yield_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.detour > 1:
+            raise ValueError(f"MPCWeights.detour must be in [0, 1], got {self.detour!r}")
 
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
-                           right_hand=0.0)
+                           right_hand=0.0, detour=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -448,6 +454,8 @@ class NMPCProblem:
         self.ref = self._reference(world.time, np.asarray(world.phases, dtype=np.float64))
         if not self._motion.static:
             self.obst = self.obstacles_at(world.time)
+        if self.weights.detour > 0 and len(self.obst):
+            self.ref = self.detour(self.ref, self.x0, self.obst)
         if u_prev is None:
             # wheels from the observed (v, omega), as robotenv.dynamics.body_to_wheels
             half = (0.5 * self.scenario.robot.wheel_base) * world.velocity[:, 1]
@@ -457,6 +465,58 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
+
+    def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:
+        """References ``(n, N, 4)`` moved out of the obstacles' soft zones, around them.
+
+        A leader whose path runs through an obstacle's zone (radius ``R`` = contact radius +
+        margin + buffer, where the obstacle term starts) would pull its robot into the obstacle:
+        the robot stops at the zone's edge and waits (a local minimum of the 1 s horizon) until
+        the reference has gone far enough beyond it. Here each reference point inside the zone
+        of obstacle ``m`` at its own step is moved sideways onto the zone's edge: in the frame
+        of the leader's direction ``d`` with the lateral axis ``l`` (``d`` turned by +90 deg),
+        ``c + lon d + side sqrt(R^2 - lon^2) l`` with ``lon`` its offset along ``d`` from the
+        centre ``c``. This is continuous where the path enters and leaves the zone. ``side``
+        is chosen once per robot, obstacle and step: the side of the deepest intruding point of
+        the horizon, or, when that point is within ``R / 4`` of the centre line, the side the
+        robot itself is on. ``MPCWeights.detour`` is the fraction of the move applied. The
+        direction of motion (``ref[..., 2:]``) is left as the leader's.
+
+        Args:
+            ref: ``(n, N, 4)`` references (x, y, cos, sin) after steps 1..N.
+            x0: ``(n, 3)`` current poses.
+            obst: ``(M, N, 3)`` obstacle centres over the horizon and contact radii.
+        """
+        out = np.array(ref, dtype=np.float64, copy=True)
+        frac = self.weights.detour
+        zone = self.prm[K.P_R_OBS]
+        c, s = out[..., 2], out[..., 3]
+        for m in range(obst.shape[0]):
+            R = obst[m, :, 2] + zone  # (N,)
+            dx = out[..., 0] - obst[None, m, :, 0]
+            dy = out[..., 1] - obst[None, m, :, 1]
+            d2 = dx * dx + dy * dy
+            inside = d2 < R * R
+            if not inside.any():
+                continue
+            lon = c * dx + s * dy
+            lat = -s * dx + c * dy
+            deep = np.argmin(d2, axis=1)  # (n,)
+            rows = np.arange(out.shape[0])
+            lat_deep = lat[rows, deep]
+            # the robot's own side, in the frame of its reference at the deepest point
+            rx = x0[:, 0] - obst[m, deep, 0]
+            ry = x0[:, 1] - obst[m, deep, 1]
+            lat_robot = -s[rows, deep] * rx + c[rows, deep] * ry
+            side = np.where(np.abs(lat_deep) > 0.25 * R[deep], np.sign(lat_deep),
+                            np.where(lat_robot < 0, -1.0, 1.0))
+            lon_c = np.clip(lon, -R, R)
+            off = side[:, None] * np.sqrt(np.maximum(R * R - lon_c * lon_c, 0.0))
+            nx = obst[None, m, :, 0] + lon_c * c - off * s
+            ny = obst[None, m, :, 1] + lon_c * s + off * c
+            out[..., 0] = np.where(inside, out[..., 0] + frac * (nx - out[..., 0]), out[..., 0])
+            out[..., 1] = np.where(inside, out[..., 1] + frac * (ny - out[..., 1]), out[..., 1])
+        return out
 
     def obstacles_at(self, t: float) -> np.ndarray:
         """``(M, N, 3)`` obstacle centres after steps 1..N from time ``t`` and contact radii.

@@ -185,6 +185,44 @@ def test_moving_obstacle_predicted_over_the_horizon(t):
     assert prob.evaluate(np.zeros((1, 1, prob.n_dims)))[1][0, 0, 0] == 0.0
 
 
+@pytest.mark.parametrize("lat,robot_y,side", [(0.1, 0.0, 1.0), (-0.1, 0.5, -1.0),
+                                               (0.0, -0.3, -1.0), (0.0, 0.3, 1.0)])
+def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
+    """A straight reference along +x past an obstacle at the origin: the points inside the soft
+    zone go onto its edge at the same x, on the path's side (or the robot's when the path runs
+    through the centre line); the others stay."""
+    sc = Scenario(leaders=(Lissajous(w0=0.2),), starts=((-0.6, 0.0, 0.0),),
+                  obstacles=(Obstacle(0.0, 0.0, 0.1),), max_steps=10)
+    prob = NMPCProblem(sc, [(0,)], horizon=21)
+    R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
+    x = np.linspace(-0.5, 0.5, 21)
+    ref = np.zeros((1, 21, 4))
+    ref[0, :, 0], ref[0, :, 1], ref[0, :, 2] = x, lat, 1.0
+    out = prob.detour(ref, np.array([[-0.6, robot_y, 0.0]]), prob.obst)
+    inside = x**2 + lat**2 < R**2
+    assert inside.sum() >= 5
+    np.testing.assert_array_equal(out[0, ~inside], ref[0, ~inside])
+    np.testing.assert_allclose(out[0, inside, 0], x[inside], atol=1e-12)
+    np.testing.assert_allclose(out[0, inside, 1], side * np.sqrt(R**2 - x[inside] ** 2),
+                               atol=1e-12)
+    np.testing.assert_array_equal(out[..., 2:], ref[..., 2:])
+    half = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=0.5))
+    mid = half.detour(ref, np.array([[-0.6, robot_y, 0.0]]), half.obst)
+    np.testing.assert_allclose(mid, 0.5 * (ref + out), atol=1e-12)
+
+
+def test_detour_off_and_bounds():
+    sc = get_scenario("paper")
+    off = NMPCProblem(sc, [(0,), (1,)], weights=MPCWeights(detour=0.0))
+    on = NMPCProblem(sc, [(0,), (1,)])
+    world = _world(sc, [tuple(p) for p in sc.starts], t=0.0)
+    for prob in (off, on):
+        prob.update(world)
+    np.testing.assert_array_equal(off.ref, off._reference(0.0, world.phases))
+    with pytest.raises(ValueError, match=r"MPCWeights.detour must be in \[0, 1\], got 1.5"):
+        MPCWeights(detour=1.5)
+
+
 def test_proximity_and_right_hand_rule():
     """Two robots head-on: passing on the own right is cheaper than passing on the left."""
     sc = get_scenario("paper")
