@@ -17,7 +17,13 @@ from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.problem import MPCWeights, NMPCProblem
 from agents.optim.pso import PSOOptions
+from robotenv.leaders import reference
 from robotenv.scenario import Scenario
+
+RANK_TAU = 10.0
+"""Time constant of the tracking-error average behind ``priority="error"`` [s]."""
+RANK_HYSTERESIS = 0.25
+"""Relative margin by which the averages must contradict the order before it changes."""
 
 __all__ = [
     "MPCController", "check_choice", "check_float", "check_int", "pso_options", "safe_actions",
@@ -120,9 +126,12 @@ class MPCController(Controller):
         iterations: int,
         seed: int | None,
         coordination: str = "right-hand",
-        priority: Sequence[float] | None = None,
+        priority: Sequence[float] | str | None = None,
     ):
         super().__init__(scenario)
+        self.situation = isinstance(priority, str) and priority == "error"
+        if self.situation:
+            priority = None  # ranks from the tracking errors, set every step (_situation_ranks)
         self.horizon = check_int("horizon", horizon, 1, 100)
         self.n_particles = check_int("n_particles", n_particles, 2, 10_000)
         self.iterations = check_int("iterations", iterations, 0, 10_000)
@@ -156,6 +165,10 @@ class MPCController(Controller):
         self._rng = np.random.default_rng(s)
         self._plan: np.ndarray | None = None
         self._check: NMPCProblem | None = None
+        n = self.scenario.n_robots
+        self._ema = np.zeros(n)  # running mean of each robot's squared tracking error [m^2]
+        if self.situation:
+            self._set_ranks(np.arange(n, dtype=np.float64))
 
     def act(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None = None
@@ -166,6 +179,8 @@ class MPCController(Controller):
         self.world = world  # for _solve: what each robot knows of the others
         prob = self.problem
         prob.update(world)
+        if self.situation:
+            self._situation_ranks(world)
         prev = prob.hold() if self._plan is None else prob.shift(self._plan)
         plans, rec = self._solve(prev)
         status = rec.pop("status", "ok")
@@ -186,6 +201,38 @@ class MPCController(Controller):
             **rec,
         )
         return self._actions_dict(actions)
+
+    def _set_ranks(self, ranks: np.ndarray) -> None:
+        self.problem.set_priority(ranks)
+        self.priority = self.problem.priority
+        if self._check is not None:
+            self._check.set_priority(ranks)
+
+    def _situation_ranks(self, world) -> None:
+        """``priority="error"``: the robot that has tracked worse gets right of way.
+
+        Each robot's squared error to its leader is averaged with a time constant of
+        :data:`RANK_TAU` seconds (the robots broadcast it with their plans); the ranks follow
+        that average, so the robot that gave way at past encounters (and fell behind) is given
+        way to at the next ones and the deviations are shared instead of piling up on the
+        lowest index. The order changes only when it contradicts the averages by more than
+        :data:`RANK_HYSTERESIS` (relative) so that the roles do not flip back and forth.
+        """
+        prob = self.problem
+        lp = prob._leaders
+        lp.phase = np.asarray(world.phases, dtype=np.float64)
+        lead, _, _ = reference(lp, np.array([[world.time]]))
+        e2 = np.sum((world.pose[:, :2] - lead[0]) ** 2, axis=1)
+        self._ema += (self.scenario.dt / RANK_TAU) * (e2 - self._ema)
+        r = np.asarray(self.priority)
+        ema = self._ema
+        wrong = (r[:, None] > r[None, :]) & (ema[None, :] > (1 + RANK_HYSTERESIS) * ema[:, None]
+                                             + 1e-4)
+        if wrong.any():
+            order = np.lexsort((np.arange(len(ema)), ema))  # ascending error, index breaks ties
+            ranks = np.empty(len(ema))
+            ranks[order] = np.arange(len(ema), dtype=np.float64)
+            self._set_ranks(ranks)
 
     def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:
         """Safe fallback when the solve found nothing feasible (or returned non-finite plans).

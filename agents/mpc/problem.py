@@ -423,6 +423,13 @@ class NMPCProblem:
         p[K.P_HEAD_GATE] = w.heading_gate
         return p
 
+    def set_priority(self, priority: Sequence[float]) -> None:
+        """Change the ranks of ``coordination="priority"`` (e.g. every step) and the pair terms."""
+        self.coordination, self.priority = check_coordination(
+            self.coordination, priority, self.scenario.n_robots
+        )
+        self.pair = self._pairs()
+
     def _pairs(self) -> np.ndarray:
         """``(n, n, 2)``: soft-term weight and right-hand range of robot ``i`` against ``j``."""
         w, sc = self.weights, self.scenario
