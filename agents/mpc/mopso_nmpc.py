@@ -7,7 +7,9 @@ and a decision rule applies one plan per step.
 
 Coordination (``coordination=``, :mod:`agents.mpc.problem`): ``"priority"`` (default) keeps the
 proximity and right-hand terms in robot ``i``'s objective only against robots of higher rank
-(by default the higher index), so that the front holds the solutions in which the robot of
+(by default from the situation, ``priority="error"``: the robot that has tracked worse so far
+has right of way; ``priority=None``: the higher index), so that the front holds the solutions in
+which the robot of
 right of way continues and the other yields; ``"right-hand"`` is the symmetric rule.
 
 Decision rules (``decision=``):
@@ -99,7 +101,9 @@ class MOPSONMPC(MPCController):
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
         coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the
             module docstring).
-        priority: one rank per robot, the higher has right of way (default: the index).
+        priority: one rank per robot, the higher has right of way; ``None``: the index;
+            ``"error"`` (default): from the situation, the robot that has tracked worse so
+            far has right of way (:meth:`~agents.mpc.controller.MPCController._situation_ranks`).
         objective_weights: weights of the ``"weighted"`` rule (default equal).
         repository_size: MOPSO repository limit.
         n_div: grid divisions per objective.
@@ -128,7 +132,7 @@ class MOPSONMPC(MPCController):
         iterations: int = 40,
         weights: MPCWeights | None = None,
         coordination: str = "priority",
-        priority: Sequence[float] | None = None,
+        priority: Sequence[float] | str | None = "error",
         decision: str = "stable",
         decision_tolerance: float = 0.1,
         objective_weights: Sequence[float] | None = None,

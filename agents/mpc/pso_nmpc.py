@@ -8,8 +8,10 @@ assumed to keep its observed velocity. Nothing else is exchanged: there is no ne
 each robot's problem treats the others' predictions as fixed.
 
 Coordination (:mod:`agents.mpc.problem`). Default ``"priority"``: classic prioritized planning.
-The robot of highest rank (by default the higher index) tracks its leader and ignores the others
-in its soft cost, so its broadcast plan is simply its tracking plan; a robot of lower rank keeps
+The robot of highest rank tracks its leader and ignores the others in its soft cost (ranks by
+default from the situation, ``priority="error"``: the robot that has tracked worse so far, by a
+running mean of its squared error that each robot broadcasts with its plan, has right of way, so
+the detours are shared instead of piling up on one robot; ``priority=None`` ranks by index), so its broadcast plan is simply its tracking plan; a robot of lower rank keeps
 the soft distance (and the right-hand rule, which picks its side) against the broadcast plans
 of higher-ranked robots. At the paper's head-on crossing robot 1 continues at its leader's
 speed while robot 0 backs off and steps aside, as the paper reports for PSO-NMPC; the hard
@@ -72,7 +74,9 @@ class PSONMPC(MPCController):
         coordination: ``"priority"`` (robots give way to robots of higher rank; the paper's
             crossing), ``"lanes"``, ``"right-hand"`` or ``"symmetric"``; see
             :mod:`agents.mpc.problem`.
-        priority: one rank per robot, the higher has right of way (default: the index).
+        priority: one rank per robot, the higher has right of way; ``None``: the index;
+            ``"error"`` (default): from the situation, the robot that has tracked worse so
+            far has right of way (:meth:`~agents.mpc.controller.MPCController._situation_ranks`).
         inertia: PSO inertia, a constant or ``(start, end)`` decreasing linearly.
         c1: cognitive coefficient.
         c2: social coefficient.
@@ -96,7 +100,7 @@ class PSONMPC(MPCController):
         iterations: int = 20,
         weights: MPCWeights | None = None,
         coordination: str = "priority",
-        priority: Sequence[float] | None = None,
+        priority: Sequence[float] | str | None = "error",
         inertia: float | tuple[float, float] = 0.5,
         c1: float = 1.5,
         c2: float = 1.5,
