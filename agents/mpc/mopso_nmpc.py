@@ -9,8 +9,8 @@ Coordination (``coordination=``, :mod:`agents.mpc.problem`): ``"priority"`` (def
 proximity and right-hand terms in robot ``i``'s objective only against robots of higher rank
 (by default from the situation, ``priority="error"``: the robot that has tracked worse so far
 has right of way; ``priority=None``: the higher index), so that the front holds the solutions in
-which the robot of
-right of way continues and the other yields; ``"right-hand"`` is the symmetric rule.
+which the robot of right of way continues and the other yields; ``"right-hand"`` is the
+symmetric rule.
 
 Decision rules (``decision=``):
 

@@ -11,17 +11,18 @@ Coordination (:mod:`agents.mpc.problem`). Default ``"priority"``: classic priori
 The robot of highest rank tracks its leader and ignores the others in its soft cost (ranks by
 default from the situation, ``priority="error"``: the robot that has tracked worse so far, by a
 running mean of its squared error that each robot broadcasts with its plan, has right of way, so
-the detours are shared instead of piling up on one robot; ``priority=None`` ranks by index), so its broadcast plan is simply its tracking plan; a robot of lower rank keeps
-the soft distance (and the right-hand rule, which picks its side) against the broadcast plans
-of higher-ranked robots. At the paper's head-on crossing robot 1 continues at its leader's
-speed while robot 0 backs off and steps aside, as the paper reports for PSO-NMPC; the hard
-safety distance still binds both. Measured on ``paper`` (one lap, seeds 0-4, as
+the detours are shared instead of piling up on one robot; ``priority=None`` ranks by index), so
+its broadcast plan is simply its tracking plan; a robot of lower rank keeps the soft distance
+(and the right-hand rule, which picks its side) against the broadcast plans of higher-ranked
+robots. With ``priority=None``, at the paper's head-on crossing robot 1 continues at its
+leader's speed while robot 0 backs off and steps aside, as the paper reports for PSO-NMPC; the
+hard safety distance still binds both. Measured on ``paper`` (one lap, seeds 0-4, as
 ``scripts/reproduce_paper.py`` reports it): all 10 crossings so, robot 1 at its leader's speed
 (smoothed ratio 1.00), robot 0 backing off (ratio -1.5..-1.0), never closer than 0.328 m;
 settled RMSE 0.097 m over both robots (0.095 before, under the right-hand rule), of which the
-yielding robot 0.109-0.116 m (it makes the whole 0.3 m detour at the crossing; the robot of right of
-way 0.082 m); TV(omega) 54 rad/s and mean abs(du) 0.0033 m/s against 83 and 0.0073 under the
-right-hand rule, where both robots hesitate and deviate. ``"right-hand"`` (both robots
+yielding robot 0.109-0.116 m (it makes the whole 0.3 m detour at the crossing; the robot of
+right of way 0.082 m); TV(omega) 54 rad/s and mean abs(du) 0.0033 m/s against 83 and 0.0073
+under the right-hand rule, where both robots hesitate and deviate. ``"right-hand"`` (both robots
 avoid each other and keep right) is still available and passes head-on without deadlock too.
 
 Stale information (env disturbances ``delay_steps`` / ``drop_prob``): if robot ``i``'s
