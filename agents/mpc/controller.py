@@ -216,7 +216,9 @@ class MPCController(Controller):
         that average, so the robot that gave way at past encounters (and fell behind) is given
         way to at the next ones and the deviations are shared instead of piling up on the
         lowest index. The order changes only when it contradicts the averages by more than
-        :data:`RANK_HYSTERESIS` (relative) so that the roles do not flip back and forth.
+        :data:`RANK_HYSTERESIS` (relative), and only while every pair whose order changes is
+        farther apart than the right-hand range: the roles never swap during an encounter (a
+        swap there made both robots back off at ``paper``'s first crossing).
         """
         prob = self.problem
         lp = prob._leaders
@@ -232,7 +234,12 @@ class MPCController(Controller):
             order = np.lexsort((np.arange(len(ema)), ema))  # ascending error, index breaks ties
             ranks = np.empty(len(ema))
             ranks[order] = np.arange(len(ema), dtype=np.float64)
-            self._set_ranks(ranks)
+            # never during an encounter: a pair whose order would change must be apart
+            flip = np.sign(ranks[:, None] - ranks[None, :]) != np.sign(r[:, None] - r[None, :])
+            gap = np.linalg.norm(world.pose[:, None, :2] - world.pose[None, :, :2], axis=-1)
+            w = self.weights
+            if np.all(gap[flip] > max(w.right_hand_range, w.yield_range)):
+                self._set_ranks(ranks)
 
     def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:
         """Safe fallback when the solve found nothing feasible (or returned non-finite plans).

@@ -123,15 +123,19 @@ def test_ws_lanes_pass_the_slow_crossing_without_waiting():
 def test_priority_at_the_crossing_on_paper(name):
     """The default prioritized avoidance of PSO-NMPC and MOPSO-NMPC: the paper's crossing.
 
-    Robot 1 has right of way and keeps tracking near its leader's speed; robot 0 slows down
-    (backs off) to keep the safe distance, then passes. First crossing of ``paper`` (t = 78.5 s);
-    measured (seed 0): robot 1's smoothed speed ratio 1.00 (pso) / 0.97 (mopso), path deviation
-    1 mm; robot 0's ratio -1.4 / -1.5 (it backs off), deviation 0.30 m; distance >= 0.348 m.
+    One robot has right of way and keeps tracking near its leader's speed; the other slows down
+    (backs off) to keep the safe distance, then passes. Which one is the situation's
+    (``priority="error"``: the robot that has tracked worse so far); with index ranks robot 1
+    had right of way (measured, seed 0: its smoothed speed ratio 1.00 (pso) / 0.97 (mopso), path
+    deviation 1 mm; robot 0's ratio -1.4 / -1.5, deviation 0.30 m). First crossing of ``paper``
+    (t = 78.5 s).
     """
     ep = run_episode(name, "paper", 0, steps=950)
     (b,) = metrics.crossing_behaviour(ep)
-    assert b.min_speed_ratio[1] >= 0.8 > 0.5 > b.min_speed_ratio[0]
-    assert b.max_path_deviation[1] < 0.02 < 0.1 < b.max_path_deviation[0]
+    way = int(np.argmax(b.min_speed_ratio))
+    other = 1 - way
+    assert b.min_speed_ratio[way] >= 0.8 > 0.5 > b.min_speed_ratio[other]
+    assert b.max_path_deviation[way] < 0.02 < 0.1 < b.max_path_deviation[other]
     assert b.min_robot_distance >= get_scenario("paper").safety_distance
     assert np.all(b.longest_standstill <= MAX_STANDSTILL)
 
