@@ -227,3 +227,55 @@ def test_prioritized_decision_gives_right_of_way():
         # the applied plan is not dominated by any member of the front
         from agents.optim import pareto
         assert not np.any(pareto.dominates(res.front_F, res.objectives, G, G[res.chosen]))
+
+
+def _world_at(sc, poses, t):
+    from agents.base import WorldView
+
+    phases = np.array([lead.phase for lead in sc.leaders])
+    return WorldView(np.array(poses, float), np.zeros((len(poses), 2)), t, phases)
+
+
+def test_situation_priority_gives_way_to_the_robot_that_tracked_worse():
+    """``priority="error"``: ranks follow the running mean of the squared tracking error, change
+    only beyond the hysteresis, and never while the robots whose order changes are close."""
+    from agents.mpc.controller import RANK_TAU
+    from robotenv.leaders import reference
+
+    sc = robotenv.get_scenario("ring-3")
+    ctrl = PSONMPC(sc, seed=0)
+    assert ctrl.priority == (0.0, 1.0, 2.0)  # index order until the errors say otherwise
+    lead, _, _ = reference(sc.leaders, 0.0)
+    far = np.array(lead)
+    poses = [(*p, 0.0) for p in far]
+    poses[2] = (far[2, 0] + 0.3, far[2, 1], 0.0)  # robot 2 is 0.3 m off its leader
+    ctrl._situation_ranks(_world_at(sc, poses, 0.0))
+    np.testing.assert_allclose(ctrl._ema, [0.0, 0.0, sc.dt / RANK_TAU * 0.09])
+    assert ctrl.priority == (0.0, 1.0, 2.0)  # robot 2 already has right of way
+    poses = [(*p, 0.0) for p in far]
+    poses[0] = (far[0, 0] + 0.5, far[0, 1], 0.0)  # now robot 0 is far off
+    for _ in range(20):
+        ctrl._situation_ranks(_world_at(sc, poses, 0.0))
+    gaps = np.linalg.norm(np.array(poses)[:, None, :2] - np.array(poses)[None, :, :2], axis=-1)
+    assert gaps[0, 1:].min() > ctrl.weights.right_hand_range  # apart: the order may change
+    assert ctrl._ema[0] > 1.25 * ctrl._ema[2]
+    assert ctrl.priority == (2.0, 0.0, 1.0)  # robot 0 worst, robot 1 best
+    assert ctrl.problem.pair[0, 1, 0] == 0.0 and ctrl.problem.pair[1, 0, 0] == 1.0
+
+
+def test_situation_priority_does_not_swap_during_an_encounter():
+    from robotenv.leaders import reference
+
+    sc = robotenv.get_scenario("paper")
+    ctrl = PSONMPC(sc, seed=0)
+    lead, _, _ = reference(sc.leaders, 0.0)
+    # robot 0 0.5 m off its leader but 0.4 m from robot 1: no swap; apart: swap
+    for gap, swapped in ((0.4, False), (1.5, True)):
+        ctrl.reset(0)
+        p1 = (*lead[1], 0.0)
+        p0 = (lead[1][0] + gap, lead[1][1], 0.0)
+        assert np.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1]) > 0.2
+        for _ in range(30):
+            ctrl._situation_ranks(_world_at(sc, [p0, p1], 0.0))
+        assert (ctrl.priority == (1.0, 0.0)) is swapped
+        assert ctrl.problem.priority == ctrl.priority

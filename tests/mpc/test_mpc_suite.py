@@ -1,0 +1,29 @@
+"""Closed loop on scenarios of the suite's ``train`` split (slow): no contact, no long standstill.
+
+The disturbance level is the one the defaults were chosen at (reset noise: start 0.05 m,
+heading 0.3 rad, phase 0.2 rad; own-position noise 0.01 m, wheel noise 0.02 m/s, the others'
+information one step old). The scenarios: a moving obstacle crossing the paths (train/2), a
+leader passing through an obstacle's zone where the robot used to wait 10 s and then reverse at
+-0.7 m/s (train/26), four moving obstacles (train/25) and two slow leaders that stay 0.11-0.2 m
+apart (closer than the safety distance) for the whole episode (train/7).
+"""
+
+import pytest
+
+from harness.runner import run_episode
+from robotenv import metrics
+
+RESET = {"start_noise": 0.05, "heading_noise": 0.3, "phase_noise": 0.2, "obs_noise": 0.01,
+         "actuation_noise": 0.02, "delay_steps": 1}
+MAX_STANDSTILL = 3.0  # [s], the suite's success bar
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["pso", "mopso", "ws"])
+@pytest.mark.parametrize("k", [2, 7, 25, 26])
+def test_train_scenarios_without_contact_or_long_standstill(name, k):
+    ep = run_episode(name, f"suite:v1/train/{k}", 0, reset_options=RESET)
+    assert metrics.collisions(ep)["total"] == 0
+    assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
+    rmse = metrics.tracking_rmse(ep, after=metrics.resolve_settling_time(ep))
+    print(f"{name} train/{k}: settled RMSE per robot {rmse.round(3)}")
