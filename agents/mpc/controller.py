@@ -216,9 +216,11 @@ class MPCController(Controller):
         that average, so the robot that gave way at past encounters (and fell behind) is given
         way to at the next ones and the deviations are shared instead of piling up on the
         lowest index. The order changes only when it contradicts the averages by more than
-        :data:`RANK_HYSTERESIS` (relative), and only while every pair whose order changes is
-        farther apart than the right-hand range: the roles never swap during an encounter (a
-        swap there made both robots back off at ``paper``'s first crossing).
+        :data:`RANK_HYSTERESIS` (relative), and not while a pair whose order changes is in a
+        head-on encounter (closer than the right-hand range, leaders coming towards each other):
+        a swap there made both robots back off at ``paper``'s first crossing. Robots that
+        follow each other or run side by side may swap, so that two leaders closer than the
+        safety distance for a long time share the deviation by turns.
         """
         prob = self.problem
         lp = prob._leaders
@@ -234,11 +236,15 @@ class MPCController(Controller):
             order = np.lexsort((np.arange(len(ema)), ema))  # ascending error, index breaks ties
             ranks = np.empty(len(ema))
             ranks[order] = np.arange(len(ema), dtype=np.float64)
-            # never during an encounter: a pair whose order would change must be apart
+            # never during a head-on encounter: a pair whose order would change must be apart
+            # or have leaders that do not come towards each other
             flip = np.sign(ranks[:, None] - ranks[None, :]) != np.sign(r[:, None] - r[None, :])
             gap = np.linalg.norm(world.pose[:, None, :2] - world.pose[None, :, :2], axis=-1)
+            head = prob.ref[:, 0, 2:4]
+            onc = -(head @ head.T)
             w = self.weights
-            if np.all(gap[flip] > max(w.right_hand_range, w.yield_range)):
+            near = (gap <= max(w.right_hand_range, w.yield_range)) & (onc > 0)
+            if not np.any(flip & near):
                 self._set_ranks(ranks)
 
     def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:

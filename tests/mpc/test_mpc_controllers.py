@@ -264,18 +264,25 @@ def test_situation_priority_gives_way_to_the_robot_that_tracked_worse():
 
 
 def test_situation_priority_does_not_swap_during_an_encounter():
+    """At ``paper``'s crossing (leaders head-on) the roles hold while the robots are close."""
+    import math
+
     from robotenv.leaders import reference
 
     sc = robotenv.get_scenario("paper")
     ctrl = PSONMPC(sc, seed=0)
-    lead, _, _ = reference(sc.leaders, 0.0)
-    # robot 0 0.5 m off its leader but 0.4 m from robot 1: no swap; apart: swap
+    t = math.pi / (2 * sc.leaders[0].w0)  # the leaders meet, coming towards each other
+    lead, vel, _ = reference(sc.leaders, t)
+    assert vel[0] @ vel[1] < 0
+    # robot 0 is 0.5 m off its leader, robot 1 on its own; 0.4 m apart: no swap; apart: swap
     for gap, swapped in ((0.4, False), (1.5, True)):
         ctrl.reset(0)
         p1 = (*lead[1], 0.0)
         p0 = (lead[1][0] + gap, lead[1][1], 0.0)
         assert np.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1]) > 0.2
+        world = _world_at(sc, [p0, p1], t)
+        ctrl.problem.update(world)
         for _ in range(30):
-            ctrl._situation_ranks(_world_at(sc, [p0, p1], 0.0))
+            ctrl._situation_ranks(world)
         assert (ctrl.priority == (1.0, 0.0)) is swapped
         assert ctrl.problem.priority == ctrl.priority
