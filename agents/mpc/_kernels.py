@@ -84,6 +84,9 @@ P_HEAD_LOOK = 18  # look-ahead of the heading's line-of-sight target [m] (0: the
 P_HEAD_GATE = 19  # tracking error [m] at which the heading weight has halved (0: no gate)
 N_PRM = 20
 
+REACH_MARGIN = 1e-6
+"""Slack [m] of the travel bound that skips far obstacles and robot pairs (rounding: ~1e-15)."""
+
 
 
 # --- dynamics twin -----------------------------------------------------------------------------
@@ -216,6 +219,13 @@ def _eval_swarm(
 
     ``X`` are decision vectors of sub-problem ``b``; ``pos (P, C, N, 2)`` is scratch for the
     candidates' positions and ``cs0 (n, 2)`` holds the cos/sin of the current headings.
+
+    Terms that are zero for a physical reason are skipped, not computed: a candidate's robot
+    stays within ``reach = dt * sum_k |v_k|`` of its current position (every step's chord is at
+    most ``|v| dt``), so an obstacle whose predicted centre stays farther than ``reach`` plus its
+    soft zone from that position never enters the ``d2 < rs^2`` branch; the same bound skips far
+    robot pairs in :func:`_pair_costs`. A skipped term would have added exactly 0.0, so the
+    results are bit-identical (the bound keeps a margin of :data:`REACH_MARGIN`).
     """
     P = X.shape[0]
     C = ctrl.shape[1]
@@ -234,10 +244,36 @@ def _eval_swarm(
     w_head = prm[P_W_HEAD]
     look = prm[P_HEAD_LOOK]
     gate = prm[P_HEAD_GATE]
+    reach = np.empty((P, C))
+    near = np.empty(M, dtype=np.int64)
+    # closest approach of each obstacle's predicted centre to each controlled robot's position
+    dmin = np.empty((C, M))
+    for c in range(C):
+        i = ctrl[b, c]
+        for m in range(M):
+            best = np.inf
+            for k in range(N):
+                dx = obst[m, k, 0] - x0[i, 0]
+                dy = obst[m, k, 1] - x0[i, 1]
+                d = math.sqrt(dx * dx + dy * dy) - obst[m, k, 2]
+                if d < best:
+                    best = d
+            dmin[c, m] = best
     for p in range(P):
         for c in range(C):
             i = ctrl[b, c]
             base = c * nblk * 2
+            travel = 0.0
+            for k in range(N):
+                bk = blk[k]
+                travel += abs(X[p, base + 2 * bk] + X[p, base + 2 * bk + 1])
+            rch = 0.5 * dt * travel * (1.0 + 1e-9) + REACH_MARGIN
+            reach[p, c] = rch
+            n_near = 0
+            for m in range(M):
+                if dmin[c, m] - rch < r_obs:
+                    near[n_near] = m
+                    n_near += 1
             x = x0[i, 0]
             y = x0[i, 1]
             cc = cs0[i, 0]
@@ -304,7 +340,8 @@ def _eval_swarm(
                     inv = 1.0 / math.sqrt(look * look + lat * lat)
                     hx, hy = (look * hx - lat * hy) * inv, (look * hy + lat * hx) * inv
                 head += 1.0 - (cc * hx + ss * hy)
-                for m in range(M):
+                for a in range(n_near):
+                    m = near[a]
                     dx = x - obst[m, k, 0]
                     dy = y - obst[m, k, 1]
                     d2 = dx * dx + dy * dy
@@ -319,16 +356,18 @@ def _eval_swarm(
             F[p, c] = track + w_hi * head + r_u * eff + r_du * rate + w_obs * obs
             G[p, c] = hard
     if n > 1:
-        _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G)
+        _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G)
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G):
+def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
     """Add robot-robot proximity, right-hand rule and hard distance terms to ``F`` and ``G``.
 
     The soft terms (proximity, right-hand rule) of robot ``i`` against ``j`` are scaled by
     ``pair[i, j, 0]`` and the right-hand rule acts below ``pair[i, j, 1]`` (the coordination of
     :class:`agents.mpc.problem.NMPCProblem`); the hard distance violation counts for every pair.
+    Every term needs ``d < pair[i, j, 1]``; a candidate whose pair cannot come that close (the
+    start distance minus both robots' ``reach``, see :func:`_eval_swarm`) is skipped.
     """
     P = pos.shape[0]
     C = ctrl.shape[1]
@@ -350,7 +389,26 @@ def _pair_costs(b, ctrl, ref, fixed, pair, prm, pos, F, G):
             for c2 in range(C):
                 if ctrl[b, c2] == j:
                     cj = c2
+            # closest approach of j's start (controlled) or predicted positions (fixed) to
+            # i's current position
+            if cj >= 0:
+                dx = x0[j, 0] - x0[i, 0]
+                dy = x0[j, 1] - x0[i, 1]
+                start = math.sqrt(dx * dx + dy * dy)
+            else:
+                start = np.inf
+                for k in range(N):
+                    dx = fixed[b, j, k, 0] - x0[i, 0]
+                    dy = fixed[b, j, k, 1] - x0[i, 1]
+                    d = math.sqrt(dx * dx + dy * dy)
+                    if d < start:
+                        start = d
             for p in range(P):
+                gap = start - reach[p, c]
+                if cj >= 0:
+                    gap -= reach[p, cj]
+                if gap > side_range:
+                    continue
                 prox = 0.0
                 side = 0.0
                 hard = 0.0
