@@ -166,10 +166,11 @@ class MPCWeights:
     priority (``coordination="priority"``) [m]."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
-    detour: float = 1.0
+    detour: float = 0.5
     """Fraction in [0, 1] of the way by which reference points inside an obstacle's soft zone
     are moved onto its edge, around the obstacle (:meth:`NMPCProblem.detour`); 0 tracks the
-    leader itself."""
+    leader itself. Half way is enough to lead the robot round (the obstacle term does the
+    rest) and keeps it nearer its leader than the full move."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -193,7 +193,7 @@ def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
     through the centre line); the others stay."""
     sc = Scenario(leaders=(Lissajous(w0=0.2),), starts=((-0.6, 0.0, 0.0),),
                   obstacles=(Obstacle(0.0, 0.0, 0.1),), max_steps=10)
-    prob = NMPCProblem(sc, [(0,)], horizon=21)
+    prob = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=1.0))
     R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
     x = np.linspace(-0.5, 0.5, 21)
     ref = np.zeros((1, 21, 4))
