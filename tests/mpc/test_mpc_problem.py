@@ -355,3 +355,46 @@ def test_symmetric_coordination_has_no_side_rule_and_no_lanes():
     plain = NMPCProblem(sc, [(0,), (1,)], coordination="right-hand")
     np.testing.assert_array_equal(prob._reference_at(times, np.zeros(2)),
                                   plain._reference_at(times, np.zeros(2)))
+
+
+# --- skipped far terms ---------------------------------------------------------------------------
+def test_far_obstacles_and_pairs_skipped_exactly():
+    """The kernel's travel bound skips only terms that are zero: its obstacle and pair sums
+    equal a direct sum over every obstacle, pair and step of the candidates' positions."""
+    sc = get_scenario("suite:v1/test/16")
+    n = sc.n_robots
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0)
+    prob = NMPCProblem(sc, [tuple(range(n))], weights=w, coordination="symmetric")
+    rng = np.random.default_rng(3)
+    # robots on a line at spacings around the bound (2 * vmax * N * dt + range)
+    xs = np.cumsum(rng.uniform(0.3, 4.0, n))
+    prob.update(_world(sc, [(x, 0.1 * k, rng.uniform(-3, 3)) for k, x in enumerate(xs)]))
+    obst = np.ascontiguousarray(np.zeros((8, prob.obst.shape[1], 3)))
+    obst[:, :, 0] = rng.uniform(xs[0] - 2.0, xs[-1] + 2.0, 8)[:, None]
+    obst[:, :, 1] = rng.uniform(-1.5, 1.5, 8)[:, None]
+    obst[:, :, 2] = 0.2
+    prob.obst = obst
+    X = rng.uniform(prob.lower, prob.upper, (1, 200, prob.n_dims))
+    prob.repair(X)
+    X[0, 100:] *= 2.5  # unrepaired candidates travel farther: the bound still holds
+    F, G = prob.evaluate(X)
+    plans = prob.expand(X[0])  # (P, n, N, 2)
+    P, N = plans.shape[0], plans.shape[2]
+    pos = K.rollout(np.tile(prob.x0, (P, 1)), plans.reshape(P * n, N, 2),
+                    sc.robot.wheel_base, sc.dt).reshape(P, n, N, 3)[..., :2]
+    prm = prob.prm
+    d = np.linalg.norm(pos[:, :, None] - obst[None, None, :, :, :2], axis=-1)  # (P, n, M, N)
+    rs = obst[None, None, :, :, 2] + prm[K.P_R_OBS]
+    rh = obst[None, None, :, :, 2] + prm[K.P_H_OBS]
+    obs = np.where(d < rs, (rs - d) ** 2, 0.0).sum(axis=(2, 3))
+    hard = np.where((d < rs) & (d < rh), rh - d, 0.0).sum(axis=(2, 3))
+    dp = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)  # (P, n, n, N)
+    rng_ = prob.pair[None, :, :, 1, None]
+    inside = (dp < rng_) & (dp < prm[K.P_D_PROX]) & ~np.eye(n, dtype=bool)[None, :, :, None]
+    prox = np.where(inside, (prm[K.P_D_PROX] - dp) ** 2, 0.0)
+    prox = (prob.pair[None, :, :, 0] * prox.sum(axis=3)).sum(axis=2)
+    hard += np.where(inside & (dp < prm[K.P_D_HARD]), prm[K.P_D_HARD] - dp, 0.0).sum(axis=(2, 3))
+    assert obs.max() > 0 and prox.max() > 0 and (obs == 0).any() and (prox == 0).any()
+    np.testing.assert_allclose(F[0], prm[K.P_W_OBS] * obs + prm[K.P_W_PROX] * prox,
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(G[0], hard, rtol=1e-9, atol=1e-12)
