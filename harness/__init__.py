@@ -16,7 +16,9 @@ A layer above both packages, one job per module:
 * :mod:`harness.suite_eval`: evaluation over a suite split and robustness sweeps;
   :mod:`harness.suite_report` and :mod:`harness.robustness` its tables and figure;
   :mod:`harness.suite_cli` its command-line options.
-* :mod:`harness.paper`: the paper's claims, Table 1 and its reproduction.
+* :mod:`harness.paper`: the paper's claims per variant, Table 1 and its reproduction;
+  :mod:`harness.stats`: the intervals over episodes and the verdict rule it uses;
+  :mod:`harness.readme`: the README section generated from its output.
 * :mod:`harness.cli`: the command line (``python -m harness``, ``robotenv-evaluate``);
   :mod:`harness.args`: the argument checks it shares with the paper's command line.
 

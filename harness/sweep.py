@@ -13,6 +13,7 @@ and only the parent decides what happens.
 from __future__ import annotations
 
 import contextlib
+import logging
 import signal
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -218,12 +219,19 @@ def _run_ray(tasks: Sequence[EpisodeTask], workers: int, ray_address: str | None
     ray = import_ray()
     started = False
     if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "logging_level": logging.WARNING}
         if ray_address:
             kwargs["address"] = ray_address
         else:
             kwargs["num_cpus"] = workers
+        # ray.init installs its own SIGTERM handler in the driver (it logs and aborts, exit 134,
+        # so no summary is written); put back the handlers that were in force before
+        handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         ray.init(**kwargs)
+        for s, h in handlers.items():
+            if h is not None:
+                signal.signal(s, h)
         started = True
     pending: list[Any] = []
     try:
