@@ -18,12 +18,14 @@ after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k``
     J_i = sum_{k=1}^{N-1} q |p_k - r_k|^2 + q_N |p_N - r_N|^2            tracking, terminal F
         + w_head g(e_0) sum_{k=1}^{N} (1 - cos(theta_k - psi_k))           heading
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
-        + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m|)^2          obstacle intrusion
+        + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m,k|)^2        obstacle intrusion
         + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
         + w_side sum_k sum_j rhr(p_k, psi_k, p^j_k, psi^j_k)              right-hand rule
 
-with ``psi_k`` the leader's direction of motion, ``R_m`` the contact radius (obstacle radius +
-robot radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
+with ``psi_k`` the leader's direction of motion, ``o_m,k`` obstacle ``m``'s centre at
+``t + k dt`` (moving obstacles follow the scenario's known motion, see
+:meth:`NMPCProblem.obstacles_at`), ``R_m`` the contact radius (obstacle radius + robot
+radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
 prediction (the candidate's own if ``j`` is controlled by the same sub-problem, else the fixed
 prediction). The hard limits -- obstacle contact radius plus the scenario's ``obstacle_margin``
 and the robots' ``safety_distance`` -- are returned separately as violations ``G`` [m summed
@@ -114,6 +116,7 @@ import numpy as np
 from agents.base import WorldView
 from agents.mpc import _kernels as K
 from robotenv.leaders import LeaderParams, reference
+from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
 __all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "MPCWeights", "NMPCProblem", "avoidance",
@@ -163,6 +166,11 @@ class MPCWeights:
     priority (``coordination="priority"``) [m]."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
+    detour: float = 0.5
+    """Fraction in [0, 1] of the way by which reference points inside an obstacle's soft zone
+    are moved onto its edge, around the obstacle (:meth:`NMPCProblem.detour`); 0 tracks the
+    leader itself. Half way is enough to lead the robot round (the obstacle term does the
+    rest) and keeps it nearer its leader than the full move."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -174,10 +182,12 @@ class MPCWeights:
         for name in ("right_hand_range", "yield_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.detour > 1:
+            raise ValueError(f"MPCWeights.detour must be in [0, 1], got {self.detour!r}")
 
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
-                           right_hand=0.0)
+                           right_hand=0.0, detour=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -323,9 +333,13 @@ class NMPCProblem:
         self.block_start = np.searchsorted(self.blk, np.arange(self.n_blocks)).astype(np.int64)
         self.block_len = np.bincount(self.blk, minlength=self.n_blocks).astype(np.float64)
         rb = scenario.robot
-        self.obst = np.array(
+        self._motion = ObstacleMotion(scenario.obstacles)
+        obst = np.array(
             [[o.x, o.y, o.radius + rb.radius] for o in scenario.obstacles], dtype=np.float64
-        ).reshape(-1, 3)
+        ).reshape(-1, 1, 3)
+        self.obst = np.ascontiguousarray(np.repeat(obst, horizon, axis=1))
+        """``(M, N, 3)``: each obstacle's predicted centre after steps 1..N and its contact
+        radius (obstacle + robot radius); set by :meth:`update` when obstacles move."""
         self._leaders = LeaderParams(scenario.leaders)
         self._table: tuple | None = None
         self._times = scenario.dt * np.arange(1, horizon + 1, dtype=np.float64)
@@ -410,6 +424,13 @@ class NMPCProblem:
         p[K.P_HEAD_GATE] = w.heading_gate
         return p
 
+    def set_priority(self, priority: Sequence[float]) -> None:
+        """Change the ranks of ``coordination="priority"`` (e.g. every step) and the pair terms."""
+        self.coordination, self.priority = check_coordination(
+            self.coordination, priority, self.scenario.n_robots
+        )
+        self.pair = self._pairs()
+
     def _pairs(self) -> np.ndarray:
         """``(n, n, 2)``: soft-term weight and right-hand range of robot ``i`` against ``j``."""
         w, sc = self.weights, self.scenario
@@ -439,6 +460,10 @@ class NMPCProblem:
         """
         self.x0 = np.ascontiguousarray(world.pose, dtype=np.float64)
         self.ref = self._reference(world.time, np.asarray(world.phases, dtype=np.float64))
+        if not self._motion.static:
+            self.obst = self.obstacles_at(world.time)
+        if self.weights.detour > 0 and len(self.obst):
+            self.ref = self.detour(self.ref, self.x0, self.obst)
         if u_prev is None:
             # wheels from the observed (v, omega), as robotenv.dynamics.body_to_wheels
             half = (0.5 * self.scenario.robot.wheel_base) * world.velocity[:, 1]
@@ -448,6 +473,73 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
+
+    def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:
+        """References ``(n, N, 4)`` moved out of the obstacles' soft zones, around them.
+
+        A leader whose path runs through an obstacle's zone (radius ``R`` = contact radius +
+        margin + buffer, where the obstacle term starts) would pull its robot into the obstacle:
+        the robot stops at the zone's edge and waits (a local minimum of the 1 s horizon) until
+        the reference has gone far enough beyond it. Here each reference point inside the zone
+        of obstacle ``m`` at its own step is moved sideways onto the zone's edge: in the frame
+        of the leader's direction ``d`` with the lateral axis ``l`` (``d`` turned by +90 deg),
+        ``c + lon d + side sqrt(R^2 - lon^2) l`` with ``lon`` its offset along ``d`` from the
+        centre ``c``. This is continuous where the path enters and leaves the zone. ``side``
+        is chosen once per robot, obstacle and step: the side of the deepest intruding point of
+        the horizon, or, when that point is within ``R / 4`` of the centre line, the side the
+        robot itself is on. ``MPCWeights.detour`` is the fraction of the move applied. The
+        direction of motion (``ref[..., 2:]``) is left as the leader's.
+
+        Args:
+            ref: ``(n, N, 4)`` references (x, y, cos, sin) after steps 1..N.
+            x0: ``(n, 3)`` current poses.
+            obst: ``(M, N, 3)`` obstacle centres over the horizon and contact radii.
+        """
+        out = np.array(ref, dtype=np.float64, copy=True)
+        frac = self.weights.detour
+        zone = self.prm[K.P_R_OBS]
+        c, s = out[..., 2], out[..., 3]
+        for m in range(obst.shape[0]):
+            R = obst[m, :, 2] + zone  # (N,)
+            dx = out[..., 0] - obst[None, m, :, 0]
+            dy = out[..., 1] - obst[None, m, :, 1]
+            d2 = dx * dx + dy * dy
+            inside = d2 < R * R
+            if not inside.any():
+                continue
+            lon = c * dx + s * dy
+            lat = -s * dx + c * dy
+            deep = np.argmin(d2, axis=1)  # (n,)
+            rows = np.arange(out.shape[0])
+            lat_deep = lat[rows, deep]
+            # the robot's own side, in the frame of its reference at the deepest point
+            rx = x0[:, 0] - obst[m, deep, 0]
+            ry = x0[:, 1] - obst[m, deep, 1]
+            lat_robot = -s[rows, deep] * rx + c[rows, deep] * ry
+            side = np.where(np.abs(lat_deep) > 0.25 * R[deep], np.sign(lat_deep),
+                            np.where(lat_robot < 0, -1.0, 1.0))
+            lon_c = np.clip(lon, -R, R)
+            off = side[:, None] * np.sqrt(np.maximum(R * R - lon_c * lon_c, 0.0))
+            nx = obst[None, m, :, 0] + lon_c * c - off * s
+            ny = obst[None, m, :, 1] + lon_c * s + off * c
+            out[..., 0] = np.where(inside, out[..., 0] + frac * (nx - out[..., 0]), out[..., 0])
+            out[..., 1] = np.where(inside, out[..., 1] + frac * (ny - out[..., 1]), out[..., 1])
+        return out
+
+    def obstacles_at(self, t: float) -> np.ndarray:
+        """``(M, N, 3)`` obstacle centres after steps 1..N from time ``t`` and contact radii.
+
+        Moving obstacles are predicted with the scenario's own motion
+        (:func:`robotenv.obstacles.obstacle_states` at ``t + k dt``): the controller is built
+        from the same :class:`~robotenv.scenario.Scenario` as the env, so the prediction is
+        exact, including the turns of a ping-pong line and the curve of a Lissajous path that a
+        constant-velocity extrapolation of the observed velocity would miss.
+        """
+        pos, _ = self._motion.states(t + self._times)  # (N, M, 2)
+        out = np.empty_like(self.obst)
+        out[..., :2] = pos.transpose(1, 0, 2)
+        out[..., 2] = self.obst[:, :1, 2]
+        return out
 
     def _reference(self, t: float, phases: np.ndarray) -> np.ndarray:
         """``(n, N, 4)`` reference position and direction of motion after steps 1..N.

@@ -155,6 +155,74 @@ def test_obstacle_terms_and_hard_violation():
     assert F[0, 2, 0] > F[0, 1, 0] > 0 or F[0, 1, 0] == 0
 
 
+@pytest.mark.parametrize("t", [0.0, 1.3])
+def test_moving_obstacle_predicted_over_the_horizon(t):
+    """A line obstacle approaching a robot at rest: its predicted centre is the scenario's
+    motion at t + k dt, and standing still violates the margin only in the steps it arrives."""
+    from robotenv.obstacles import obstacle_states
+
+    moving = Obstacle(1.0 + 0.2 * t, 0.0, 0.1, motion="line", vx=-0.2, vy=0.0)
+    sc = Scenario(
+        leaders=(Lissajous(w0=0.2),), starts=((0.0, 0.0, 0.0),), obstacles=(moving,),
+        max_steps=10,
+    )
+    prob = NMPCProblem(sc, [(0,)], horizon=40, weights=MPCWeights(tracking=0, terminal=0))
+    prob.update(_world(sc, [(0.0, 0.0, 0.0)], t=t))
+    pos, _ = obstacle_states(sc.obstacles, t + sc.dt * np.arange(1, 41))
+    np.testing.assert_array_equal(prob.obst[0, :, :2], pos[:, 0])
+    # centre at 1.0 - 0.2 (k + 1) dt: contact radius 0.1 + robot radius, plus the margin
+    rh = 0.1 + sc.robot.radius + sc.obstacle_margin
+    k = np.arange(1, 41)
+    d = 1.0 - 0.2 * k * sc.dt
+    want = np.sum(np.maximum(rh - d, 0.0))
+    assert want > 0
+    _, G = prob.evaluate(np.zeros((1, 1, prob.n_dims)))
+    assert G[0, 0, 0] == pytest.approx(want, rel=1e-9)
+    # the same obstacle held static at its centre at t never reaches the robot
+    still = sc.replace(obstacles=(Obstacle(moving.x - 0.2 * t, 0.0, 0.1),))
+    prob = NMPCProblem(still, [(0,)], horizon=40, weights=MPCWeights(tracking=0, terminal=0))
+    prob.update(_world(still, [(0.0, 0.0, 0.0)], t=t))
+    assert prob.evaluate(np.zeros((1, 1, prob.n_dims)))[1][0, 0, 0] == 0.0
+
+
+@pytest.mark.parametrize("lat,robot_y,side", [(0.1, 0.0, 1.0), (-0.1, 0.5, -1.0),
+                                               (0.0, -0.3, -1.0), (0.0, 0.3, 1.0)])
+def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
+    """A straight reference along +x past an obstacle at the origin: the points inside the soft
+    zone go onto its edge at the same x, on the path's side (or the robot's when the path runs
+    through the centre line); the others stay."""
+    sc = Scenario(leaders=(Lissajous(w0=0.2),), starts=((-0.6, 0.0, 0.0),),
+                  obstacles=(Obstacle(0.0, 0.0, 0.1),), max_steps=10)
+    prob = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=1.0))
+    R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
+    x = np.linspace(-0.5, 0.5, 21)
+    ref = np.zeros((1, 21, 4))
+    ref[0, :, 0], ref[0, :, 1], ref[0, :, 2] = x, lat, 1.0
+    out = prob.detour(ref, np.array([[-0.6, robot_y, 0.0]]), prob.obst)
+    inside = x**2 + lat**2 < R**2
+    assert inside.sum() >= 5
+    np.testing.assert_array_equal(out[0, ~inside], ref[0, ~inside])
+    np.testing.assert_allclose(out[0, inside, 0], x[inside], atol=1e-12)
+    np.testing.assert_allclose(out[0, inside, 1], side * np.sqrt(R**2 - x[inside] ** 2),
+                               atol=1e-12)
+    np.testing.assert_array_equal(out[..., 2:], ref[..., 2:])
+    half = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=0.5))
+    mid = half.detour(ref, np.array([[-0.6, robot_y, 0.0]]), half.obst)
+    np.testing.assert_allclose(mid, 0.5 * (ref + out), atol=1e-12)
+
+
+def test_detour_off_and_bounds():
+    sc = get_scenario("paper")
+    off = NMPCProblem(sc, [(0,), (1,)], weights=MPCWeights(detour=0.0))
+    on = NMPCProblem(sc, [(0,), (1,)])
+    world = _world(sc, [tuple(p) for p in sc.starts], t=0.0)
+    for prob in (off, on):
+        prob.update(world)
+    np.testing.assert_array_equal(off.ref, off._reference(0.0, world.phases))
+    with pytest.raises(ValueError, match=r"MPCWeights.detour must be in \[0, 1\], got 1.5"):
+        MPCWeights(detour=1.5)
+
+
 def test_proximity_and_right_hand_rule():
     """Two robots head-on: passing on the own right is cheaper than passing on the left."""
     sc = get_scenario("paper")
@@ -287,3 +355,46 @@ def test_symmetric_coordination_has_no_side_rule_and_no_lanes():
     plain = NMPCProblem(sc, [(0,), (1,)], coordination="right-hand")
     np.testing.assert_array_equal(prob._reference_at(times, np.zeros(2)),
                                   plain._reference_at(times, np.zeros(2)))
+
+
+# --- skipped far terms ---------------------------------------------------------------------------
+def test_far_obstacles_and_pairs_skipped_exactly():
+    """The kernel's travel bound skips only terms that are zero: its obstacle and pair sums
+    equal a direct sum over every obstacle, pair and step of the candidates' positions."""
+    sc = get_scenario("suite:v1/test/16")
+    n = sc.n_robots
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0)
+    prob = NMPCProblem(sc, [tuple(range(n))], weights=w, coordination="symmetric")
+    rng = np.random.default_rng(3)
+    # robots on a line at spacings around the bound (2 * vmax * N * dt + range)
+    xs = np.cumsum(rng.uniform(0.3, 4.0, n))
+    prob.update(_world(sc, [(x, 0.1 * k, rng.uniform(-3, 3)) for k, x in enumerate(xs)]))
+    obst = np.ascontiguousarray(np.zeros((8, prob.obst.shape[1], 3)))
+    obst[:, :, 0] = rng.uniform(xs[0] - 2.0, xs[-1] + 2.0, 8)[:, None]
+    obst[:, :, 1] = rng.uniform(-1.5, 1.5, 8)[:, None]
+    obst[:, :, 2] = 0.2
+    prob.obst = obst
+    X = rng.uniform(prob.lower, prob.upper, (1, 200, prob.n_dims))
+    prob.repair(X)
+    X[0, 100:] *= 2.5  # unrepaired candidates travel farther: the bound still holds
+    F, G = prob.evaluate(X)
+    plans = prob.expand(X[0])  # (P, n, N, 2)
+    P, N = plans.shape[0], plans.shape[2]
+    pos = K.rollout(np.tile(prob.x0, (P, 1)), plans.reshape(P * n, N, 2),
+                    sc.robot.wheel_base, sc.dt).reshape(P, n, N, 3)[..., :2]
+    prm = prob.prm
+    d = np.linalg.norm(pos[:, :, None] - obst[None, None, :, :, :2], axis=-1)  # (P, n, M, N)
+    rs = obst[None, None, :, :, 2] + prm[K.P_R_OBS]
+    rh = obst[None, None, :, :, 2] + prm[K.P_H_OBS]
+    obs = np.where(d < rs, (rs - d) ** 2, 0.0).sum(axis=(2, 3))
+    hard = np.where((d < rs) & (d < rh), rh - d, 0.0).sum(axis=(2, 3))
+    dp = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)  # (P, n, n, N)
+    rng_ = prob.pair[None, :, :, 1, None]
+    inside = (dp < rng_) & (dp < prm[K.P_D_PROX]) & ~np.eye(n, dtype=bool)[None, :, :, None]
+    prox = np.where(inside, (prm[K.P_D_PROX] - dp) ** 2, 0.0)
+    prox = (prob.pair[None, :, :, 0] * prox.sum(axis=3)).sum(axis=2)
+    hard += np.where(inside & (dp < prm[K.P_D_HARD]), prm[K.P_D_HARD] - dp, 0.0).sum(axis=(2, 3))
+    assert obs.max() > 0 and prox.max() > 0 and (obs == 0).any() and (prox == 0).any()
+    np.testing.assert_allclose(F[0], prm[K.P_W_OBS] * obs + prm[K.P_W_PROX] * prox,
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(G[0], hard, rtol=1e-9, atol=1e-12)
