@@ -682,7 +682,7 @@ def measures(episodes: Sequence[Episode], *, thresholds: Thresholds = THRESHOLDS
 
 
 COORDINATION_TEXT = {
-    "priority": "prioritized: the higher-index robot has right of way, the other gives way; "
+    "priority": "prioritized: one robot has right of way, the other gives way; "
                 "built to produce the paper's PSO/MOPSO crossing",
     "lanes": "each robot's reference shifts half a lane to its right while the leaders meet; "
              "built to produce the paper's WS-MOMPC crossing",
@@ -706,6 +706,10 @@ def design_choices(agent: str, scenario: Scenario | str | None = None) -> str:
     if coord is not None:
         parts.append(f"coordination={coord!r}" + (f" ({COORDINATION_TEXT[coord]})"
                                                    if coord in COORDINATION_TEXT else ""))
+        if coord == "priority":
+            parts.append("right of way to the robot that has tracked worse so far "
+                         "(priority='error')" if getattr(ctrl, "situation", False)
+                         else "right of way by robot index")
     dec = getattr(ctrl, "decision", None)
     if dec is not None:
         parts.append(f"decision={dec!r}")
