@@ -644,7 +644,7 @@ def claims(
             out.append(_numeric(
                 claim, var, [names[a] for a in have], counts, statistic="max", op="<=",
                 threshold=th.constraint_requests, unit="requests per episode",
-                rests_on="eqs. (15)-(16) as each controller's box and projection",
+                rests_on="the limits of eqs. 15-16 as each controller's box and projection",
                 measured="; ".join(parts) + (f"; {miss}" if miss else "")))
     return out
 
