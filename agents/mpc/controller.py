@@ -20,7 +20,7 @@ from agents.optim.pso import PSOOptions
 from robotenv.leaders import reference
 from robotenv.scenario import Scenario
 
-RANK_TAU = 10.0
+RANK_TAU = 1.0
 """Time constant of the tracking-error average behind ``priority="error"`` [s]."""
 RANK_HYSTERESIS = 0.25
 """Relative margin by which the averages must contradict the order before it changes."""
@@ -216,11 +216,12 @@ class MPCController(Controller):
         that average, so the robot that gave way at past encounters (and fell behind) is given
         way to at the next ones and the deviations are shared instead of piling up on the
         lowest index. The order changes only when it contradicts the averages by more than
-        :data:`RANK_HYSTERESIS` (relative), and not while a pair whose order changes is in a
-        head-on encounter (closer than the right-hand range, leaders coming towards each other):
-        a swap there made both robots back off at ``paper``'s first crossing. Robots that
-        follow each other or run side by side may swap, so that two leaders closer than the
-        safety distance for a long time share the deviation by turns.
+        :data:`RANK_HYSTERESIS` (relative), by swaps of robots adjacent in rank, and never for a
+        pair in a head-on encounter (closer than the right-hand range, leaders coming towards
+        each other): a swap there made both robots back off at ``paper``'s first crossing.
+        Robots that follow each other or run side by side may swap, so that two leaders closer
+        than the safety distance for a long time share the deviation by turns; the other
+        pairs swap even while one pair is head-on (dense 5-6 robot encounters).
         """
         prob = self.problem
         lp = prob._leaders
@@ -233,18 +234,26 @@ class MPCController(Controller):
         wrong = (r[:, None] > r[None, :]) & (ema[None, :] > (1 + RANK_HYSTERESIS) * ema[:, None]
                                              + 1e-4)
         if wrong.any():
-            order = np.lexsort((np.arange(len(ema)), ema))  # ascending error, index breaks ties
-            ranks = np.empty(len(ema))
-            ranks[order] = np.arange(len(ema), dtype=np.float64)
-            # never during a head-on encounter: a pair whose order would change must be apart
-            # or have leaders that do not come towards each other
-            flip = np.sign(ranks[:, None] - ranks[None, :]) != np.sign(r[:, None] - r[None, :])
+            # adjacent swaps in rank order (bubble sort): each swap changes the order of that
+            # one pair only, so a pair in a head-on encounter (closer than the right-hand
+            # range, leaders coming towards each other) keeps its order without freezing the
+            # swaps of every other pair
             gap = np.linalg.norm(world.pose[:, None, :2] - world.pose[None, :, :2], axis=-1)
             head = prob.ref[:, 0, 2:4]
-            onc = -(head @ head.T)
             w = self.weights
-            near = (gap <= max(w.right_hand_range, w.yield_range)) & (onc > 0)
-            if not np.any(flip & near):
+            near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
+            seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
+            changed = True
+            while changed:
+                changed = False
+                for k in range(len(seq) - 1):
+                    a, b = seq[k], seq[k + 1]
+                    if ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4 and not near[a, b]:
+                        seq[k], seq[k + 1] = b, a
+                        changed = True
+            if seq != list(np.argsort(-r, kind="stable")):
+                ranks = np.empty(len(ema))
+                ranks[np.array(seq)] = np.arange(len(ema) - 1, -1, -1, dtype=np.float64)
                 self._set_ranks(ranks)
 
     def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:
