@@ -213,9 +213,10 @@ class MPCController(Controller):
 
         Each robot's squared error to its leader is averaged with a time constant of
         :data:`RANK_TAU` seconds (the robots broadcast it with their plans); the ranks follow
-        that average, so the robot that gave way at past encounters (and fell behind) is given
-        way to at the next ones and the deviations are shared instead of piling up on the
-        lowest index. The order changes only when it contradicts the averages by more than
+        that average, so a robot that gave way and fell behind is given way to in turn (within
+        about a second, also in the middle of an encounter) and the deviations are shared
+        instead of piling up on the lowest index. The order changes only when it contradicts the
+        averages by more than
         :data:`RANK_HYSTERESIS` (relative), by swaps of robots adjacent in rank, and never for a
         pair in a head-on encounter (closer than the right-hand range, leaders coming towards
         each other): a swap there made both robots back off at ``paper``'s first crossing.

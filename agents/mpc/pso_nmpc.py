@@ -9,7 +9,7 @@ each robot's problem treats the others' predictions as fixed.
 
 Coordination (:mod:`agents.mpc.problem`). Default ``"priority"``: classic prioritized planning.
 The robot of highest rank tracks its leader and ignores the others in its soft cost (ranks by
-default from the situation, ``priority="error"``: the robot that has tracked worse so far, by a
+default from the situation, ``priority="error"``: the robot that has tracked worse lately, by a
 running mean of its squared error that each robot broadcasts with its plan, has right of way, so
 the detours are shared instead of piling up on one robot; ``priority=None`` ranks by index), so
 its broadcast plan is simply its tracking plan; a robot of lower rank keeps the soft distance
