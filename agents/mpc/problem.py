@@ -123,6 +123,10 @@ __all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "MPCWeights", "NMPCProblem", "avoid
            "check_coordination",
            "make_blocks"]
 
+LANE_FADE_BEHIND = 0.5
+"""Fraction of the lane's ramp range kept once the other leader is behind (the lane ends sooner
+after the robots have passed each other)."""
+
 _TABLE = 256
 """Steps of reference kept in the table of :meth:`NMPCProblem._reference`."""
 
@@ -599,8 +603,13 @@ class NMPCProblem:
                 if i == j:
                     continue
                 onc = -(ref[i, :, 2] * ref[j, :, 2] + ref[i, :, 3] * ref[j, :, 3])
-                dist = np.hypot(ref[i, :, 0] - ref[j, :, 0], ref[i, :, 1] - ref[j, :, 1])
-                x = np.clip((r_out - dist) / (r_out - r_in), 0.0, 1.0)
+                dx, dy = ref[j, :, 0] - ref[i, :, 0], ref[j, :, 1] - ref[i, :, 1]
+                dist = np.hypot(dx, dy)
+                # once j's leader is behind i's, the lane fades out over a shorter range
+                lon = dx * ref[i, :, 2] + dy * ref[i, :, 3]
+                s = np.clip(0.5 - lon / (2.0 * r_in), 0.0, 1.0)  # 0 ahead .. 1 behind
+                r_o = r_out - s * s * (3.0 - 2.0 * s) * (1.0 - LANE_FADE_BEHIND) * (r_out - r_in)
+                x = np.clip((r_o - dist) / (r_o - r_in), 0.0, 1.0)
                 ramp = x * x * (3.0 - 2.0 * x)  # smoothstep
                 amount[i] = np.maximum(amount[i], np.maximum(onc, 0.0) * ramp)
         right = np.stack([ref[..., 3], -ref[..., 2]], axis=-1)  # direction turned by -90 deg
