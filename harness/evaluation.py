@@ -28,8 +28,8 @@ from harness.sweep import Interrupted, run_sweep
 from robotenv.metrics import Episode
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["SUITE_OUTPUTS", "SUMMARY_FILES", "RunResult", "TaskRun", "evaluate", "run_tasks",
-           "write_summary"]
+__all__ = ["SUITE_OUTPUTS", "SUMMARY_FILES", "RunCounts", "RunResult", "TaskRun", "evaluate",
+           "run_tasks", "write_summary"]
 
 SUMMARY_FILES = ("summary.json", "summary.md", "episodes.csv")
 """The summary outputs always written."""
@@ -42,11 +42,9 @@ Report = Callable[[Path, dict[str, Any], list[dict[str, Any]], Sequence[Episode]
 
 
 @dataclass(frozen=True)
-class RunResult:
-    """What :func:`evaluate` did."""
+class RunCounts:
+    """How a run over the storage went: shared by :class:`RunResult` and suite results."""
 
-    summary: dict[str, Any]
-    """The summary written (:func:`harness.report.summarize`)."""
     planned: int
     """Episodes this run was asked for."""
     reused: int
@@ -66,6 +64,14 @@ class RunResult:
         if self.interrupted is not None:
             return self.interrupted.exit_code
         return 1 if self.failed else 0
+
+
+@dataclass(frozen=True)
+class RunResult(RunCounts):
+    """What :func:`evaluate` did."""
+
+    summary: dict[str, Any]
+    """The summary written (:func:`harness.report.summarize`)."""
 
 
 def _setting(key: Mapping[str, Any]) -> tuple[str, int, str]:
@@ -266,8 +272,9 @@ def evaluate(
         interrupted = exc
         summary = write_summary(folder, figures=False, animation=None, keep_drawings=True,
                                 **common)
-    return RunResult(summary, len(tasks), ran.reused, ran.finished, ran.failed,
-                     interrupted, folder.path)
+    return RunResult(planned=len(tasks), reused=ran.reused, finished=ran.finished,
+                     failed=ran.failed, interrupted=interrupted, out=folder.path,
+                     summary=summary)
 
 
 @dataclass(frozen=True)

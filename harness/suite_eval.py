@@ -24,10 +24,9 @@ from typing import Any
 
 from harness import suite_report as sr
 from harness.criteria import DEFAULT_CRITERIA, SuccessCriteria
-from harness.evaluation import SUITE_OUTPUTS, run_tasks
+from harness.evaluation import SUITE_OUTPUTS, RunCounts, run_tasks
 from harness.runner import EpisodeTask
 from harness.storage import OutputFolder, check_free, key_id, safe_name
-from harness.sweep import Interrupted
 from robotenv.scenario import Disturbances, FieldError, Scenario
 
 __all__ = [
@@ -154,7 +153,7 @@ def parse_suite(text: str) -> tuple[str, list[Scenario]]:
 
 
 @dataclass(frozen=True)
-class SuiteResult:
+class SuiteResult(RunCounts):
     """What :func:`evaluate_suite` did and found."""
 
     agents: list[dict[str, Any]]
@@ -163,25 +162,6 @@ class SuiteResult:
     """Per (level, scenario, agent) rows (:func:`harness.suite_report.scenario_rows`)."""
     episodes: list[dict[str, Any]]
     """One record per episode in the report (finished or failed)."""
-    planned: int
-    """Episodes this run was asked for."""
-    reused: int
-    """Of those, finished episodes found in the folder and kept (``resume``)."""
-    finished: int
-    """Episodes run and finished by this run."""
-    failed: int
-    """Episodes of this run that failed."""
-    interrupted: Interrupted | None
-    """The signal that stopped the sweep, if any."""
-    out: Path
-    """The output folder."""
-
-    @property
-    def exit_code(self) -> int:
-        """0 if all went well, 1 if an episode failed, 130/143 after SIGINT/SIGTERM."""
-        if self.interrupted is not None:
-            return self.interrupted.exit_code
-        return 1 if self.failed else 0
 
 
 def _outputs(sweep_field: str | None, figures: bool) -> list[str]:
@@ -306,8 +286,9 @@ def evaluate_suite(
     _write(folder, files=files, field=field, title=title, setting=setting, criteria=criteria,
            confidence=confidence, agent_rows=agent_rows, scen_rows=scen_rows, records=records,
            failures=failures, figures=figures and ran.interrupted is None, say=say)
-    return SuiteResult(agent_rows, scen_rows, records, len(tasks), ran.reused, ran.finished,
-                       ran.failed, ran.interrupted, folder.path)
+    return SuiteResult(planned=len(tasks), reused=ran.reused, finished=ran.finished,
+                       failed=ran.failed, interrupted=ran.interrupted, out=folder.path,
+                       agents=agent_rows, scenarios=scen_rows, episodes=records)
 
 
 def _seed_text(seeds: Sequence[int]) -> str:
