@@ -19,12 +19,13 @@ from robotenv._numba import ensure_cache_dir
 ensure_cache_dir(__file__)  # before the first @njit(cache=True)
 
 __all__ = [
+    "batch_step",
     "env_step_kernel",
     "integrate_one",
+    "leader_terms",
     "obstacle_state_kernel",
     "obstacle_state_one",
     "saturate_one",
-    "world_step",
 ]
 
 
@@ -86,43 +87,141 @@ def _insertion_argsort(values, order):
         order[j] = k
 
 
+LEADER_COLS = 6
+"""Columns of :func:`leader_terms` before the look-ahead points (2 per offset)."""
+
+
 @njit(cache=True, inline="always")
-def world_step(
-    pose,
-    req,
+def leader_terms(t, lead, k, look_t, lt):
+    """Every robot's leader terms at time ``t``, written into ``lt (n, 6 + 2 K)``.
+
+    Row i: reference x, y; cos, sin of the x-argument ``w0 t + phase``; the leader velocity
+    (x, y); then the look-ahead points (x, y) at ``t + look_t[kk]``. ``lead`` is ``(E, 7, n)``
+    (world ``k``'s rows as in :func:`env_step_kernel`). These are ten of a robot's fifteen
+    sin/cos per step and depend on nothing but ``t`` and ``lead[k]``: :func:`batch_step`
+    computes them once for consecutive worlds whose ``t`` and ``lead`` are the same bits.
+    """
+    n = lead.shape[2]
+    for i in range(n):
+        w0, ph, ax, ay, ratio, cx, cy = (
+            lead[k, 0, i],
+            lead[k, 1, i],
+            lead[k, 2, i],
+            lead[k, 3, i],
+            lead[k, 4, i],
+            lead[k, 5, i],
+            lead[k, 6, i],
+        )
+        a1 = w0 * t + ph
+        a2 = ratio * w0 * t + ph
+        c1 = math.cos(a1)
+        s1 = math.sin(a1)
+        c2 = math.cos(a2)
+        s2 = math.sin(a2)
+        lt[i, 0] = cx + ax * c1
+        lt[i, 1] = cy + ay * s2
+        lt[i, 2] = c1
+        lt[i, 3] = s1
+        lt[i, 4] = -ax * w0 * s1
+        lt[i, 5] = ay * ratio * w0 * c2
+        p = LEADER_COLS
+        for kk in range(look_t.shape[0]):
+            tk = t + look_t[kk]
+            lt[i, p] = cx + ax * math.cos(w0 * tk + ph)
+            lt[i, p + 1] = cy + ay * math.sin(ratio * w0 * tk + ph)
+            p += 2
+
+
+@njit(cache=True, inline="always")
+def _same_leaders(k, prev, t_bits, lead_bits):
+    """World ``k`` has the time and leader rows of world ``prev``, bit for bit."""
+    if t_bits[k] != t_bits[prev]:
+        return False
+    for r in range(lead_bits.shape[1]):
+        for i in range(lead_bits.shape[2]):
+            if lead_bits[k, r, i] != lead_bits[prev, r, i]:
+                return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def batch_step(
+    idx,
     do_step,
-    t,
+    req,
+    t_all,
+    t_bits,
     lead,
+    lead_bits,
     look_t,
-    obs_c,
-    obs_v,
+    moving,
+    motion,
+    obs_c0,
+    obs_v0,
     obs_r,
     robot,
     weights,
     n_obs_slots,
-    new,
+    pose,
     wheels,
-    excess,
-    vel,
     obs,
+    rew,
+    pose_out,
+    ref,
+    wheels_out,
+    excess,
     terms,
     scal,
-    ref,
-    trig,
-    clr,
-    order,
+    hits,
+    contacts,
 ):
-    """One world's step and observation, written into the given output arrays.
+    """Advance (if ``do_step``) and observe the worlds ``idx``, writing their rows in place.
 
     The single definition of a step: :func:`env_step_kernel` (one world) and
-    :func:`robotenv._vkernels.vec_step_kernel` (a batch of worlds) both call it, so they cannot
-    disagree. Inputs as in :func:`env_step_kernel`; outputs (overwritten, zeros where nothing is
-    written): ``new (n, 3)``, ``wheels (n, 2)``, ``excess (n, 2)``, ``vel (n, 2)`` (v, omega),
-    ``obs (n, obs_size)``, ``terms (n, 4)``, ``scal (n, 5)``, ``ref (n, 2)``; ``trig (n, 2)``,
-    ``clr (m,)`` and ``order (m,)`` (int64) are scratch, so that a step allocates nothing.
+    :func:`robotenv._vkernels.vec_step_kernel` (a batch of worlds) both run it, so they cannot
+    disagree. The loop over the worlds is in here, with the step written out in its body (no
+    array-argument call per world: each would cost numba's reference counting per array).
+    Two things are computed once for a run of consecutive worlds that share their inputs bit
+    for bit (a deterministic function of the same bits gives the same bits): the leader terms
+    (:func:`leader_terms`, shared by worlds at the same time with the same phases) and the
+    states of moving obstacles (shared by worlds at the same time).
+
+    Args:
+        idx: ``(J,)`` int64 indices of the worlds to process; the other rows are left as they are.
+        do_step: integrate one step (False at reset: only observe; wheels and velocities 0).
+        req: ``(E, n, 2)`` requested wheel speeds (read only if ``do_step``).
+        t_all: ``(E,)`` time of each world after the step [s].
+        t_bits: ``t_all`` viewed as int64 (the bits compared).
+        lead: ``(E, 7, n)`` leader rows per world (rows of :func:`env_step_kernel`).
+        lead_bits: ``lead`` viewed as int64.
+        look_t: ``(K,)`` look-ahead offsets [s].
+        moving: the obstacles move: their state at each world's time is computed from
+            ``motion`` (else ``obs_c0``, ``obs_v0`` are used as they are).
+        motion: ``(kind, start, v, travel, path)`` of :func:`obstacle_state_kernel`.
+        obs_c0: ``(m, 2)`` obstacle centres when they do not move.
+        obs_v0: ``(m, 2)`` obstacle velocities when they do not move.
+        obs_r: ``(m,)`` obstacle radii.
+        robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
+        weights: ``[tracking, effort, proximity, collision]``.
+        n_obs_slots: obstacles in the observation.
+        pose: ``(E, n, 3)`` state, updated in place.
+        wheels: ``(E, n, 2)`` state, the applied wheels (set to 0 when not ``do_step``).
+        obs: ``(E, n, obs_size)`` float32 observations.
+        rew: ``(E, n)`` rewards, minus the left-to-right sum of the four terms.
+        pose_out: ``(E, n, 3)`` a copy of the new poses.
+        ref: ``(E, n, 2)`` leader points.
+        wheels_out: ``(E, n, 2)`` a copy of the applied wheels.
+        excess: ``(2, E, n)`` wheel and omega excess.
+        terms: ``(4, E, n)`` weighted tracking, effort, proximity, collision terms.
+        scal: ``(3, E, n)`` tracking error, nearest robot distance, min obstacle clearance.
+        hits: ``(2, E, n)`` bool robot and obstacle contacts.
+        contacts: ``(E,)`` bool, a robot of the world is in contact.
+
+    Every element of the rows ``idx`` of the outputs (``obs`` to ``contacts``) is written.
     """
-    n = pose.shape[0]
+    n = pose.shape[1]
     m = obs_r.shape[0]
+    d = obs.shape[2]
     k_look = look_t.shape[0]
     b, rad, vmax, omax, dt, safety, margin = (
         robot[0],
@@ -133,140 +232,163 @@ def world_step(
         robot[5],
         robot[6],
     )
-    for i in range(n):
-        if do_step:
-            cr, cl, wex, oex = saturate_one(req[i, 0], req[i, 1], b, vmax, omax)
-            wheels[i, 0] = cr
-            wheels[i, 1] = cl
-            excess[i, 0] = wex
-            excess[i, 1] = oex
-            v = 0.5 * (cr + cl)
-            om = (cr - cl) / b
+    lt = np.empty((n, LEADER_COLS + 2 * k_look))
+    vel = np.empty((n, 2))
+    trig = np.empty((n, 2))
+    clr = np.empty(m)
+    order = np.empty(m, dtype=np.int64)
+    obs_c = obs_c0.copy()
+    obs_v = obs_v0.copy()
+    lead_of = -1  # the world whose leader terms are in lt
+    obst_of = -1  # the world whose obstacle states are in obs_c, obs_v
+    for j in range(idx.shape[0]):
+        k = idx[j]
+        t = t_all[k]
+        if lead_of < 0 or not _same_leaders(k, lead_of, t_bits, lead_bits):
+            leader_terms(t, lead, k, look_t, lt)
+            lead_of = k
+        if moving and (obst_of < 0 or t_bits[k] != t_bits[obst_of]):
+            obstacle_state_one(
+                t, motion[0], motion[1], motion[2], motion[3], motion[4], obs_c, obs_v
+            )
+            obst_of = k
+        for i in range(n):
+            if do_step:
+                cr, cl, wex, oex = saturate_one(req[k, i, 0], req[k, i, 1], b, vmax, omax)
+                v = 0.5 * (cr + cl)
+                om = (cr - cl) / b
+                x, y, th = integrate_one(pose[k, i, 0], pose[k, i, 1], pose[k, i, 2], v, om, dt)
+            else:
+                cr = 0.0
+                cl = 0.0
+                wex = 0.0
+                oex = 0.0
+                v = 0.0
+                om = 0.0
+                x = pose[k, i, 0]
+                y = pose[k, i, 1]
+                th = pose[k, i, 2]
+            wheels[k, i, 0] = cr
+            wheels[k, i, 1] = cl
+            wheels_out[k, i, 0] = cr
+            wheels_out[k, i, 1] = cl
+            excess[0, k, i] = wex
+            excess[1, k, i] = oex
             vel[i, 0] = v
             vel[i, 1] = om
-            x, y, th = integrate_one(pose[i, 0], pose[i, 1], pose[i, 2], v, om, dt)
-            new[i, 0] = x
-            new[i, 1] = y
-            new[i, 2] = th
-        else:
-            wheels[i, 0] = 0.0
-            wheels[i, 1] = 0.0
-            excess[i, 0] = 0.0
-            excess[i, 1] = 0.0
-            vel[i, 0] = 0.0
-            vel[i, 1] = 0.0
-            new[i, 0] = pose[i, 0]
-            new[i, 1] = pose[i, 1]
-            new[i, 2] = pose[i, 2]
-        trig[i, 0] = math.cos(new[i, 2])
-        trig[i, 1] = math.sin(new[i, 2])
-    obs[:, :] = 0.0
-    for i in range(n):
-        x = new[i, 0]
-        y = new[i, 1]
-        w0, ph, ax, ay, ratio, cx, cy = (
-            lead[0, i],
-            lead[1, i],
-            lead[2, i],
-            lead[3, i],
-            lead[4, i],
-            lead[5, i],
-            lead[6, i],
-        )
-        a1 = w0 * t + ph
-        a2 = ratio * w0 * t + ph
-        rx = cx + ax * math.cos(a1)
-        ry = cy + ay * math.sin(a2)
-        ref[i, 0] = rx
-        ref[i, 1] = ry
-        ex = rx - x
-        ey = ry - y
-        err2 = ex * ex + ey * ey
-        # nearest robot
-        dmin = np.inf
-        for j in range(n):
-            if j != i:
-                dx = new[j, 0] - x
-                dy = new[j, 1] - y
-                d = math.sqrt(dx * dx + dy * dy)
-                if d < dmin:
-                    dmin = d
-        # obstacles
-        cmin = np.inf
-        prox_obs = 0.0
-        for k in range(m):
-            dx = obs_c[k, 0] - x
-            dy = obs_c[k, 1] - y
-            c = math.sqrt(dx * dx + dy * dy) - obs_r[k] - rad
-            if c < cmin:
-                cmin = c
-            if c < margin:
-                prox_obs += (margin - c) ** 2
-        robot_hit = dmin < 2.0 * rad
-        obst_hit = cmin < 0.0
-        # observation
-        o = obs[i]
-        o[0] = x
-        o[1] = y
-        o[2] = trig[i, 0]
-        o[3] = trig[i, 1]
-        o[4] = vel[i, 0]
-        o[5] = vel[i, 1]
-        o[6] = t
-        o[7] = math.cos(a1)
-        o[8] = math.sin(a1)
-        o[9] = ex
-        o[10] = ey
-        o[11] = -ax * w0 * math.sin(a1)
-        o[12] = ay * ratio * w0 * math.cos(a2)
-        p = 13
-        for kk in range(k_look):
-            tk = t + look_t[kk]
-            o[p] = cx + ax * math.cos(w0 * tk + ph) - x
-            o[p + 1] = cy + ay * math.sin(ratio * w0 * tk + ph) - y
-            p += 2
-        for j in range(n):
-            if j != i:
-                o[p] = new[j, 0] - x
-                o[p + 1] = new[j, 1] - y
-                o[p + 2] = trig[j, 0]
-                o[p + 3] = trig[j, 1]
-                o[p + 4] = vel[j, 0] * trig[j, 0]
-                o[p + 5] = vel[j, 0] * trig[j, 1]
-                p += 6
-        # nearest obstacles by clearance (selection; m is small)
-        n_slots = min(n_obs_slots, m)
-        if n_slots > 0:
-            for k in range(m):
-                dx = obs_c[k, 0] - x
-                dy = obs_c[k, 1] - y
-                clr[k] = math.sqrt(dx * dx + dy * dy) - obs_r[k]
-            if m <= _SMALL_SORT:
-                _insertion_argsort(clr, order)
-            else:
-                order[:] = np.argsort(clr)
-            for s in range(n_slots):
-                k = order[s]
-                o[p] = obs_c[k, 0] - x
-                o[p + 1] = obs_c[k, 1] - y
-                o[p + 2] = obs_v[k, 0]
-                o[p + 3] = obs_v[k, 1]
-                o[p + 4] = obs_r[k]
-                o[p + 5] = 1.0
-                p += 6
-        # reward terms
-        prox = prox_obs
-        if dmin < safety:
-            prox += (safety - dmin) ** 2
-        terms[i, 0] = weights[0] * err2
-        terms[i, 1] = weights[1] * (wheels[i, 0] ** 2 + wheels[i, 1] ** 2)
-        terms[i, 2] = weights[2] * prox
-        terms[i, 3] = weights[3] * (1.0 if (robot_hit or obst_hit) else 0.0)
-        scal[i, 0] = math.sqrt(err2)
-        scal[i, 1] = dmin
-        scal[i, 2] = cmin
-        scal[i, 3] = 1.0 if robot_hit else 0.0
-        scal[i, 4] = 1.0 if obst_hit else 0.0
+            pose[k, i, 0] = x
+            pose[k, i, 1] = y
+            pose[k, i, 2] = th
+            pose_out[k, i, 0] = x
+            pose_out[k, i, 1] = y
+            pose_out[k, i, 2] = th
+            trig[i, 0] = math.cos(th)
+            trig[i, 1] = math.sin(th)
+        contact = False
+        for i in range(n):
+            x = pose[k, i, 0]
+            y = pose[k, i, 1]
+            rx = lt[i, 0]
+            ry = lt[i, 1]
+            ref[k, i, 0] = rx
+            ref[k, i, 1] = ry
+            ex = rx - x
+            ey = ry - y
+            err2 = ex * ex + ey * ey
+            # nearest robot
+            dmin = np.inf
+            for j in range(n):
+                if j != i:
+                    dx = pose[k, j, 0] - x
+                    dy = pose[k, j, 1] - y
+                    dd = math.sqrt(dx * dx + dy * dy)
+                    if dd < dmin:
+                        dmin = dd
+            # obstacles
+            cmin = np.inf
+            prox_obs = 0.0
+            for q in range(m):
+                dx = obs_c[q, 0] - x
+                dy = obs_c[q, 1] - y
+                c = math.sqrt(dx * dx + dy * dy) - obs_r[q] - rad
+                if c < cmin:
+                    cmin = c
+                if c < margin:
+                    prox_obs += (margin - c) ** 2
+            robot_hit = dmin < 2.0 * rad
+            obst_hit = cmin < 0.0
+            # observation
+            wheel_r = wheels[k, i, 0]
+            wheel_l = wheels[k, i, 1]
+            obs[k, i, 0] = x
+            obs[k, i, 1] = y
+            obs[k, i, 2] = trig[i, 0]
+            obs[k, i, 3] = trig[i, 1]
+            obs[k, i, 4] = vel[i, 0]
+            obs[k, i, 5] = vel[i, 1]
+            obs[k, i, 6] = t
+            obs[k, i, 7] = lt[i, 2]
+            obs[k, i, 8] = lt[i, 3]
+            obs[k, i, 9] = ex
+            obs[k, i, 10] = ey
+            obs[k, i, 11] = lt[i, 4]
+            obs[k, i, 12] = lt[i, 5]
+            p = 13
+            for kk in range(k_look):
+                obs[k, i, p] = lt[i, LEADER_COLS + 2 * kk] - x
+                obs[k, i, p + 1] = lt[i, LEADER_COLS + 2 * kk + 1] - y
+                p += 2
+            for j in range(n):
+                if j != i:
+                    obs[k, i, p] = pose[k, j, 0] - x
+                    obs[k, i, p + 1] = pose[k, j, 1] - y
+                    obs[k, i, p + 2] = trig[j, 0]
+                    obs[k, i, p + 3] = trig[j, 1]
+                    obs[k, i, p + 4] = vel[j, 0] * trig[j, 0]
+                    obs[k, i, p + 5] = vel[j, 0] * trig[j, 1]
+                    p += 6
+            # nearest obstacles by clearance (selection; m is small)
+            n_slots = min(n_obs_slots, m)
+            if n_slots > 0:
+                for q in range(m):
+                    dx = obs_c[q, 0] - x
+                    dy = obs_c[q, 1] - y
+                    clr[q] = math.sqrt(dx * dx + dy * dy) - obs_r[q]
+                if m <= _SMALL_SORT:
+                    _insertion_argsort(clr, order)
+                else:
+                    order[:] = np.argsort(clr)
+                for s in range(n_slots):
+                    q = order[s]
+                    obs[k, i, p] = obs_c[q, 0] - x
+                    obs[k, i, p + 1] = obs_c[q, 1] - y
+                    obs[k, i, p + 2] = obs_v[q, 0]
+                    obs[k, i, p + 3] = obs_v[q, 1]
+                    obs[k, i, p + 4] = obs_r[q]
+                    obs[k, i, p + 5] = 1.0
+                    p += 6
+            for q in range(p, d):  # the empty obstacle slots
+                obs[k, i, q] = 0.0
+            # reward terms
+            prox = prox_obs
+            if dmin < safety:
+                prox += (safety - dmin) ** 2
+            t0 = weights[0] * err2
+            t1 = weights[1] * (wheel_r**2 + wheel_l**2)
+            t2 = weights[2] * prox
+            t3 = weights[3] * (1.0 if (robot_hit or obst_hit) else 0.0)
+            terms[0, k, i] = t0
+            terms[1, k, i] = t1
+            terms[2, k, i] = t2
+            terms[3, k, i] = t3
+            rew[k, i] = -(t0 + t1 + t2 + t3)
+            scal[0, k, i] = math.sqrt(err2)
+            scal[1, k, i] = dmin
+            scal[2, k, i] = cmin
+            hits[0, k, i] = robot_hit
+            hits[1, k, i] = obst_hit
+            contact = contact or robot_hit or obst_hit
+        contacts[k] = contact
 
 
 @njit(cache=True)
@@ -297,44 +419,75 @@ def env_step_kernel(
         obstacle contact) and the leader points ``(n, 2)``.
     """
     n = pose.shape[0]
-    new = np.empty((n, 3))
-    wheels = np.empty((n, 2))
-    excess = np.empty((n, 2))
-    vel = np.empty((n, 2))
-    obs = np.empty((n, obs_size), dtype=np.float32)
-    terms = np.empty((n, 4))
-    scal = np.empty((n, 5))
-    ref = np.empty((n, 2))
-    trig = np.empty((n, 2))
-    m = obs_r.shape[0]
-    clr = np.empty(m)
-    order = np.empty(m, dtype=np.int64)
-    world_step(
-        pose,
-        req,
+    p3 = np.empty((1, n, 3))
+    r3 = np.empty((1, n, 2))
+    lead3 = np.empty((1, lead.shape[0], n))
+    for i in range(n):
+        p3[0, i, 0] = pose[i, 0]
+        p3[0, i, 1] = pose[i, 1]
+        p3[0, i, 2] = pose[i, 2]
+        if do_step:
+            r3[0, i, 0] = req[i, 0]
+            r3[0, i, 1] = req[i, 1]
+        for r in range(lead.shape[0]):
+            lead3[0, r, i] = lead[r, i]
+    t1 = np.full(1, t)
+    no_motion = (
+        np.zeros(0, dtype=np.int64),
+        np.zeros((0, 2)),
+        np.zeros((0, 2)),
+        np.zeros(0),
+        np.zeros((0, 7)),
+    )
+    wheels = np.empty((1, n, 2))
+    obs = np.empty((1, n, obs_size), dtype=np.float32)
+    rew = np.empty((1, n))
+    pose_out = np.empty((1, n, 3))
+    ref = np.empty((1, n, 2))
+    wheels_out = np.empty((1, n, 2))
+    excess = np.empty((2, 1, n))
+    terms = np.empty((4, 1, n))
+    scal = np.empty((3, 1, n))
+    hits = np.empty((2, 1, n), dtype=np.bool_)
+    contacts = np.empty(1, dtype=np.bool_)
+    batch_step(
+        np.zeros(1, dtype=np.int64),
         do_step,
-        t,
-        lead,
+        r3,
+        t1,
+        t1.view(np.int64),
+        lead3,
+        lead3.view(np.int64),
         look_t,
+        False,
+        no_motion,
         obs_c,
         obs_v,
         obs_r,
         robot,
         weights,
         n_obs_slots,
-        new,
+        p3,
         wheels,
-        excess,
-        vel,
         obs,
+        rew,
+        pose_out,
+        ref,
+        wheels_out,
+        excess,
         terms,
         scal,
-        ref,
-        trig,
-        clr,
-        order,
+        hits,
+        contacts,
     )
-    return new, wheels, excess, obs, terms, scal, ref
+    scal5 = np.empty((n, 5))
+    for i in range(n):
+        scal5[i, 0] = scal[0, 0, i]
+        scal5[i, 1] = scal[1, 0, i]
+        scal5[i, 2] = scal[2, 0, i]
+        scal5[i, 3] = 1.0 if hits[0, 0, i] else 0.0
+        scal5[i, 4] = 1.0 if hits[1, 0, i] else 0.0
+    return p3[0], wheels[0], excess[:, 0, :].T, obs[0], terms[:, 0, :].T, scal5, ref[0]
 
 
 @njit(cache=True, inline="always")

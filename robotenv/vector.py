@@ -142,28 +142,22 @@ class VectorRobotEnv:
         self.action_space = spaces.Box(-vmax, vmax, (e, n, 2), np.float32)
         rows = ("w0", "phase", "ax", "ay", "ratio", "cx", "cy")
         self._lead_base = np.array([[getattr(lead, k) for lead in sc.leaders] for k in rows], float)
-        # state and kernel buffers, one row per world
+        # state, one row per world (updated in place: the int64 views alias it)
         self._pose = np.zeros((e, n, 3))
         self._req = np.zeros((e, n, 2))
         self._lead = np.repeat(self._lead_base[None], e, axis=0)
+        self._lead_bits = self._lead.view(np.int64)
         self._steps = np.zeros(e, dtype=np.int64)
         self._t = np.zeros(e)
+        self._t_bits = self._t.view(np.int64)
         self._wheels = np.zeros((e, n, 2))
-        self._excess = np.zeros((e, n, 2))
-        self._vel = np.zeros((e, n, 2))
-        self._obs = np.zeros((e, n, d), dtype=np.float32)
-        self._terms = np.zeros((e, n, 4))
-        self._scal = np.zeros((e, n, 5))
-        self._ref = np.zeros((e, n, 2))
-        self._trig = np.zeros((e, n, 2))
         m = len(sc.obstacles)
         mo = env._motion
         self._moving = not mo.static
         self._motion = (mo._kind, mo.start, mo._vm, mo._travel_m, mo._path_m)
-        self._obs_c = np.repeat(mo.start[None], e, axis=0)
-        self._obs_v = np.zeros((e, m, 2))
-        self._clr = np.zeros((e, m))
-        self._order = np.zeros((e, m), dtype=np.int64)
+        self._obs_c0 = np.ascontiguousarray(mo.start, dtype=float).reshape(m, 2)
+        self._obs_v0 = np.zeros((m, 2))
+        self._out: tuple[np.ndarray, ...] = self._new_out()
         self._all = np.arange(e, dtype=np.int64)
         self._rngs: list[np.random.Generator] | None = None
         self._noise = check_reset_options(None)
@@ -198,9 +192,10 @@ class VectorRobotEnv:
         self._row = DisturbanceChannel(
             self.scenario, self.layout, self._env._robot_row, dist
         ).true_row if dist.actuation else self._env._robot_row
+        self._out = self._new_out()
         self._reset_worlds(self._all)
         self._reset_done = True
-        return self._obs.copy(), self._infos()
+        return self._out[0], self._infos()
 
     def set_autoreset_options(self, options: dict[str, Any] | None) -> None:
         """Use ``options`` for the automatic resets from now on (:meth:`reset` sets its own).
@@ -239,40 +234,55 @@ class VectorRobotEnv:
 
     def _sense(self, idx: np.ndarray) -> None:
         """The sensing disturbances of the worlds ``idx``, per world in Python (see below)."""
+        obs = self._out[0]
         for k in idx.tolist():
             self._sensed[k] = self._channels[k].sense(
-                self._pose[k], self._wheels[k], self._obs[k], int(self._steps[k]), self._rngs[k]
+                self._pose[k], self._wheels[k], obs[k], int(self._steps[k]), self._rngs[k]
             )
+
+    def _new_out(self) -> tuple[np.ndarray, ...]:
+        """Fresh output arrays for one call (the caller owns what it is returned: no copies).
+
+        ``(obs, rewards, pose, reference, wheels, excess (2, E, n), terms (4, E, n),
+        scal (3, E, n), hits (2, E, n) bool, contact (E,) bool)``: the kernel writes every
+        element of the rows it processes.
+        """
+        e, n, d = self.num_envs, self.n_robots, self.layout.size
+        return (
+            np.empty((e, n, d), dtype=np.float32),
+            np.empty((e, n)),
+            np.empty((e, n, 3)),
+            np.empty((e, n, 2)),
+            np.empty((e, n, 2)),
+            np.empty((2, e, n)),
+            np.empty((4, e, n)),
+            np.empty((3, e, n)),
+            np.empty((2, e, n), dtype=bool),
+            np.empty(e, dtype=bool),
+        )
 
     def _kernel(self, idx: np.ndarray, do_step: bool, robot_row: np.ndarray) -> None:
         env = self._env
         vec_step_kernel(
             idx,
             do_step,
-            self._pose,
             self._req,
             self._t,
+            self._t_bits,
             self._lead,
+            self._lead_bits,
             env._look_t,
             self._moving,
             self._motion,
-            self._obs_c,
-            self._obs_v,
+            self._obs_c0,
+            self._obs_v0,
             env._obs_r,
             robot_row,
             env._weight_row,
             self.scenario.n_obstacle_obs,
             self._pose,
             self._wheels,
-            self._excess,
-            self._vel,
-            self._obs,
-            self._terms,
-            self._scal,
-            self._ref,
-            self._trig,
-            self._clr,
-            self._order,
+            *self._out,
         )
 
     def step(
@@ -296,13 +306,13 @@ class VectorRobotEnv:
             self._act_accel[...] = act["accel_excess"]
         self._steps += 1
         np.multiply(self._steps, sc.dt, out=self._t)
+        out = self._out = self._new_out()
         self._kernel(self._all, True, self._row)
         if act is not None:  # the controller-level saturation, not the physical clip
-            self._excess[...] = act["excess"]
+            np.copyto(out[5], np.moveaxis(act["excess"], 2, 0))
         if dist.sensing:
             self._sense(self._all)
-        rewards = -self._terms.sum(axis=2)
-        collided = ((self._scal[..., 3] + self._scal[..., 4]) > 0).any(axis=1)
+        obs, rewards, collided = out[0], out[1], out[9]
         if self.collision_mode == "terminate":
             terminated = collided
         else:
@@ -310,19 +320,21 @@ class VectorRobotEnv:
         truncated = (self._steps >= sc.max_steps) & ~terminated
         done = terminated | truncated
         if not done.any():
-            return self._obs.copy(), rewards, terminated, truncated, self._infos()
+            return obs, rewards, terminated, truncated, self._infos()
         ended = np.flatnonzero(done)
         final_info = self._infos()
         final_obs = np.full(self.num_envs, None, dtype=object)
         for k in ended.tolist():
-            final_obs[k] = self._obs[k].copy()
+            final_obs[k] = obs[k].copy()
+        # the new episodes' rows over a copy of the step's outputs (final_info keeps those)
+        self._out = tuple(a.copy() for a in out)
         self._reset_worlds(ended)
         infos = self._infos()
         infos["final_obs"] = final_obs
         infos["_final_obs"] = done.copy()
         infos["final_info"] = final_info
         infos["_final_info"] = done.copy()
-        return self._obs.copy(), rewards, terminated, truncated, infos
+        return self._out[0], rewards, terminated, truncated, infos
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         shape = (self.num_envs, self.n_robots, 2)
@@ -352,25 +364,29 @@ class VectorRobotEnv:
         return arr
 
     def _infos(self) -> dict[str, Any]:
-        """The single env's infos as arrays with a leading world axis (copies)."""
-        scal, terms, ex = self._scal, self._terms, self._excess
+        """The single env's infos as arrays with a leading world axis.
+
+        They are the current output arrays (fresh for each call, never written again by the
+        env: the caller owns them) and copies of the state (time, leader phases).
+        """
+        _, _, pose, ref, wheels, ex, terms, scal, hits, _ = self._out
         infos = {
             "time": self._t.copy(),
-            "pose": self._pose.copy(),
-            "reference": self._ref.copy(),
+            "pose": pose,
+            "reference": ref,
             "leader_phase": self._lead[:, 1].copy(),
-            "tracking_error": scal[..., 0].copy(),
-            "robot_distance": scal[..., 1].copy(),
-            "obstacle_clearance": scal[..., 2].copy(),
-            "robot_collision": scal[..., 3] > 0,
-            "obstacle_collision": scal[..., 4] > 0,
-            "wheels": self._wheels.copy(),
-            "saturation": {"wheel_excess": ex[..., 0].copy(), "omega_excess": ex[..., 1].copy()},
+            "tracking_error": scal[0],
+            "robot_distance": scal[1],
+            "obstacle_clearance": scal[2],
+            "robot_collision": hits[0],
+            "obstacle_collision": hits[1],
+            "wheels": wheels,
+            "saturation": {"wheel_excess": ex[0], "omega_excess": ex[1]},
             "reward_terms": {
-                "tracking": terms[..., 0].copy(),
-                "effort": terms[..., 1].copy(),
-                "proximity": terms[..., 2].copy(),
-                "collision": terms[..., 3].copy(),
+                "tracking": terms[0],
+                "effort": terms[1],
+                "proximity": terms[2],
+                "collision": terms[3],
             },
         }
         if self._dist.active:
