@@ -5,6 +5,12 @@ leader references, distances, the observation matrix and the reward terms -- bec
 small numpy calls costs more in dispatch than in arithmetic at n = 2 robots. The physics here is
 :mod:`robotenv.dynamics` written for scalars; ``tests/env/test_kernels.py`` proves the two agree.
 The observation layout is the one of :class:`robotenv.observations.ObservationLayout`.
+
+:func:`batch_step` is the one definition of a step, for a batch of worlds: the single env's
+:func:`env_step_kernel` runs it on one world and :class:`robotenv.vector.VectorRobotEnv`'s
+:func:`vec_step_kernel` on many. Both are in this file because numba's disk cache checks the
+cached function's own source file only: a kernel inlining code of another module would keep a
+stale compiled copy after that module changed.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ ensure_cache_dir(__file__)  # before the first @njit(cache=True)
 
 __all__ = [
     "batch_step",
+    "vec_step_kernel",
     "env_step_kernel",
     "integrate_one",
     "leader_terms",
@@ -178,7 +185,7 @@ def batch_step(
     """Advance (if ``do_step``) and observe the worlds ``idx``, writing their rows in place.
 
     The single definition of a step: :func:`env_step_kernel` (one world) and
-    :func:`robotenv._vkernels.vec_step_kernel` (a batch of worlds) both run it, so they cannot
+    :func:`vec_step_kernel` (a batch of worlds) both run it, so they cannot
     disagree. The loop over the worlds is in here, with the step written out in its body (no
     array-argument call per world: each would cost numba's reference counting per array).
     Two things are computed once for a run of consecutive worlds that share their inputs bit
@@ -237,8 +244,11 @@ def batch_step(
     trig = np.empty((n, 2))
     clr = np.empty(m)
     order = np.empty(m, dtype=np.int64)
-    obs_c = obs_c0.copy()
-    obs_v = obs_v0.copy()
+    obs_c = obs_c0
+    obs_v = obs_v0
+    if moving:  # written below: not the caller's arrays
+        obs_c = obs_c0.copy()
+        obs_v = obs_v0.copy()
     lead_of = -1  # the world whose leader terms are in lt
     obst_of = -1  # the world whose obstacle states are in obs_c, obs_v
     for j in range(idx.shape[0]):
@@ -310,7 +320,8 @@ def batch_step(
             for q in range(m):
                 dx = obs_c[q, 0] - x
                 dy = obs_c[q, 1] - y
-                c = math.sqrt(dx * dx + dy * dy) - obs_r[q] - rad
+                clr[q] = math.sqrt(dx * dx + dy * dy) - obs_r[q]  # centre distance - radius
+                c = clr[q] - rad
                 if c < cmin:
                     cmin = c
                 if c < margin:
@@ -350,10 +361,6 @@ def batch_step(
             # nearest obstacles by clearance (selection; m is small)
             n_slots = min(n_obs_slots, m)
             if n_slots > 0:
-                for q in range(m):
-                    dx = obs_c[q, 0] - x
-                    dy = obs_c[q, 1] - y
-                    clr[q] = math.sqrt(dx * dx + dy * dy) - obs_r[q]
                 if m <= _SMALL_SORT:
                     _insertion_argsort(clr, order)
                 else:
@@ -432,26 +439,19 @@ def env_step_kernel(
         for r in range(lead.shape[0]):
             lead3[0, r, i] = lead[r, i]
     t1 = np.full(1, t)
-    no_motion = (
-        np.zeros(0, dtype=np.int64),
-        np.zeros((0, 2)),
-        np.zeros((0, 2)),
-        np.zeros(0),
-        np.zeros((0, 7)),
-    )
+    idx = np.zeros(1, dtype=np.int64)
+    no_motion = (idx, obs_c, obs_v, obs_r, obs_c)  # typed placeholders: nothing moves here
     wheels = np.empty((1, n, 2))
     obs = np.empty((1, n, obs_size), dtype=np.float32)
     rew = np.empty((1, n))
-    pose_out = np.empty((1, n, 3))
     ref = np.empty((1, n, 2))
-    wheels_out = np.empty((1, n, 2))
     excess = np.empty((2, 1, n))
     terms = np.empty((4, 1, n))
     scal = np.empty((3, 1, n))
     hits = np.empty((2, 1, n), dtype=np.bool_)
     contacts = np.empty(1, dtype=np.bool_)
     batch_step(
-        np.zeros(1, dtype=np.int64),
+        idx,
         do_step,
         r3,
         t1,
@@ -471,9 +471,9 @@ def env_step_kernel(
         wheels,
         obs,
         rew,
-        pose_out,
+        p3,  # pose_out: the same values as the state (the env copies what it hands out)
         ref,
-        wheels_out,
+        wheels,
         excess,
         terms,
         scal,
@@ -490,13 +490,81 @@ def env_step_kernel(
     return p3[0], wheels[0], excess[:, 0, :].T, obs[0], terms[:, 0, :].T, scal5, ref[0]
 
 
+@njit(cache=True)
+def vec_step_kernel(  # noqa: D417 (the arguments are batch_step's)
+    idx,
+    do_step,
+    req,
+    t,
+    t_bits,
+    lead,
+    lead_bits,
+    look_t,
+    moving,
+    motion,
+    obs_c0,
+    obs_v0,
+    obs_r,
+    robot,
+    weights,
+    n_obs_slots,
+    pose,
+    wheels,
+    obs,
+    rew,
+    pose_out,
+    ref,
+    wheels_out,
+    excess,
+    terms,
+    scal,
+    hits,
+    contact,
+):
+    """:func:`batch_step` compiled for the batched env (arguments as there; ``t`` is ``t_all``).
+
+    Called by :class:`robotenv.vector.VectorRobotEnv` once per step for all its worlds, and at
+    an automatic reset for the worlds that ended.
+    """
+    batch_step(
+        idx,
+        do_step,
+        req,
+        t,
+        t_bits,
+        lead,
+        lead_bits,
+        look_t,
+        moving,
+        motion,
+        obs_c0,
+        obs_v0,
+        obs_r,
+        robot,
+        weights,
+        n_obs_slots,
+        pose,
+        wheels,
+        obs,
+        rew,
+        pose_out,
+        ref,
+        wheels_out,
+        excess,
+        terms,
+        scal,
+        hits,
+        contact,
+    )
+
+
 @njit(cache=True, inline="always")
 def obstacle_state_one(t, kind, start, v, travel, path, pos, vel):
     """Write the obstacle centres ``pos (m, 2)`` and velocities ``vel (m, 2)`` at time ``t``.
 
     The one compiled definition of :meth:`robotenv.obstacles.ObstacleMotion.states` at a
     scalar time, shared by :func:`obstacle_state_kernel` (the env) and the batched kernel of
-    :mod:`robotenv._vkernels`; arguments as in :func:`obstacle_state_kernel`.
+    :func:`vec_step_kernel`; arguments as in :func:`obstacle_state_kernel`.
     """
     m = kind.shape[0]
     for k in range(m):

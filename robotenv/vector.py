@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from robotenv._vkernels import vec_step_kernel
+from robotenv._kernels import vec_step_kernel
 from robotenv.env import (
     DisturbanceChannel,
     RobotTrackingEnv,

@@ -20,6 +20,7 @@ DISTURBED = {
     "delay_steps": 2,
     "drop_prob": 0.2,
 }
+SAME_PHASES = {"start_noise": 0.1, "heading_noise": 0.5}  # worlds share the leader terms
 ACTUATION_ONLY = {**NOISE, "actuation_noise": 0.03, "wheel_accel_limit": 3.0}
 SENSING_ONLY = {**NOISE, "others_noise": 0.02, "drop_prob": 0.3, "delay_steps": 1}
 MOVING = "suite:v1/train/2"  # a line and a Lissajous obstacle, 3 robots
@@ -70,6 +71,11 @@ def _assert_world_equals(vinfo, k, single_infos, agents):
         (MOVING, "continue", 250, DISTURBED),
         ("tight", "terminate", 150, ACTUATION_ONLY),
         ("tight", "terminate", 150, SENSING_ONLY),
+        # no phase noise: the kernel shares the leader terms (and the moving obstacles' states)
+        # between worlds at the same time, until the resets of "terminate" desynchronise them
+        ("tight", "terminate", 300, SAME_PHASES),
+        (MOVING, "continue", 250, SAME_PHASES),
+        ("paper-fast", "continue", 130, None),
     ],
 )
 def test_every_world_is_the_single_env_bit_for_bit(scenario, mode, steps, options):
@@ -143,6 +149,29 @@ def test_infos_and_obs_are_owned_by_the_caller():
     obs2, _, _, _, infos2 = venv.step(np.zeros((2, 2, 2)))
     assert np.all(np.abs(infos2["pose"][..., :2]) < 3.0)
     assert np.all(np.abs(obs2[..., :2]) < 3.0)
+
+
+def test_a_step_never_writes_into_what_an_earlier_call_returned():
+    """Every call returns fresh arrays (no copies needed, none aliased), resets included."""
+    sc = tight_scenario().replace(max_steps=6)
+    venv = vector_env(3, scenario=sc, collision_mode="terminate")
+    kept = [venv.reset(seed=0, options=SAME_PHASES)]
+    snapshots = [(kept[0][0].copy(), {k: v.copy() for k, v in _flat(kept[0][1]).items()})]
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        out = venv.step(rng.uniform(-0.9, 0.9, (3, sc.n_robots, 2)))
+        obs, rew, term, trunc, infos = out
+        flat = {k: np.array(v, copy=True) for k, v in _flat(infos).items() if k[0] != "_"}
+        kept.append((obs, flat, infos))
+        snapshots.append((obs.copy(), {k: v.copy() for k, v in flat.items()}))
+    np.testing.assert_array_equal(kept[0][0], snapshots[0][0])
+    for key, value in _flat(kept[0][1]).items():
+        np.testing.assert_array_equal(value, snapshots[0][1][key], err_msg=key)
+    for got, snap in zip(kept[1:], snapshots[1:], strict=True):
+        np.testing.assert_array_equal(got[0], snap[0])
+        for key, value in _flat(got[2]).items():
+            if key[0] != "_" and key != "final_obs":
+                np.testing.assert_array_equal(value, snap[1][key], err_msg=key)
 
 
 def test_seeds_are_reproducible_and_worlds_differ():
