@@ -6,9 +6,10 @@ a failing episode keeps every finished one), and :func:`write_summary` writes ``
 ``summary.md``, ``episodes.csv``, figures and animations through a staging folder.
 
 The summary covers every finished episode in the folder that shares this run's scenario (its
-TOML hash), episode length and reset options, whichever run wrote it: re-running with other
-agents or seeds adds to it, re-running a key replaces that episode (``resume`` reuses it
-instead). Episodes of other settings stay on disk and are only counted.
+TOML hash), episode length, reset options and code fingerprint, whichever run wrote it:
+re-running with other agents or seeds adds to it, re-running a key replaces that episode
+(``resume`` reuses it instead). Episodes of other settings (and of other code) stay on disk
+and are only counted.
 """
 
 from __future__ import annotations
@@ -74,9 +75,9 @@ class RunResult(RunCounts):
     """The summary written (:func:`harness.report.summarize`)."""
 
 
-def _setting(key: Mapping[str, Any]) -> tuple[str, int, str]:
+def _setting(key: Mapping[str, Any]) -> tuple[str, int, str, str]:
     return (key["scenario_sha256"], int(key["steps"]),
-            json.dumps(key["reset_options"], sort_keys=True))
+            json.dumps(key["reset_options"], sort_keys=True), str(key.get("code", "")))
 
 
 def _option_label(key: Mapping[str, Any]) -> str:
@@ -88,7 +89,7 @@ def _option_label(key: Mapping[str, Any]) -> str:
     return ",".join(parts)
 
 
-def _select(folder: OutputFolder, setting: tuple[str, int, str], order: Sequence[str]):
+def _select(folder: OutputFolder, setting: tuple[str, int, str, str], order: Sequence[str]):
     """The stored records of ``setting``, sorted (agent order, options, seed), and the rest."""
     stored = folder.stored_episodes()
     mine = [s for s in stored.values() if _setting(s.key) == setting]
@@ -115,7 +116,7 @@ def _select(folder: OutputFolder, setting: tuple[str, int, str], order: Sequence
 def write_summary(
     folder: OutputFolder,
     *,
-    setting: tuple[str, int, str],
+    setting: tuple[str, int, str, str],
     order: Sequence[str] = (),
     settling_time: float | None = None,
     skipped: Mapping[str, str] | None = None,
@@ -256,7 +257,7 @@ def evaluate(
     ran = run_tasks(folder, tasks, workers=workers, backend=backend, ray_address=ray_address,
                     progress=progress, resume=resume, fail_fast=fail_fast, say=say)
     keys, interrupted = ran.keys, ran.interrupted
-    setting = _setting(keys[0]) if keys else ("", 0, "{}")
+    setting = _setting(keys[0]) if keys else ("", 0, "{}", "")
     common = dict(setting=setting, order=list(dict.fromkeys(agents_)),
                   settling_time=settling_time, skipped=skipped, report=report,
                   progress=progress, say=say)

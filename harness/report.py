@@ -276,7 +276,8 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
             lines += [f"- `{name}` seed {f['seed']}: {f['error']}" for f in fails]
     if summary.get("other_episodes"):
         lines += ["", f"The folder holds {summary['other_episodes']} more episode record(s) of "
-                  "other scenarios, steps or reset options; they are kept, not summarized here."]
+                  "other scenarios, steps, reset options or code versions; they are kept, not "
+                  "summarized here."]
     if summary.get("skipped"):
         lines += ["", "Skipped agents:", ""]
         lines += [f"- `{k}`: {v}" for k, v in summary["skipped"].items()]

@@ -12,8 +12,10 @@ Rules this module enforces (and nothing else in the harness writes into ``--out`
   episode gets a record with ``status = "failed"`` and its error.
 * **Episode keys**: agent (the string as given, ``:variant`` suffix included), agent options
   (with the SHA-256 of any option that names an existing file, e.g. an RL model), scenario name
-  and the SHA-256 of its TOML, seed, steps and reset options. ``--resume`` reuses the finished
-  episodes whose key matches.
+  and the SHA-256 of its TOML, seed, steps, reset options, and the code fingerprint
+  (:func:`code_fingerprint`: the simulation and controller sources). ``--resume`` reuses the
+  finished episodes whose key matches, so a changed controller default never reuses the old
+  episodes; those stay on disk, outside the new summary.
 * **Summary outputs through a staging folder** ``.robotenv-staging-<pid>-<ns>`` inside the folder
   (recorded in the manifest before it is made): every file is written completely there, then
   each is renamed over its old version (never delete-then-move), then outputs of the previous
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -53,6 +56,7 @@ __all__ = [
     "OutputFolder",
     "StoredEpisode",
     "check_output_dir",
+    "code_fingerprint",
     "episode_key",
     "key_id",
     "safe_name",
@@ -167,6 +171,27 @@ def scenario_digest(scenario_toml: str) -> str:
     return hashlib.sha256(scenario_toml.encode()).hexdigest()
 
 
+@functools.cache
+def code_fingerprint() -> str:
+    """SHA-256 (16 hex digits) of the Python sources of ``robotenv`` and ``agents``.
+
+    Part of every episode key: an episode depends on the simulation and the controller code,
+    not only on the options given, so an edit there (a changed default, a fixed bug) must not
+    let ``--resume`` reuse episodes recorded before it. The harness's own code (reports,
+    figures) is left out: it does not change what an episode is.
+    """
+    import agents
+    import robotenv
+
+    h = hashlib.sha256()
+    for pkg in (robotenv, agents):
+        root = Path(pkg.__file__).resolve().parent
+        for f in sorted(root.rglob("*.py")):
+            h.update(f.relative_to(root.parent).as_posix().encode() + b"\0")
+            h.update(f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def episode_key(task: Any) -> dict[str, Any]:
     """The key of an :class:`~harness.runner.EpisodeTask` (see the module docstring)."""
     opts = dict(task.options)
@@ -179,6 +204,7 @@ def episode_key(task: Any) -> dict[str, Any]:
         "seed": int(task.seed),
         "steps": int(task.n_steps),
         "reset_options": _canonical(dict(task.reset_options)),
+        "code": code_fingerprint(),
     }
 
 

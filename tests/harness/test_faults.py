@@ -485,3 +485,21 @@ def test_a_second_run_into_a_busy_folder_is_refused(tmp_path, capsys):
         holder.communicate("", timeout=60)
     assert main(BASE + ["--seeds", "1", "--out", str(out)]) == 0  # free again
     assert len(finished(out)) == 2
+
+
+def test_resume_does_not_reuse_episodes_of_other_code(tmp_path, monkeypatch):
+    """An edit to the simulation or controller code changes every key: the old episode stays on
+    disk, outside the new summary, and the episode is run again."""
+    out = tmp_path / "o"
+    assert main(BASE + ["--seeds", "0", "--out", str(out)]) == 0
+    old = finished(out)
+    assert [r["key"]["code"] for r in old.values()] == [harness.storage.code_fingerprint()]
+    monkeypatch.setattr(harness.storage, "code_fingerprint", lambda: "0" * 16)
+    assert main(BASE + ["--seeds", "0", "--out", str(out), "--resume"]) == 0
+    now = finished(out)
+    assert set(old) < set(now) and len(now) == 2
+    assert sorted(r["key"]["code"] for r in now.values()) == sorted(
+        ["0" * 16, *(r["key"]["code"] for r in old.values())])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0] and summary["episodes"] == 1
+    assert summary["other_episodes"] == 1
