@@ -102,6 +102,7 @@ def test_collision_is_a_termination(route):
 def test_truncation_bootstraps_in_sb3():
     """SB3's on-policy buffer adds gamma * V(terminal_observation) on truncation only."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     venv = make_vec_env(short(8), 1, seed=0)
     model = PPO("MlpPolicy", venv, n_steps=8, batch_size=8, n_epochs=1, seed=0, device="cpu")
@@ -116,6 +117,7 @@ def test_truncation_bootstraps_in_sb3():
                     seen.append(info["TimeLimit.truncated"])
             return True
 
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no /tmp/SB3-* folder
     model.learn(16, callback=Spy())
     assert seen and all(seen)
 

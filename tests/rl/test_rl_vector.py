@@ -110,6 +110,7 @@ def test_set_options_for_one_reset_then_the_defaults():
 
 def test_tiny_ppo_run_on_the_vector_route():
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     venv = make_vec_env(
         get_scenario("paper-fast").replace(max_steps=16),
@@ -120,6 +121,7 @@ def test_tiny_ppo_run_on_the_vector_route():
         observation="body",
     )
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no /tmp/SB3-* folder
     model.learn(2 * 16 * venv.num_envs)
     assert model.num_timesteps == 2 * 16 * venv.num_envs
     assert len(model.ep_info_buffer) == 2 * venv.num_envs  # every robot-episode was monitored
