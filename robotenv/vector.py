@@ -21,7 +21,10 @@ returned          shape, dtype     meaning
 ``tracking_error``, ``robot_distance``, ``obstacle_clearance`` ``(E, n)`` float,
 ``robot_collision``, ``obstacle_collision`` ``(E, n)`` bool, ``wheels (E, n, 2)``,
 ``saturation`` ``{"wheel_excess", "omega_excess"}`` and ``reward_terms`` ``{"tracking",
-"effort", "proximity", "collision"}`` of ``(E, n)`` arrays. The caller owns them (copies).
+"effort", "proximity", "collision"}`` of ``(E, n)`` arrays. The caller owns everything it is
+returned: each call hands out arrays that the env never writes again (the kernel writes a fresh
+set per call, so nothing is copied; some info arrays are views of one fresh block, e.g. the
+four reward terms are the rows of one ``(4, E, n)`` array, each row contiguous).
 
 Moving obstacles: each world's obstacle centres and velocities at its own time are computed in
 the compiled call by :func:`robotenv._kernels.obstacle_state_one`, the env's own definition.
