@@ -66,6 +66,9 @@ def integrate_one(x, y, th, v, om, dt):
     return x + chord * math.cos(mid), y + chord * math.sin(mid), th + 2.0 * half
 
 
+_U = np.uint64
+"""Unsigned index type: numba adds no wraparound code for negative indices to its accesses."""
+
 _SMALL_SORT = 15
 """numba's ``np.argsort`` sorts up to this many values by a stable insertion sort."""
 
@@ -141,13 +144,16 @@ def leader_terms(t, lead, k, look_t, lt):
 
 @njit(cache=True, inline="always")
 def _same_leaders(k, prev, t_bits, lead_bits):
-    """World ``k`` has the time and leader rows of world ``prev``, bit for bit."""
+    """World ``k`` has the time and leader phases of world ``prev``, bit for bit.
+
+    Only the phase row (1) is compared: the other leader rows are the scenario's, the same in
+    every world (a precondition of :func:`batch_step`).
+    """
     if t_bits[k] != t_bits[prev]:
         return False
-    for r in range(lead_bits.shape[1]):
-        for i in range(lead_bits.shape[2]):
-            if lead_bits[k, r, i] != lead_bits[prev, r, i]:
-                return False
+    for i in range(lead_bits.shape[2]):
+        if lead_bits[k, 1, i] != lead_bits[prev, 1, i]:
+            return False
     return True
 
 
@@ -199,7 +205,8 @@ def batch_step(
         req: ``(E, n, 2)`` requested wheel speeds (read only if ``do_step``).
         t_all: ``(E,)`` time of each world after the step [s].
         t_bits: ``t_all`` viewed as int64 (the bits compared).
-        lead: ``(E, 7, n)`` leader rows per world (rows of :func:`env_step_kernel`).
+        lead: ``(E, 7, n)`` leader rows per world (rows of :func:`env_step_kernel`); only the
+            phases (row 1) may differ between worlds.
         lead_bits: ``lead`` viewed as int64.
         look_t: ``(K,)`` look-ahead offsets [s].
         moving: the obstacles move: their state at each world's time is computed from
@@ -226,6 +233,7 @@ def batch_step(
 
     Every element of the rows ``idx`` of the outputs (``obs`` to ``contacts``) is written.
     """
+    n_worlds = pose.shape[0]
     n = pose.shape[1]
     m = obs_r.shape[0]
     d = obs.shape[2]
@@ -253,6 +261,8 @@ def batch_step(
     obst_of = -1  # the world whose obstacle states are in obs_c, obs_v
     for j in range(idx.shape[0]):
         k = idx[j]
+        if k < 0 or k >= n_worlds:  # also tells the compiler k >= 0 (no wraparound code)
+            raise IndexError("batch_step: world index out of range")
         t = t_all[k]
         if lead_of < 0 or not _same_leaders(k, lead_of, t_bits, lead_bits):
             leader_terms(t, lead, k, look_t, lt)
@@ -344,20 +354,20 @@ def batch_step(
             obs[k, i, 10] = ey
             obs[k, i, 11] = lt[i, 4]
             obs[k, i, 12] = lt[i, 5]
-            p = 13
+            p = _U(13)  # unsigned offsets: no negative-index wraparound code
             for kk in range(k_look):
                 obs[k, i, p] = lt[i, LEADER_COLS + 2 * kk] - x
-                obs[k, i, p + 1] = lt[i, LEADER_COLS + 2 * kk + 1] - y
-                p += 2
+                obs[k, i, p + _U(1)] = lt[i, LEADER_COLS + 2 * kk + 1] - y
+                p += _U(2)
             for j in range(n):
                 if j != i:
                     obs[k, i, p] = pose[k, j, 0] - x
-                    obs[k, i, p + 1] = pose[k, j, 1] - y
-                    obs[k, i, p + 2] = trig[j, 0]
-                    obs[k, i, p + 3] = trig[j, 1]
-                    obs[k, i, p + 4] = vel[j, 0] * trig[j, 0]
-                    obs[k, i, p + 5] = vel[j, 0] * trig[j, 1]
-                    p += 6
+                    obs[k, i, p + _U(1)] = pose[k, j, 1] - y
+                    obs[k, i, p + _U(2)] = trig[j, 0]
+                    obs[k, i, p + _U(3)] = trig[j, 1]
+                    obs[k, i, p + _U(4)] = vel[j, 0] * trig[j, 0]
+                    obs[k, i, p + _U(5)] = vel[j, 0] * trig[j, 1]
+                    p += _U(6)
             # nearest obstacles by clearance (selection; m is small)
             n_slots = min(n_obs_slots, m)
             if n_slots > 0:
@@ -368,13 +378,13 @@ def batch_step(
                 for s in range(n_slots):
                     q = order[s]
                     obs[k, i, p] = obs_c[q, 0] - x
-                    obs[k, i, p + 1] = obs_c[q, 1] - y
-                    obs[k, i, p + 2] = obs_v[q, 0]
-                    obs[k, i, p + 3] = obs_v[q, 1]
-                    obs[k, i, p + 4] = obs_r[q]
-                    obs[k, i, p + 5] = 1.0
-                    p += 6
-            for q in range(p, d):  # the empty obstacle slots
+                    obs[k, i, p + _U(1)] = obs_c[q, 1] - y
+                    obs[k, i, p + _U(2)] = obs_v[q, 0]
+                    obs[k, i, p + _U(3)] = obs_v[q, 1]
+                    obs[k, i, p + _U(4)] = obs_r[q]
+                    obs[k, i, p + _U(5)] = 1.0
+                    p += _U(6)
+            for q in range(int(p), d):  # the empty obstacle slots
                 obs[k, i, q] = 0.0
             # reward terms
             prox = prox_obs
