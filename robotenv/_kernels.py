@@ -376,7 +376,7 @@ def batch_step(
                 else:
                     order[:] = np.argsort(clr)
                 for s in range(n_slots):
-                    q = order[s]
+                    q = _U(order[s])  # in [0, m): unsigned, no wraparound code
                     obs[k, i, p] = obs_c[q, 0] - x
                     obs[k, i, p + _U(1)] = obs_c[q, 1] - y
                     obs[k, i, p + _U(2)] = obs_v[q, 0]
