@@ -73,7 +73,7 @@ _SMALL_SORT = 15
 """numba's ``np.argsort`` sorts up to this many values by a stable insertion sort."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # a call, not inlined: no reference counting of its arrays
 def _insertion_argsort(values, order):
     """``order[:] = np.argsort(values)`` without allocating, for ``len(values) <= 15``.
 
@@ -101,7 +101,7 @@ LEADER_COLS = 6
 """Columns of :func:`leader_terms` before the look-ahead points (2 per offset)."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # a call, not inlined: no reference counting of its arrays
 def leader_terms(t, lead, k, look_t, lt):
     """Every robot's leader terms at time ``t``, written into ``lt (n, 6 + 2 K)``.
 
@@ -568,7 +568,7 @@ def vec_step_kernel(  # noqa: D417 (the arguments are batch_step's)
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # a call, not inlined: no reference counting of its arrays
 def obstacle_state_one(t, kind, start, v, travel, path, pos, vel):
     """Write the obstacle centres ``pos (m, 2)`` and velocities ``vel (m, 2)`` at time ``t``.
 
