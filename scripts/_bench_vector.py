@@ -13,6 +13,11 @@ only ``step`` timed, measurements alternated so machine noise hits both alike; t
 ``--repeats`` is reported. Ours runs on one thread and so does VMAS by default
 (``--torch-threads``): on the loaded 2-core machine torch's 2 threads made VMAS ten times
 slower (14k against 155k robot-steps/s at 1,024 worlds), so one thread is its best here.
+The ``robotenv vector`` column resets without noise: every world has the scenario's leader
+phases, and the kernel computes the leader terms (ten of a robot's fifteen sin/cos) once per
+step for all worlds at the same time. The ``noisy resets`` column resets with start, heading
+and phase noise (every world its own phases, so nothing is shared): the rate of a training
+run on randomized starts.
 
 PPO: end-to-end training throughput (robot-steps/s including rollouts and updates) of
 ``agents.rl.train.train`` with the default PPO hyperparameters on the ``"robotenv"`` route (one
@@ -49,11 +54,15 @@ def _timed(step, actions, seconds: float, robots_per_step: int) -> float:
             return done * robots_per_step / elapsed
 
 
-def _ours(num_envs: int, seconds: float, seed: int):
+NOISY = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
+"""Reset options of the "noisy resets" column: every world has its own leader phases."""
+
+
+def _ours(num_envs: int, seconds: float, seed: int, options: dict | None = None):
     import robotenv
 
     venv = robotenv.vector_env(num_envs, scenario="paper", collision_mode="continue")
-    venv.reset(seed=seed)
+    venv.reset(seed=seed, options=options)
     n = venv.n_robots
     vmax = venv.scenario.robot.max_wheel_speed
     rng = np.random.default_rng(seed)
@@ -187,21 +196,27 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{'num_envs':>8s} {'robotenv vector':>16s} {'VMAS navigation':>16s} {'ratio':>7s}"
-        f" {'vs single env':>13s}"
+        f" {'vs single env':>13s} {'noisy resets':>13s} {'ratio':>7s}"
     )
     for e in sizes:
         ours = _ours(e, args.seconds, 0)
+        noisy = _ours(e, args.seconds, 0, NOISY)
         theirs = _vmas(e, args.seconds, 0) if use_vmas else None
-        r_o, r_v = [], []
+        r_o, r_n, r_v = [], [], []
         for _ in range(args.repeats):
             r_o.append(ours())
+            r_n.append(noisy())
             if theirs is not None:
                 r_v.append(theirs())
-        mo = statistics.median(r_o)
+        mo, mn = statistics.median(r_o), statistics.median(r_n)
         mv = statistics.median(r_v) if r_v else float("nan")
         ratio = f"{mo / mv:6.1f}x" if r_v else "    n/a"
+        ratio_n = f"{mn / mv:6.1f}x" if r_v else "    n/a"
         vm = f"{mv:16,.0f}" if r_v else f"{'n/a':>16s}"
-        print(f"{e:8d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x", flush=True)
+        print(
+            f"{e:8d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x {mn:13,.0f} {ratio_n}",
+            flush=True,
+        )
     if use_vmas and 1024 in sizes:
         print("target: robotenv vector >= 10x VMAS at 1,024 worlds")
 
