@@ -123,6 +123,7 @@ def run_episode(
     rewards = np.empty((t_steps, n))
     solve = np.empty(t_steps)
     wall = np.empty(t_steps)
+    cpu = np.empty(t_steps)
     status: list[str] = []
     iters = np.zeros(t_steps, dtype=np.int64)
     evals = np.zeros(t_steps, dtype=np.int64)
@@ -137,9 +138,11 @@ def run_episode(
 
     _record_state(0, infos)
     for k in range(t_steps):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         actions = ctrl.act(obs, infos)
         wall[k] = time.perf_counter() - t0
+        cpu[k] = time.thread_time() - c0
         res = ctrl.last_result
         requested[k] = np.stack([np.asarray(actions[a], dtype=np.float64) for a in names])
         solve[k] = wall[k] if res is None or res.solve_time is None else float(res.solve_time)
@@ -180,6 +183,7 @@ def run_episode(
         rewards=rewards,
         solve_times=solve,
         act_times=wall,
+        act_cpu_times=cpu,
         status=tuple(status),
         iterations=iters,
         evaluations=evals,

@@ -141,6 +141,9 @@ class Episode:
     """``(T,)`` controller time per step [s] (``StepResult.solve_time``, else the wall time)."""
     act_times: np.ndarray | None = None
     """``(T,)`` wall time of ``controller.act`` measured by the evaluator [s]."""
+    act_cpu_times: np.ndarray | None = None
+    """``(T,)`` CPU time of the evaluating thread during ``controller.act`` [s]
+    (``time.thread_time``): the work, without the time the thread was pre-empted."""
     status: tuple[str, ...] = ()
     """Solver status per step (empty if not recorded)."""
     iterations: np.ndarray | None = None

@@ -239,6 +239,8 @@ def suite_scaling(args, ap) -> int:
           f"load average {load:.2f} at start")
     per: dict[tuple[str, int], list[float]] = {}
     worst: dict[tuple[str, int], tuple[float, str]] = {}
+    whole: dict[tuple[str, int], tuple[list[float], list[float]]] = {}  # step wall, CPU [ms]
+    worst_cpu: dict[tuple[str, int], tuple[float, str]] = {}
     dt = scenarios[0].dt
     for name in names:
         for n, scs in chosen.items():
@@ -249,6 +251,13 @@ def suite_scaling(args, ap) -> int:
                 mx = float(ms.max())
                 if mx > worst.get((name, n), (-1.0, ""))[0]:
                     worst[(name, n)] = (mx, sc.name)
+                cpu = 1e3 * np.asarray(ep.act_cpu_times)
+                w_all, c_all = whole.setdefault((name, n), ([], []))
+                w_all.extend(ms.tolist())
+                c_all.extend(cpu.tolist())
+                k = int(np.argmax(cpu))
+                if cpu[k] > worst_cpu.get((name, n), (-1.0, ""))[0]:
+                    worst_cpu[(name, n)] = (float(cpu[k]), f"{sc.name} step {k}")
                 dt = sc.dt
                 print(f"  {name:6s} {sc.name:18s} {n} robots done in {wall:.1f} s", flush=True)
     print()
@@ -272,10 +281,27 @@ def suite_scaling(args, ap) -> int:
         for name in names:
             r = np.median(per[(name, hi)]) / np.median(per[(name, lo)])
             print(f"  {name:6s} {r:.2f}x")
+    print()
+    print("Whole step [ms], wall time against the CPU time of the thread (time.thread_time): "
+          "a wall time far above the CPU time is pre-emption by other processes, not work")
+    hdr = (f"{'controller':10s} {'robots':>6s} {'wall med':>9s} {'wall max':>9s} {'/dt':>6s} "
+           f"{'CPU med':>8s} {'CPU max':>8s} {'/dt':>6s}  longest CPU step in")
+    print(hdr)
+    print("-" * len(hdr))
+    for name in names:
+        for n in chosen:
+            w_all, c_all = (np.asarray(v) for v in whole[(name, n)])
+            cm, where = worst_cpu[(name, n)]
+            print(f"{name:10s} {n:6d} {np.median(w_all):9.2f} {w_all.max():9.2f} "
+                  f"{w_all.max() / 1e3 / dt:6.1%} {np.median(c_all):8.2f} {cm:8.2f} "
+                  f"{cm / 1e3 / dt:6.1%}  {where}")
+    print()
     if "mopso" in names:
         mx, where = max(worst[("mopso", n)] for n in chosen)
-        print(f"MOPSO-NMPC's longest step: {mx:.1f} ms = {mx / 1e3 / dt:.1%} of dt = {dt} s "
-              f"(on {where}; target < 30 %)")
+        cm, cwhere = max(worst_cpu[("mopso", n)] for n in chosen)
+        print(f"MOPSO-NMPC's longest step: {mx:.1f} ms wall = {mx / 1e3 / dt:.1%} of dt = {dt} s "
+              f"(on {where}; target < 30 %); CPU {cm:.1f} ms = {cm / 1e3 / dt:.1%} of dt "
+              f"(on {cwhere})")
     print("Wall times on a shared machine: the ratios, measured in one run, say more than the "
           "absolute figures.")
     return 0

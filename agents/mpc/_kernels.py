@@ -39,8 +39,10 @@ Layout conventions (all float64 unless noted):
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
-* ``obst (M, N, 3)``: obstacle centre x, y after steps ``1..N`` (predicted: obstacles may
-  move) and contact radius (obstacle radius + robot radius).
+* ``obst (M, N, 3)`` or ``(M, N, 3 + n)``: obstacle centre x, y after steps ``1..N``
+  (predicted: obstacles may move) and contact radius (obstacle radius + robot radius); the
+  optional columns ``3 + i`` hold robot ``i``'s soft zone beyond the contact radius [m] at that
+  step (at most ``prm[P_R_OBS]``, which applies to every robot without them).
 * ``prm``: the packed parameters, indices ``P_*`` below (see :meth:`NMPCProblem.packed`).
 """
 
@@ -244,6 +246,7 @@ def _eval_swarm(
     w_head = prm[P_W_HEAD]
     look = prm[P_HEAD_LOOK]
     gate = prm[P_HEAD_GATE]
+    per_robot = obst.shape[2] > 3  # a soft zone per robot and step (NMPCProblem.hug)
     reach = np.empty((P, C))
     near = np.empty(M, dtype=np.int64)
     # closest approach of each obstacle's predicted centre to each controlled robot's position
@@ -345,7 +348,7 @@ def _eval_swarm(
                     dx = x - obst[m, k, 0]
                     dy = y - obst[m, k, 1]
                     d2 = dx * dx + dy * dy
-                    rs = obst[m, k, 2] + r_obs
+                    rs = obst[m, k, 2] + (obst[m, k, 3 + i] if per_robot else r_obs)
                     if d2 < rs * rs:
                         d = math.sqrt(d2)
                         e = rs - d

@@ -175,6 +175,19 @@ class MPCWeights:
     are moved onto its edge, around the obstacle (:meth:`NMPCProblem.detour`); 0 tracks the
     leader itself. Half way is enough to lead the robot round (the obstacle term does the
     rest) and keeps it nearer its leader than the full move."""
+    obstacle_hug: float = 0.075
+    """Range [m] over which a robot's soft obstacle zone narrows as its leader comes out of
+    the obstacle's hard zone (:meth:`NMPCProblem.hug`): full ``obstacle_buffer`` while the
+    leader is deeper than this inside it, ``hug_buffer`` once the leader is at its edge; 0
+    keeps the full buffer always."""
+    hug_buffer: float = 0.005
+    """The narrowest soft zone beyond the scenario's obstacle margin [m] (see
+    ``obstacle_hug``); at most ``obstacle_buffer``."""
+    detour_release: float = 0.5
+    """Past the obstacle's centre (along the leader's direction) the detour fades out, to 0 at
+    ``detour_release * R`` beyond it (smoothstep; ``R`` the soft zone's radius), so the robot
+    goes round to the point of the zone nearest its leader, where the leader will leave it,
+    instead of trailing the moved reference; 0 keeps the detour over the whole zone."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -188,10 +201,15 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
         if self.detour > 1:
             raise ValueError(f"MPCWeights.detour must be in [0, 1], got {self.detour!r}")
+        if self.hug_buffer > self.obstacle_buffer:
+            raise ValueError(
+                f"MPCWeights.hug_buffer must be in [0, obstacle_buffer={self.obstacle_buffer}], "
+                f"got {self.hug_buffer!r}"
+            )
 
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
-                           right_hand=0.0, detour=0.0)
+                           right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -466,6 +484,8 @@ class NMPCProblem:
         self.ref = self._reference(world.time, np.asarray(world.phases, dtype=np.float64))
         if not self._motion.static:
             self.obst = self.obstacles_at(world.time)
+        if self.weights.obstacle_hug > 0 and len(self.obst):
+            self.obst = self.hug(self.ref, self.obst)
         if self.weights.detour > 0 and len(self.obst):
             self.ref = self.detour(self.ref, self.x0, self.obst)
         if u_prev is None:
@@ -491,8 +511,12 @@ class NMPCProblem:
         centre ``c``. This is continuous where the path enters and leaves the zone. ``side``
         is chosen once per robot, obstacle and step: the side of the deepest intruding point of
         the horizon, or, when that point is within ``R / 4`` of the centre line, the side the
-        robot itself is on. ``MPCWeights.detour`` is the fraction of the move applied. The
-        direction of motion (``ref[..., 2:]``) is left as the leader's.
+        robot itself is on. ``MPCWeights.detour`` is the fraction of the move applied; past the
+        centre it fades out over ``MPCWeights.detour_release * R``: there the leader itself pulls
+        the robot round the zone towards where the leader will leave it (on the exit side the
+        plain tracking cost has no local minimum on the zone's edge), which shortens the return
+        once the leader is out. The direction of motion (``ref[..., 2:]``) is left as the
+        leader's.
 
         Args:
             ref: ``(n, N, 4)`` references (x, y, cos, sin) after steps 1..N.
@@ -501,6 +525,7 @@ class NMPCProblem:
         """
         out = np.array(ref, dtype=np.float64, copy=True)
         frac = self.weights.detour
+        release = self.weights.detour_release
         zone = self.prm[K.P_R_OBS]
         c, s = out[..., 2], out[..., 3]
         for m in range(obst.shape[0]):
@@ -526,9 +551,46 @@ class NMPCProblem:
             off = side[:, None] * np.sqrt(np.maximum(R * R - lon_c * lon_c, 0.0))
             nx = obst[None, m, :, 0] + lon_c * c - off * s
             ny = obst[None, m, :, 1] + lon_c * s + off * c
-            out[..., 0] = np.where(inside, out[..., 0] + frac * (nx - out[..., 0]), out[..., 0])
-            out[..., 1] = np.where(inside, out[..., 1] + frac * (ny - out[..., 1]), out[..., 1])
+            f = np.where(inside, frac, 0.0)
+            if release > 0:
+                x = np.clip(lon / (release * R), 0.0, 1.0)
+                f = f * (1.0 - x * x * (3.0 - 2.0 * x))
+            out[..., 0] += f * (nx - out[..., 0])
+            out[..., 1] += f * (ny - out[..., 1])
         return out
+
+    def hug(self, ref: np.ndarray, obst: np.ndarray) -> np.ndarray:
+        """``(M, N, 3 + n)``: ``obst`` with each robot's soft zone narrowed as its leader leaves.
+
+        While a leader is inside an obstacle's hard zone (radius ``H`` = contact radius +
+        margin) its robot waits on the edge of the soft zone, ``obstacle_buffer`` beyond it,
+        and its tracking error is that gap plus the leader's depth. Where the leader is less
+        than ``obstacle_hug`` deep (clearance ``c = H - |r_k - o_m,k|``), robot ``i``'s soft zone
+        beyond the margin narrows smoothly, ``hug_buffer + (obstacle_buffer - hug_buffer)
+        smoothstep(c / obstacle_hug)``, so the robot closes in on its leader while the leader
+        comes out, instead of waiting for it a buffer's width away; outside the hard zone the
+        zone widens back to full where the leader crosses the soft zone's edge. Robots whose
+        leaders are elsewhere keep the full zone. The hard zone (margin) is never narrowed.
+        The zones are read by the kernels from the extra columns.
+
+        Args:
+            ref: ``(n, N, 4)`` the leaders' references (before any detour).
+            obst: ``(M, N, 3)`` (extra columns ignored) obstacle centres and contact radii.
+        """
+        w, sc = self.weights, self.scenario
+        base = obst[..., :3]
+        d = np.hypot(ref[None, :, :, 0] - base[:, None, :, 0],
+                     ref[None, :, :, 1] - base[:, None, :, 1])  # (M, n, N)
+        c = base[:, None, :, 2] + sc.obstacle_margin - d
+        # inside: narrowest at the hard zone's edge; outside: back to full width at the soft
+        # zone's edge, where the robot meets its leader
+        x = np.clip(np.where(c >= 0, c / w.obstacle_hug,
+                             -c / max(w.obstacle_buffer, 1e-9)), 0.0, 1.0)
+        buf = w.hug_buffer + (w.obstacle_buffer - w.hug_buffer) * x * x * (3.0 - 2.0 * x)
+        out = np.empty(base.shape[:2] + (3 + ref.shape[0],))
+        out[..., :3] = base
+        out[..., 3:] = (sc.obstacle_margin + buf).transpose(0, 2, 1)
+        return np.ascontiguousarray(out)
 
     def obstacles_at(self, t: float) -> np.ndarray:
         """``(M, N, 3)`` obstacle centres after steps 1..N from time ``t`` and contact radii.
@@ -540,7 +602,7 @@ class NMPCProblem:
         constant-velocity extrapolation of the observed velocity would miss.
         """
         pos, _ = self._motion.states(t + self._times)  # (N, M, 2)
-        out = np.empty_like(self.obst)
+        out = np.empty(self.obst.shape[:2] + (3,))
         out[..., :2] = pos.transpose(1, 0, 2)
         out[..., 2] = self.obst[:, :1, 2]
         return out

@@ -25,7 +25,7 @@ ISSUE_KEYS = {
     "episodes", "rmse_m", "rmse_settled_m", "collisions", "min_robot_distance_m",
     "min_obstacle_clearance_m", "constraint_violations", "smoothness", "step_ms",
 }
-TIMING = {"solve_times", "act_times"}
+TIMING = {"solve_times", "act_times", "act_cpu_times"}
 
 
 def importable(name):
@@ -60,6 +60,10 @@ def test_run_episode_records_everything():
     assert ep.wheels.shape == ep.requested.shape == (30, 2, 2)
     assert ep.rewards.shape == (30, 2) and ep.solve_times.shape == (30,)
     assert np.all(ep.act_times >= ep.solve_times * 0.5)
+    # CPU time of the thread: recorded per step, non-negative, never (beyond the clocks'
+    # resolution) more than the wall time of the same call
+    assert ep.act_cpu_times.shape == (30,) and np.all(ep.act_cpu_times >= 0)
+    assert np.all(ep.act_cpu_times <= ep.act_times + 2e-3)
     np.testing.assert_allclose(ep.poses[0], np.array(get_scenario("paper-fast").starts))
     # the recorded references are the leaders' (what metrics re-derive agrees)
     np.testing.assert_allclose(metrics.reference_speeds(ep)[0], [0.4, 0.4])

@@ -193,7 +193,7 @@ def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
     through the centre line); the others stay."""
     sc = Scenario(leaders=(Lissajous(w0=0.2),), starts=((-0.6, 0.0, 0.0),),
                   obstacles=(Obstacle(0.0, 0.0, 0.1),), max_steps=10)
-    prob = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=1.0))
+    prob = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=1.0, detour_release=0))
     R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
     x = np.linspace(-0.5, 0.5, 21)
     ref = np.zeros((1, 21, 4))
@@ -206,9 +206,22 @@ def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
     np.testing.assert_allclose(out[0, inside, 1], side * np.sqrt(R**2 - x[inside] ** 2),
                                atol=1e-12)
     np.testing.assert_array_equal(out[..., 2:], ref[..., 2:])
-    half = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=0.5))
+    half = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=0.5, detour_release=0))
     mid = half.detour(ref, np.array([[-0.6, robot_y, 0.0]]), half.obst)
     np.testing.assert_allclose(mid, 0.5 * (ref + out), atol=1e-12)
+    # with a release the move fades out past the centre: untouched before it, gone from
+    # release * R on, partial (between the two) in between
+    rel = NMPCProblem(sc, [(0,)], horizon=21,
+                      weights=MPCWeights(detour=1.0, detour_release=0.5))
+    got = rel.detour(ref, np.array([[-0.6, robot_y, 0.0]]), rel.obst)
+    before, gone = inside & (x <= 0), x >= 0.5 * R
+    np.testing.assert_allclose(got[0, before], out[0, before], atol=1e-12)
+    np.testing.assert_array_equal(got[0, gone], ref[0, gone])
+    between = inside & (x > 0) & (x < 0.5 * R)
+    assert between.any()
+    lat_out = np.abs(out[0, between, 1] - lat)
+    lat_got = np.abs(got[0, between, 1] - lat)
+    assert np.all(lat_got < lat_out) and np.all(lat_got > 0)
 
 
 def test_detour_off_and_bounds():
@@ -355,6 +368,54 @@ def test_symmetric_coordination_has_no_side_rule_and_no_lanes():
     plain = NMPCProblem(sc, [(0,), (1,)], coordination="right-hand")
     np.testing.assert_array_equal(prob._reference_at(times, np.zeros(2)),
                                   plain._reference_at(times, np.zeros(2)))
+
+
+def test_hug_narrows_the_soft_zone_as_the_leader_comes_out():
+    """Robot 0's soft zone beyond contact is margin + buffer while its leader is deep in the
+    hard zone, margin + hug_buffer with the leader at the hard zone's edge, and full again at
+    the soft zone's edge; a robot standing between the two radii pays the obstacle term only
+    in the first case, and the hard limit (margin) never moves."""
+    sc = Scenario(leaders=(Lissajous(w0=0.2),), starts=((-0.6, 0.0, 0.0),),
+                  obstacles=(Obstacle(0.0, 0.0, 0.1),), max_steps=10)
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, obstacle_hug=0.075,
+                   hug_buffer=0.005)
+    prob = NMPCProblem(sc, [(0,)], horizon=3, weights=w)
+    H = 0.1 + sc.robot.radius + sc.obstacle_margin
+    ref = np.zeros((1, 3, 4))
+    ref[0, :, 2] = 1.0
+    ref[0, :, 0] = [H - 0.1, H, H + w.obstacle_buffer]  # deep, at the hard edge, at the soft
+    out = prob.hug(ref, prob.obst)
+    assert out.shape == (1, 3, 4)
+    np.testing.assert_array_equal(out[..., :3], prob.obst)
+    m = sc.obstacle_margin
+    np.testing.assert_allclose(out[0, :, 3], [m + w.obstacle_buffer, m + w.hug_buffer,
+                                              m + w.obstacle_buffer], atol=1e-12)
+    # the kernel reads the column: a robot standing at H + 0.01 (inside the full zone,
+    # outside the narrow one)
+    X = np.zeros((1, 1, prob.n_dims))
+    prob.x0 = np.array([[0.0, H + 0.01, 0.0]])
+    costs = []
+    for depth in (0.1, 0.0):
+        z = out.copy()
+        z[0, :, 3] = out[0, 0 if depth else 1, 3]
+        prob.obst = z
+        F, G = prob.evaluate(X)
+        assert G[0, 0, 0] == 0.0
+        costs.append(F[0, 0, 0])
+    assert costs[0] == pytest.approx(3 * w.obstacle * (w.obstacle_buffer - 0.01) ** 2)
+    assert costs[1] == 0.0
+    with pytest.raises(ValueError, match=r"MPCWeights.hug_buffer must be in \[0, "):
+        MPCWeights(hug_buffer=0.05)
+
+
+def test_hug_off_keeps_three_columns():
+    sc = get_scenario("paper")
+    prob = NMPCProblem(sc, [(0,), (1,)], weights=MPCWeights(obstacle_hug=0.0))
+    prob.update(_world(sc, [tuple(p) for p in sc.starts], t=0.0))
+    assert prob.obst.shape[2] == 3
+    on = NMPCProblem(sc, [(0,), (1,)])
+    on.update(_world(sc, [tuple(p) for p in sc.starts], t=0.0))
+    assert on.obst.shape[2] == 3 + sc.n_robots
 
 
 # --- skipped far terms ---------------------------------------------------------------------------
