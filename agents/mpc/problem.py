@@ -185,9 +185,10 @@ class MPCWeights:
     ``obstacle_hug``); at most ``obstacle_buffer``."""
     detour_release: float = 0.5
     """Past the obstacle's centre (along the leader's direction) the detour fades out, to 0 at
-    ``detour_release * R`` beyond it (smoothstep; ``R`` the soft zone's radius), so the robot
-    goes round to the point of the zone nearest its leader, where the leader will leave it,
-    instead of trailing the moved reference; 0 keeps the detour over the whole zone."""
+    ``detour_release * R`` beyond it (smoothstep; ``R`` the soft zone's radius), as far as the
+    robot itself has come past the centre too, so the robot goes round to the point of the zone
+    nearest its leader, where the leader will leave it, instead of trailing the moved
+    reference; 0 keeps the detour over the whole zone."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -512,11 +513,13 @@ class NMPCProblem:
         is chosen once per robot, obstacle and step: the side of the deepest intruding point of
         the horizon, or, when that point is within ``R / 4`` of the centre line, the side the
         robot itself is on. ``MPCWeights.detour`` is the fraction of the move applied; past the
-        centre it fades out over ``MPCWeights.detour_release * R``: there the leader itself pulls
-        the robot round the zone towards where the leader will leave it (on the exit side the
-        plain tracking cost has no local minimum on the zone's edge), which shortens the return
-        once the leader is out. The direction of motion (``ref[..., 2:]``) is left as the
-        leader's.
+        centre it fades out over ``MPCWeights.detour_release * R`` (measured by the lesser of
+        the reference's and the robot's own offset past the centre): there the leader itself
+        pulls the robot round the zone towards where the leader will leave it (for a robot
+        beside or past the centre the plain tracking cost has no local minimum on the zone's
+        edge; for one still in front of the obstacle it has, so that robot keeps the detour),
+        which shortens the return once the leader is out. The direction of motion
+        (``ref[..., 2:]``) is left as the leader's.
 
         Args:
             ref: ``(n, N, 4)`` references (x, y, cos, sin) after steps 1..N.
@@ -553,7 +556,12 @@ class NMPCProblem:
             ny = obst[None, m, :, 1] + lon_c * s + off * c
             f = np.where(inside, frac, 0.0)
             if release > 0:
-                x = np.clip(lon / (release * R), 0.0, 1.0)
+                # released only as far as the robot itself has come past the centre too: a
+                # robot still behind the obstacle keeps the detour round it (else its leader
+                # pulls it back into the local minimum in front of the obstacle)
+                lon_robot = c * (x0[:, None, 0] - obst[None, m, :, 0]) + s * (
+                    x0[:, None, 1] - obst[None, m, :, 1])
+                x = np.clip(np.minimum(lon, lon_robot) / (release * R), 0.0, 1.0)
                 f = f * (1.0 - x * x * (3.0 - 2.0 * x))
             out[..., 0] += f * (nx - out[..., 0])
             out[..., 1] += f * (ny - out[..., 1])

@@ -209,11 +209,14 @@ def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
     half = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=0.5, detour_release=0))
     mid = half.detour(ref, np.array([[-0.6, robot_y, 0.0]]), half.obst)
     np.testing.assert_allclose(mid, 0.5 * (ref + out), atol=1e-12)
-    # with a release the move fades out past the centre: untouched before it, gone from
-    # release * R on, partial (between the two) in between
+    # with a release the move fades out past the centre for a robot that is past it too:
+    # untouched before it, gone from release * R on, partial in between; a robot still in
+    # front of the obstacle keeps the whole detour
     rel = NMPCProblem(sc, [(0,)], horizon=21,
                       weights=MPCWeights(detour=1.0, detour_release=0.5))
-    got = rel.detour(ref, np.array([[-0.6, robot_y, 0.0]]), rel.obst)
+    np.testing.assert_array_equal(rel.detour(ref, np.array([[-0.6, robot_y, 0.0]]), rel.obst),
+                                  out)
+    got = rel.detour(ref, np.array([[0.6, robot_y, 0.0]]), rel.obst)
     before, gone = inside & (x <= 0), x >= 0.5 * R
     np.testing.assert_allclose(got[0, before], out[0, before], atol=1e-12)
     np.testing.assert_array_equal(got[0, gone], ref[0, gone])
