@@ -280,7 +280,8 @@ def suite_scaling(args, ap) -> int:
               "(target <= 1.5x):")
         for name in names:
             r = np.median(per[(name, hi)]) / np.median(per[(name, lo)])
-            print(f"  {name:6s} {r:.2f}x")
+            rc = (np.median(whole[(name, hi)][1]) / hi) / (np.median(whole[(name, lo)][1]) / lo)
+            print(f"  {name:6s} {r:.2f}x by the wall time, {rc:.2f}x by the CPU time")
     print()
     print("Whole step [ms], wall time against the CPU time of the thread (time.thread_time): "
           "a wall time far above the CPU time is pre-emption by other processes, not work")

@@ -136,3 +136,13 @@ def test_env_instruction_count_is_skipped_with_a_note_without_valgrind(monkeypat
     assert _bench_env.compare_instructions("303c608", "paper", 10, 5) == 0
     out = capsys.readouterr().out
     assert "skipped: valgrind (with callgrind_control) is not installed" in out
+
+
+@pytest.mark.slow
+def test_mpc_suite_smoke_prints_wall_and_cpu_step_times():
+    res = _bench("mpc", "--suite", "v1:train", "--smoke", "--controllers", "mopso")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "wall time against the CPU time of the thread" in res.stdout
+    m = re.search(r"MOPSO-NMPC's longest step: ([\d.]+) ms wall .* CPU ([\d.]+) ms", res.stdout)
+    assert m is not None, res.stdout[-2000:]
+    assert float(m.group(2)) > 0.0
