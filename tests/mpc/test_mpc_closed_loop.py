@@ -164,11 +164,12 @@ def test_requirement_paper(name, seed):
 
 
 # recovery after a detour (robotenv.metrics.recovery_time) on paper, issue 11 item 5: target
-# 5 s; measured 4.9-5.2 s (pso), 4.9-5.0 s (mopso), 5.3 s (ws) on seeds 0-2 (before the faded
-# line-of-sight heading: 18-19 s, 18-19 s, 45-46 s). TV(omega) measured 50-56 / 54-63 /
-# 44-48 rad/s, settled RMSE 0.091-0.099 / 0.096-0.109 / 0.100-0.103 m (docs/variants.md).
-MAX_RECOVERY_PAPER = 6.0
-MAX_OMEGA_TV = {"pso": 59.4, "mopso": 66.0, "ws": 52.1}  # pso, ws: 1.1 x before; mopso: see docs
+# 5 s. Nominal geometry (no reset noise; the seeds vary the optimizer only): about 4 s since the
+# detour release and the narrowing soft zone (4.8 s before, 18-19 s / 45-46 s before the faded
+# line-of-sight heading); the noisy geometries reach 5.1-5.3 s (docs/variants.md). TV(omega)
+# bounds: issue 11's 1.1 x 54 / 52 / 47 rad/s.
+MAX_RECOVERY_PAPER = 5.0
+MAX_OMEGA_TV = {"pso": 59.4, "mopso": 57.2, "ws": 51.7}
 MAX_RMSE_SETTLED = {"pso": 0.100, "mopso": 0.110, "ws": 0.104}
 
 
