@@ -71,8 +71,12 @@ class SuccessCriteria:
     robot's settled RMSE <= 0.2 m" (about twice the 0.095-0.101 m the controllers reach on
     ``paper``)."""
     standstill_speed: float = metrics.DEFAULT_STANDSTILL_SPEED
-    """A robot stands still while its applied speed is below this [m/s]; the metrics'
-    definition (:data:`robotenv.metrics.DEFAULT_STANDSTILL_SPEED`)."""
+    """A robot stands still while its applied speed, or its net speed over every
+    :attr:`standstill_averaging_s` window, is below this [m/s]; the metrics' definition
+    (:func:`robotenv.metrics.standstills`)."""
+    standstill_averaging_s: float = metrics.DEFAULT_STANDSTILL_AVERAGING
+    """Window of the net-speed test of a standstill [s]
+    (:data:`robotenv.metrics.DEFAULT_STANDSTILL_AVERAGING`)."""
     settling_fraction: float = metrics.DEFAULT_SETTLING_FRACTION
     """The settled RMSE counts samples after this fraction of the episode [-]; the metrics'
     default (:data:`robotenv.metrics.DEFAULT_SETTLING_FRACTION`, 10 %)."""
@@ -87,6 +91,10 @@ class SuccessCriteria:
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"SuccessCriteria.{name} must be a finite number >= 0, got "
                                  f"{v!r}")
+        v = self.standstill_averaging_s
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ValueError(f"SuccessCriteria.standstill_averaging_s must be a finite number "
+                             f"> 0, got {v!r}")
         f = self.settling_fraction
         if not isinstance(f, (int, float)) or not 0 <= f < 1:
             raise ValueError(f"SuccessCriteria.settling_fraction must be in [0, 1), got {f!r}")
@@ -94,7 +102,8 @@ class SuccessCriteria:
     def describe(self) -> str:
         """The definition in one sentence (for report headers)."""
         return (f"at most {self.max_contacts} contacts (robot-robot or "
-                f"robot-obstacle), no standstill (|v| < {self.standstill_speed:g} m/s) longer "
+                f"robot-obstacle), no standstill (applied speed, or net speed over every "
+                f"{self.standstill_averaging_s:g} s, below {self.standstill_speed:g} m/s) longer "
                 f"than {self.max_standstill_s:g} s, and every robot's settled tracking RMSE "
                 f"(after the first {self.settling_fraction:.0%} of the episode) <= "
                 f"{self.max_settled_rmse_m:g} m")
@@ -109,7 +118,8 @@ class SuccessCriteria:
         """Measure ``ep`` and check it against the thresholds."""
         settle = self.settling_time(ep, settling_time)
         col = metrics.collisions(ep)
-        still = float(np.max(metrics.longest_standstill(ep, self.standstill_speed)))
+        still = float(np.max(metrics.longest_standstill(
+            ep, self.standstill_speed, averaging=self.standstill_averaging_s)))
         rmse = metrics.tracking_rmse(ep, settle)
         worst = float(np.max(rmse)) if not np.all(np.isnan(rmse)) else math.nan
         return self.verdict(robot_contacts=int(col["robot"]),

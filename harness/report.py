@@ -49,15 +49,21 @@ def finite_or_none(x: Any) -> Any:
 def long_standstills(ep: Episode, min_duration: float = LONG_STANDSTILL_S) -> int:
     """Standstills of at least ``min_duration`` [s], over all robots.
 
-    A standstill is as :func:`robotenv.metrics.longest_standstill` defines it: a maximal run of
-    steps with ``|v| <`` the standstill speed; each that lasts ``min_duration`` or more counts.
+    A standstill is as :func:`robotenv.metrics.standstills` defines it (at rest, or going
+    nowhere over every averaging window); those that last ``min_duration`` or more count, and
+    overlapping ones of one robot count once.
     """
-    still = np.abs(metrics.speeds(ep)) < metrics.DEFAULT_STANDSTILL_SPEED
     need = min_duration / ep.dt - 1e-9
-    return sum(
-        sum(1 for a, b in metrics._runs(still[:, i]) if b - a >= need)
-        for i in range(ep.n_robots)
-    )
+    count = 0
+    for runs in metrics.standstills(ep):
+        end = -1
+        for a, b in runs:  # sorted by start
+            if b - a < need:
+                continue
+            if a >= end:
+                count += 1
+            end = max(end, b)
+    return count
 
 
 def _same_starts(episodes: Sequence[Episode]) -> bool:
@@ -261,8 +267,10 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
         "|v| <= vmax or |omega| <= wmax (summed over seeds).",
         "- mean abs du: mean |u_k - u_(k-1)| of the applied wheel speeds; TV(omega): total "
         "variation of the angular rate per robot (both: mean over seeds; lower is smoother).",
-        "- longest standstill: the longest time any robot stood still (|v| < "
-        f"{metrics.DEFAULT_STANDSTILL_SPEED:g} m/s), worst over seeds; standstills >= "
+        "- longest standstill: the longest time any robot stood still (applied speed below "
+        f"{metrics.DEFAULT_STANDSTILL_SPEED:g} m/s, or net displacement below that speed "
+        f"over every {metrics.DEFAULT_STANDSTILL_AVERAGING:g} s window), worst over seeds; "
+        "standstills >= "
         f"{summary.get('long_standstill_s', LONG_STANDSTILL_S):g} s: how many such waits, "
         "over all robots and seeds.",
         "- step: controller time per step, all steps of all seeds pooled; RT margin: "

@@ -50,6 +50,7 @@ __all__ = [
     "DEFAULT_RECOVERY_TO",
     "DEFAULT_SETTLING_FRACTION",
     "DEFAULT_SPEED_SMOOTHING",
+    "DEFAULT_STANDSTILL_AVERAGING",
     "DEFAULT_STANDSTILL_SPEED",
     "WORST",
     "ConstraintReport",
@@ -77,6 +78,7 @@ __all__ = [
     "resolve_settling_time",
     "smoothness",
     "speeds",
+    "standstills",
     "step_times",
     "tracking_errors",
     "tracking_rmse",
@@ -85,7 +87,11 @@ __all__ = [
 DEFAULT_SETTLING_FRACTION = 0.10
 """Default settling time as a fraction of the recorded episode duration."""
 DEFAULT_STANDSTILL_SPEED = 0.005
-"""Default speed [m/s] below which a robot counts as standing still."""
+"""Default speed [m/s] below which a robot counts as standing still (:func:`standstills`)."""
+DEFAULT_STANDSTILL_AVERAGING = 2.0
+"""Default window [s] over which a robot's net displacement is compared with the standstill
+speed (:func:`standstills`): long enough to average out wheel-speed jitter, short enough that a
+3 s stall is seen."""
 DEFAULT_CROSSING_FACTOR = 4.0
 """A crossing window lasts while the leaders are closer than this many safety distances."""
 DEFAULT_SPEED_SMOOTHING = 1.0
@@ -753,22 +759,69 @@ def _window_steps(ep: Episode, window: tuple[float, float] | None) -> np.ndarray
     return (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
 
 
+def standstills(
+    ep: Episode,
+    threshold: float = DEFAULT_STANDSTILL_SPEED,
+    averaging: float = DEFAULT_STANDSTILL_AVERAGING,
+) -> list[list[tuple[int, int]]]:
+    """The standstills of each robot: per robot, a list of step intervals ``[a, b)``.
+
+    A robot stands still over an interval of steps when it goes (almost) nowhere, judged two
+    ways, so that neither a clean stop nor a stall under noise is missed:
+
+    * *at rest*: a maximal run of steps whose applied forward speed is ``|v| < threshold``
+      [m/s] (a controller that commands zero);
+    * *going nowhere*: a maximal interval, at least ``averaging`` [s] long, in which every
+      sub-interval of ``averaging`` seconds moves the robot's true position (the recorded
+      poses) by less than ``threshold * averaging``: its mean speed over any such window is
+      below the threshold, however much its wheel speeds jitter back and forth (actuation and
+      observation noise make an MPC that holds its place command 0.05 m/s one way, then the
+      other).
+
+    A robot driving steadily at a speed above ``threshold`` has none. The edges of a stop
+    between fast motion blur by less than ``threshold * averaging / v`` (v the speed before and
+    after). Intervals of the two kinds may overlap; each is listed.
+    """
+    if threshold < 0 or not math.isfinite(threshold):
+        raise ValueError(f"threshold must be a finite number >= 0, got {threshold!r}")
+    if not averaging > 0 or not math.isfinite(averaging):
+        raise ValueError(f"averaging must be a finite number > 0 [s], got {averaging!r}")
+    n_steps, n = ep.n_steps, ep.n_robots
+    rest = np.abs(speeds(ep)) < threshold  # (T, n)
+    w = max(1, int(round(averaging / ep.dt)))
+    pos = ep.poses[:, :, :2]
+    if n_steps >= w:
+        net = np.hypot(*np.moveaxis(pos[w:] - pos[:-w], -1, 0))  # (T - w + 1, n)
+        # a relative margin far above rounding: a net displacement of exactly the bar is not below
+        nowhere = net < threshold * w * ep.dt * (1 - 1e-9)
+    else:
+        nowhere = np.zeros((0, n), bool)
+    out = []
+    for i in range(n):
+        runs = _runs(rest[:, i])
+        # consecutive windows k = a..b-1 (window k covers steps k..k+w-1)
+        runs += [(a, b - 1 + w) for a, b in _runs(nowhere[:, i])]
+        out.append(sorted(runs))
+    return out
+
+
 def longest_standstill(
     ep: Episode,
     threshold: float = DEFAULT_STANDSTILL_SPEED,
     window: tuple[float, float] | None = None,
+    averaging: float = DEFAULT_STANDSTILL_AVERAGING,
 ) -> np.ndarray:
     """Longest time each robot stood still, ``(n,)`` [s].
 
-    Standing still is an applied forward speed ``|v| < threshold`` [m/s]; the duration is the
-    longest run of consecutive such steps times ``dt``. With ``window = (t0, t1)`` only steps
-    starting in that interval count (e.g. a window from :func:`crossing_windows`).
+    The standstills are those of :func:`standstills` (at rest, or going nowhere over every
+    ``averaging`` seconds); the duration is the number of steps times ``dt``. With
+    ``window = (t0, t1)`` only steps starting in that interval count (e.g. a window from
+    :func:`crossing_windows`).
     """
-    still = (np.abs(speeds(ep)) < threshold) & _window_steps(ep, window)[:, None]
+    inside = _window_steps(ep, window)
     out = np.zeros(ep.n_robots)
-    for i in range(ep.n_robots):
-        runs = _runs(still[:, i])
-        out[i] = round(max((b - a for a, b in runs), default=0) * ep.dt, 9)
+    for i, runs in enumerate(standstills(ep, threshold, averaging)):
+        out[i] = round(max((int(inside[a:b].sum()) for a, b in runs), default=0) * ep.dt, 9)
     return out
 
 

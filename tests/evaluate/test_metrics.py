@@ -189,6 +189,72 @@ def test_longest_standstill():
     np.testing.assert_allclose(metrics.longest_standstill(ep, threshold=0.2), [1.0])
 
 
+def _line(x: np.ndarray) -> np.ndarray:
+    """Poses of one robot at positions ``x`` along the x axis, heading 0: (T + 1, 1, 3)."""
+    p = np.zeros((len(x), 1, 3))
+    p[:, 0, 0] = x
+    return p
+
+
+def _wheels(v: np.ndarray) -> np.ndarray:
+    """Equal wheel speeds ``v`` (forward speed v, no turning): (T, 1, 2)."""
+    return np.repeat(np.asarray(v, float)[:, None, None], 2, axis=2)
+
+
+def test_standstill_under_jitter_is_a_standstill():
+    # 10 s in place: the wheels alternate +-0.05 m/s (far above the 0.005 m/s threshold) and
+    # the true position jitters by +-2.5 mm about the point: the robot goes nowhere
+    sc = one_robot()
+    v = 0.05 * (-1.0) ** np.arange(100)
+    x = np.concatenate([[0.0], np.cumsum(v * DT)])
+    ep = episode(sc, _line(x), _wheels(v))
+    assert np.abs(metrics.speeds(ep)).min() > metrics.DEFAULT_STANDSTILL_SPEED
+    np.testing.assert_allclose(metrics.longest_standstill(ep), [10.0])
+    # the same with random jitter from a seed: still 10 s
+    rng = np.random.default_rng(0)
+    xr = rng.uniform(-0.004, 0.004, 101)
+    ep_r = episode(sc, _line(xr), _wheels(np.diff(xr) / DT))
+    np.testing.assert_allclose(metrics.longest_standstill(ep_r), [10.0])
+
+
+def test_slow_steady_robot_is_not_standing_still():
+    sc = one_robot()
+    for v0 in (0.01, 0.006):  # 2x and 1.2x the 0.005 m/s threshold
+        v = np.full(100, v0)
+        ep = episode(sc, _line(np.concatenate([[0.0], np.cumsum(v * DT)])), _wheels(v))
+        np.testing.assert_allclose(metrics.longest_standstill(ep), [0.0])
+        assert metrics.standstills(ep) == [[]]
+    # slower than the threshold it is (a crawl at 4 mm/s is a standstill by definition)
+    v = np.full(100, 0.004)
+    ep = episode(sc, _line(np.concatenate([[0.0], np.cumsum(v * DT)])), _wheels(v))
+    np.testing.assert_allclose(metrics.longest_standstill(ep), [10.0])
+
+
+def test_stop_between_motion_is_measured_exactly():
+    # 3 s at 0.2 m/s, 4 s in place with wheel jitter, 3 s at 0.2 m/s: the stop is 4.0 s (a
+    # window reaching one step into the motion moves 0.02 m > 0.005 m/s x 2 s)
+    sc = one_robot()
+    v = np.concatenate([np.full(30, 0.2), 0.03 * (-1.0) ** np.arange(40), np.full(30, 0.2)])
+    ep = episode(sc, _line(np.concatenate([[0.0], np.cumsum(v * DT)])), _wheels(v))
+    np.testing.assert_allclose(metrics.longest_standstill(ep), [4.0])
+    assert metrics.standstills(ep) == [[(30, 70)]]
+    # only steps starting in a window count: 2 s of the stop lie in [5, 6.95]
+    np.testing.assert_allclose(metrics.longest_standstill(ep, window=(5.0, 6.95)), [2.0])
+    # a clean stop (wheels at 0) is found both ways; it counts once as a long standstill
+    v0 = np.concatenate([np.full(30, 0.2), np.zeros(40), np.full(30, 0.2)])
+    ep0 = episode(sc, _line(np.concatenate([[0.0], np.cumsum(v0 * DT)])), _wheels(v0))
+    assert metrics.standstills(ep0) == [[(30, 70), (30, 70)]]
+    from harness.report import long_standstills
+
+    assert long_standstills(ep0) == 1 and long_standstills(ep0, min_duration=4.1) == 0
+    # shorter than the averaging window: only a clean stop is seen
+    v1 = np.concatenate([np.full(30, 0.2), np.zeros(10), np.full(30, 0.2)])
+    ep1 = episode(sc, _line(np.concatenate([[0.0], np.cumsum(v1 * DT)])), _wheels(v1))
+    np.testing.assert_allclose(metrics.longest_standstill(ep1), [1.0])
+    with pytest.raises(ValueError, match="averaging"):
+        metrics.standstills(ep, averaging=0.0)
+
+
 def test_crossing_windows_on_paper_fast():
     sc = get_scenario("paper-fast")
     from robotenv.leaders import reference

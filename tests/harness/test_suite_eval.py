@@ -28,22 +28,23 @@ def two_robots(**kw) -> Scenario:
 
 def make_episode(sc=None, *, offset=(0.0, 0.0), still=(0, 0), gap=None, visit=None,
                  agent="manual"):
-    """Robots 3 m apart, each ``offset[i]`` m from its reference, moving at 0.1 m/s except for
+    """Robots 3 m apart, each ``offset[i]`` m from its reference, driving at 0.1 m/s except for
     ``still[i]`` steps at the start; ``gap``: robot 1 put at that centre distance from robot 0
     for steps 50-52; ``visit``: robot 0 put at that (x, y) for steps 50-52."""
     sc = sc or two_robots()
-    poses = np.zeros((T + 1, 2, 3))
-    poses[:, 1, 0] = 3.0
+    wheels = np.full((T, 2, 2), 0.1)
+    for i, k in enumerate(still):
+        wheels[:k, i] = 0.0
+    poses = np.zeros((T + 1, 2, 3))  # driving along +x at the wheels' speed
+    poses[1:, :, 0] = np.cumsum(wheels[..., 0] * DT, axis=0)
+    poses[:, 1, 0] += 3.0
     if gap is not None:
-        poses[50:53, 1, 0] = gap
+        poses[50:53, 1, 0] = poses[50:53, 0, 0] + gap
     if visit is not None:
         poses[50:53, 0, :2] = visit
     refs = poses[..., :2].copy()  # the leaders go where the robots are (+ the offset)
     for i, d in enumerate(offset):
         refs[:, i, 1] += d
-    wheels = np.full((T, 2, 2), 0.1)
-    for i, k in enumerate(still):
-        wheels[:k, i] = 0.0
     return Episode.from_trajectory(sc, poses, wheels, references=refs, agent=agent)
 
 
@@ -71,11 +72,11 @@ def test_each_cause_of_failure_is_named():
 
 
 def test_obstacle_contact_and_looser_criteria():
-    sc = two_robots(obstacles=(Obstacle(1.0, 0.0, 0.1),))
-    v = SuccessCriteria().judge(make_episode(sc, visit=(1.0, 0.15)))  # overlaps for 3 steps
+    sc = two_robots(obstacles=(Obstacle(1.0, 0.5, 0.1),))  # beside robot 0's way
+    v = SuccessCriteria().judge(make_episode(sc, visit=(1.0, 0.65)))  # overlaps for 3 steps
     assert v.obstacle_contacts == 1 and v.causes == ("contact",)
     loose = SuccessCriteria(max_contacts=1, max_standstill_s=5.0, max_settled_rmse_m=0.3)
-    assert loose.judge(make_episode(sc, visit=(1.0, 0.15), still=(40, 0),
+    assert loose.judge(make_episode(sc, visit=(1.0, 0.65), still=(40, 0),
                                     offset=(0.25, 0.0))).success
 
 
