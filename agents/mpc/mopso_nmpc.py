@@ -91,7 +91,9 @@ class MOPSONMPC(MPCController):
 
     Args:
         scenario: preset name, TOML path or Scenario.
-        horizon: prediction horizon N [steps].
+        horizon: prediction horizon N [steps]; the default 20 (2 s, in move blocks of 2, 3, 5
+            and 10 steps) sees past an obstacle's edge or a robot in the way, where 1 s left
+            robots waiting in dense encounters of the suite's ``train`` split.
         move_blocking: ``None`` (every step free), a block length, or block lengths summing to
             ``horizon``.
         n_particles: swarm size.
@@ -126,8 +128,8 @@ class MOPSONMPC(MPCController):
         self,
         scenario: str | Scenario | None = None,
         *,
-        horizon: int = 10,
-        move_blocking: int | Sequence[int] | None = (2, 3, 5),
+        horizon: int = 20,
+        move_blocking: int | Sequence[int] | None = (2, 3, 5, 10),
         n_particles: int = 40,
         iterations: int = 40,
         weights: MPCWeights | None = None,

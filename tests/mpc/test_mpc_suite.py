@@ -27,3 +27,19 @@ def test_train_scenarios_without_contact_or_long_standstill(name, k):
     assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
     rmse = metrics.tracking_rmse(ep, after=metrics.resolve_settling_time(ep))
     print(f"{name} train/{k}: settled RMSE per robot {rmse.round(3)}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", [0, 21, 24, 26])
+def test_mopso_2_s_horizon_does_not_wait_at_obstacles(k):
+    """Where the 1 s horizon of ``mopso`` failed on ``train`` (seed 0): a robot waiting at an
+    obstacle's edge while its leader went on (standstills as ``metrics.standstills`` counts
+    them: train/0 3.1 s, train/21 3.4 s, train/24 5.5 s) or falling behind (train/26: worst
+    settled RMSE 0.205 m). The default 2 s horizon measured 2.8 / 2.5 / 2.6 / 2.3 s and at
+    most 0.11 m."""
+    ep = run_episode("mopso", f"suite:v1/train/{k}", 0, reset_options=RESET)
+    assert metrics.collisions(ep)["total"] == 0
+    assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
+    rmse = metrics.tracking_rmse(ep, after=metrics.resolve_settling_time(ep))
+    print(f"mopso train/{k}: settled RMSE per robot {rmse.round(3)}")
+    assert rmse.max() <= 0.2
