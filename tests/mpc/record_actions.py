@@ -5,7 +5,8 @@ controller, the wheel speeds it chose over a short ``paper-fast`` episode (seed 
 noise). ``test_stale_info.py`` requires the same actions to the last bit with the
 disturbances off, so the support for stale information changed nothing else. The fixture
 predates the line-of-sight heading term, so the controllers are built with its two weights
-(``heading_lookahead``, ``heading_gate``) at 0, which is exactly the older cost.
+(``heading_lookahead``, ``heading_gate``) at 0, which is exactly the older cost, and with the
+1 s horizon in blocks of (2, 3, 5) steps (``mopso``'s default became 2 s later).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ def actions(name: str, steps: int = STEPS) -> np.ndarray:
     """``(steps, n, 2)`` actions of controller ``name`` on paper-fast, seed 0."""
     env = robotenv.parallel_env(scenario="paper-fast")
     v0 = dataclasses.replace(MPCWeights(), heading_lookahead=0.0, heading_gate=0.0)
-    ctrl = agents.make(name, "paper-fast", seed=0, weights=v0)
+    ctrl = agents.make(name, "paper-fast", seed=0, weights=v0, horizon=10,
+                       move_blocking=(2, 3, 5))
     obs, infos = env.reset(seed=0, options=OPTIONS)
     ctrl.reset(seed=0)
     out = []

@@ -97,7 +97,9 @@ def test_paper_variant_is_the_papers_formulation(name):
 def test_default_variants_keep_their_departures():
     for name in NAMES:
         c = agents.make(name, "paper-fast")
-        assert c.problem.n_blocks == 3 and c.weights.heading > 0
+        # move blocks over the horizon: (2, 3, 5) steps; mopso looks 2 s ahead, (2, 3, 5, 10)
+        assert c.problem.n_blocks == (4 if name == "mopso" else 3) and c.weights.heading > 0
+        assert c.horizon == (20 if name == "mopso" else 10)
         assert c.coordination == ("lanes" if name == "ws" else "priority")
     assert agents.make("mopso", "paper-fast").solver.options.p_mut == 0.0
 
