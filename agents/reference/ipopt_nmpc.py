@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import Controller, StepResult, read_world
+from agents.mpc import _kernels as K
 from agents.mpc.controller import check_float, check_int, safe_actions
 from agents.mpc.problem import MPCWeights, NMPCProblem
 from robotenv.dynamics import saturate
@@ -89,9 +90,12 @@ class _GroupNLP:
         # by NMPCProblem.obstacles_at, as in the PSO problem
         obst = problem.obst
         p_obs = [ca.SX.sym(f"obs{m}", 2, N) for m in range(obst.shape[0])]
+        # each robot's soft zone beyond the contact radius (N,) per obstacle: narrowed while its
+        # leader leaves the obstacle (NMPCProblem.hug), else the constant margin + buffer
+        p_zone = [ca.SX.sym(f"zone{m}", N, n) for m in range(obst.shape[0])]
         params = ca.vertcat(
             ca.vec(p_x0), *[ca.vec(r) for r in p_ref], ca.vec(p_up), *[ca.vec(f) for f in p_fix],
-            *[ca.vec(o) for o in p_obs],
+            *[ca.vec(o) for o in p_obs], *[ca.vec(z) for z in p_zone],
         )
         self._problem = problem
 
@@ -137,7 +141,7 @@ class _GroupNLP:
                 pk.append((prev[0], prev[1], ca.cos(prev[2]), ca.sin(prev[2])))
             pos.append(pk)
 
-        r_obs, h_obs = prm[K.P_R_OBS], prm[K.P_H_OBS]
+        h_obs = prm[K.P_H_OBS]
         d_prox, d_hard = prm[K.P_D_PROX], prm[K.P_D_HARD]
         cost = 0
         for c, i in enumerate(group):
@@ -163,7 +167,7 @@ class _GroupNLP:
                 up = uk
                 for m in range(obst.shape[0]):
                     d = dist(px - p_obs[m][0, k], py - p_obs[m][1, k])
-                    cost += w.obstacle * ca.fmax(0, obst[m, k, 2] + r_obs - d) ** 2
+                    cost += w.obstacle * ca.fmax(0, obst[m, k, 2] + p_zone[m][k, i] - d) ** 2
                     cost += elastic(d, obst[m, k, 2] + h_obs, f"so{c}_{k}_{m}")
                 for j in range(n):
                     if j == i:
@@ -221,6 +225,7 @@ class _GroupNLP:
                 u_prev[grp].ravel(),
                 *[fixed[j].ravel() for j in range(self.n)],
                 *[obst[m, :, :2].ravel() for m in range(obst.shape[0])],
+                *[self._zone(obst, m).ravel() for m in range(obst.shape[0])],
             ]
         )
         w0 = np.concatenate(
@@ -231,6 +236,12 @@ class _GroupNLP:
             ]
         )
         return w0, p
+
+    def _zone(self, obst, m):
+        """``(n, N)``: every robot's soft zone beyond obstacle ``m``'s contact radius [m]."""
+        if obst.shape[2] > 3:
+            return np.ascontiguousarray(obst[m, :, 3:].T)
+        return np.full((self.n, obst.shape[1]), self._problem.prm[K.P_R_OBS])
 
     def cost(self, x0, ref, u_prev, fixed, plans, poses, obst=None) -> float:
         """NLP objective of plans ``(C, N, 2)`` with their poses, slacks at their optimum.

@@ -156,3 +156,43 @@ def test_nlp_cost_equals_the_pso_problem_with_moving_obstacles():
             assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
             active.append(G[b, 0].sum() > 0)
     assert any(active)
+
+
+def test_nlp_cost_equals_the_pso_problem_with_narrowed_soft_zones():
+    # NMPCProblem.hug narrows a robot's soft zone while its leader leaves an obstacle: the NLP
+    # reads the same per-robot zones (robot 0 stands between the narrow and the full radius)
+    from agents.base import read_world
+
+    scenario = "paper-fast"
+    ctrl = agents.make("ipopt", scenario)
+    env = robotenv.parallel_env(scenario=scenario)
+    sc = env.scenario
+    obs, infos = env.reset(seed=0)
+    prob = ctrl.problem
+    prob.update(read_world(obs, infos, sc, ctrl.layout))
+    w = prob.weights
+    M, N, n = len(sc.obstacles), prob.horizon, sc.n_robots
+    base = np.ascontiguousarray(prob.obst[..., :3])
+    hard = base[0, 0, 2] + sc.obstacle_margin
+    prob.x0[0, :2] = base[0, 0, :2] + [0.0, hard + 0.01]
+    fixed = prob.predict(prob.hold())[..., :2]
+    prob.fixed = fixed
+    plans = np.zeros((n, N, 2))  # standing still: robot 0 stays in the full zone
+    poses = prob.predict(plans)
+    costs = []
+    for narrow in (False, True):
+        z = np.full((M, N, n), sc.obstacle_margin + w.obstacle_buffer)
+        if narrow:
+            z[0, :, 0] = sc.obstacle_margin + w.hug_buffer
+        prob.obst = np.ascontiguousarray(np.concatenate([base, z], axis=2))
+        for b, nlp in enumerate(ctrl._nlps):
+            grp = list(nlp.group)
+            got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
+            Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
+            Xb[b, 0] = prob.to_blocks(plans[grp][None])
+            F, G = prob.evaluate(Xb)
+            want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
+            assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
+            if b == 0:
+                costs.append(got)
+    assert costs[0] > costs[1]  # the narrowed zone removed robot 0's obstacle term
