@@ -237,6 +237,18 @@ def suite_scaling(args, ap) -> int:
     print(f"NMPC controllers on {title}: {which}, "
           f"{steps} steps each, seed {args.seed}, default settings, {os.cpu_count()} cores, "
           f"load average {load:.2f} at start")
+    import gc
+
+    gc_start: dict[int, float] = {}
+    gc_ms: list[float] = []  # CPU time of each cyclic garbage collection [ms]
+
+    def _gc(phase: str, info: dict) -> None:
+        if phase == "start":
+            gc_start[info["generation"]] = time.thread_time()
+        elif info["generation"] in gc_start:
+            gc_ms.append(1e3 * (time.thread_time() - gc_start.pop(info["generation"])))
+
+    gc.callbacks.append(_gc)
     per: dict[tuple[str, int], list[float]] = {}
     worst: dict[tuple[str, int], tuple[float, str]] = {}
     whole: dict[tuple[str, int], tuple[list[float], list[float]]] = {}  # step wall, CPU [ms]
@@ -296,6 +308,11 @@ def suite_scaling(args, ap) -> int:
             print(f"{name:10s} {n:6d} {np.median(w_all):9.2f} {w_all.max():9.2f} "
                   f"{w_all.max() / 1e3 / dt:6.1%} {np.median(c_all):8.2f} {cm:8.2f} "
                   f"{cm / 1e3 / dt:6.1%}  {where}")
+    gc.callbacks.remove(_gc)
+    if gc_ms:
+        print(f"Python's cyclic garbage collector ran {len(gc_ms)} times during the runs, the "
+              f"longest {max(gc_ms):.1f} ms CPU: one that lands inside an act counts as its CPU "
+              "time (work of the interpreter, not of the controller)")
     print()
     if "mopso" in names:
         mx, where = max(worst[("mopso", n)] for n in chosen)
