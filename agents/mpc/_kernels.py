@@ -56,7 +56,7 @@ from numba import njit
 from agents.optim import _kernels as opt
 from robotenv._numba import ensure_cache_dir
 
-ensure_cache_dir(__file__)  # before the first @njit(cache=True)
+ensure_cache_dir(__file__, depends=[opt.__file__])  # before the first @njit(cache=True)
 
 # Fast-math flags that are safe here: no NaN/inf assumptions ("nnan", "ninf" are left out so a
 # non-finite value still propagates and is caught by the fallback), only reassociation,

@@ -110,3 +110,47 @@ def test_a_shared_fallback_directory_is_refused(tmp_path, monkeypatch):
     assert stat.S_IMODE(chosen.stat().st_mode) == 0o700
     shared.chmod(0o700)
     assert Path(_numba._private_tmp_dir()) == shared
+
+
+DEP = """
+from numba import njit
+
+@njit(cache=True)
+def value():
+    return {v}
+"""
+
+MAIN = """
+from numba import njit
+from robotenv._numba import ensure_cache_dir
+import dep
+ensure_cache_dir(__file__{depends})
+
+@njit(cache=True)
+def calls_dep():
+    return dep.value()
+"""
+
+
+@pytest.mark.parametrize("track", [True, False])
+def test_a_kernel_is_recompiled_when_a_file_it_calls_changes(tmp_path, track):
+    """numba checks a cached kernel only against its own file; ``depends`` closes that gap.
+
+    Without it (the control case) the kernel keeps the old compiled callee, which shows the
+    test can see the problem.
+    """
+    (tmp_path / "main.py").write_text(MAIN.format(
+        depends=", depends=[dep.__file__]" if track else ""))
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"}
+    env.pop("NUMBA_CACHE_DIR", None)
+
+    def run(v: int) -> str:
+        (tmp_path / "dep.py").write_text(DEP.format(v=v))
+        out = subprocess.run([sys.executable, "-c", "import main; print(main.calls_dep())"],
+                             cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+
+    assert run(1) == "1"
+    assert run(1) == "1"  # from the cache
+    assert any((tmp_path / "__pycache__").glob("main.calls_dep-*.nbi"))
+    assert run(22) == ("22" if track else "1")
