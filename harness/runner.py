@@ -7,6 +7,7 @@ as a Ray task); :class:`EpisodeTask` holds those arguments in one picklable reco
 
 from __future__ import annotations
 
+import gc
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -80,7 +81,12 @@ def run_episode(
     episode goes on). Both the environment and the controller are reset with ``seed``. With
     ``warmup`` the controller acts once on the initial observation and is reset again before
     the recorded episode, so that one-off costs (JIT compilation, caches) do not count as
-    controller time; the recorded episode is the same with or without it.
+    controller time; the recorded episode is the same with or without it. During the episode
+    the objects alive before it are frozen out of Python's cyclic garbage collector
+    (``gc.freeze``): a full collection then scans only what the episode allocated, instead of
+    every module, array and compiled kernel loaded (with mopso on a 6-robot scenario: 124k
+    objects, 24 ms of CPU per full collection, against 0.0 ms frozen; one such collection
+    inside an act is several times MOPSO-NMPC's longest solve).
 
     Args:
         agent_name: a name known to :func:`agents.make` (passed through unchanged, including
@@ -137,29 +143,34 @@ def run_episode(
             refs[k, i] = infos[a]["reference"]
 
     _record_state(0, infos)
-    for k in range(t_steps):
-        c0 = time.thread_time()
-        t0 = time.perf_counter()
-        actions = ctrl.act(obs, infos)
-        wall[k] = time.perf_counter() - t0
-        cpu[k] = time.thread_time() - c0
-        res = ctrl.last_result
-        requested[k] = np.stack([np.asarray(actions[a], dtype=np.float64) for a in names])
-        solve[k] = wall[k] if res is None or res.solve_time is None else float(res.solve_time)
-        status.append(str(res.status) if res is not None else "ok")
-        if res is not None:
-            iters[k], evals[k] = int(res.iterations), int(res.evaluations)
-        if res is not None and k in record_fronts and res.front_F is not None:
-            f_steps.append(k)
-            fronts.append(np.asarray(res.front_F, dtype=np.float64))
-            chosen.append(-1 if res.chosen is None else int(res.chosen))
-        obs, rew, _, _, infos = env.step(actions)
-        for i, a in enumerate(names):
-            wheels[k, i] = infos[a]["wheels"]
-            rewards[k, i] = rew[a]
-        _record_state(k + 1, infos)
-        if progress is not None:
-            progress(1)
+    gc.collect()
+    gc.freeze()
+    try:
+        for k in range(t_steps):
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            actions = ctrl.act(obs, infos)
+            wall[k] = time.perf_counter() - t0
+            cpu[k] = time.thread_time() - c0
+            res = ctrl.last_result
+            requested[k] = np.stack([np.asarray(actions[a], dtype=np.float64) for a in names])
+            solve[k] = wall[k] if res is None or res.solve_time is None else float(res.solve_time)
+            status.append(str(res.status) if res is not None else "ok")
+            if res is not None:
+                iters[k], evals[k] = int(res.iterations), int(res.evaluations)
+            if res is not None and k in record_fronts and res.front_F is not None:
+                f_steps.append(k)
+                fronts.append(np.asarray(res.front_F, dtype=np.float64))
+                chosen.append(-1 if res.chosen is None else int(res.chosen))
+            obs, rew, _, _, infos = env.step(actions)
+            for i, a in enumerate(names):
+                wheels[k, i] = infos[a]["wheels"]
+                rewards[k, i] = rew[a]
+            _record_state(k + 1, infos)
+            if progress is not None:
+                progress(1)
+    finally:
+        gc.unfreeze()
     env.close()
     rb = sc.robot
     return Episode(
