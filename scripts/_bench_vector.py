@@ -15,17 +15,21 @@ only ``step`` timed, measurements alternated so machine noise hits both alike; t
 slower (14k against 155k robot-steps/s at 1,024 worlds), so one thread is its best here.
 
 PPO: end-to-end training throughput (robot-steps/s including rollouts and updates) of
-``agents.rl.train.train`` with the default PPO hyperparameters on the ``"robotenv"`` route (one
-parallel env per copy) and the ``"vector"`` route, same ``n_envs`` and everything else equal,
-alternated; no evaluation, checkpoints or progress bar. A third line runs the vector route
-with ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``: the same samples per
-update (``n_envs * n_robots * n_steps``) and every other hyperparameter equal, but fewer,
-wider policy calls per rollout.
+``agents.rl.train.train`` with the default PPO hyperparameters, alternated, no evaluation,
+checkpoints or progress bar, torch on one thread: the old pipeline (``"robotenv"`` route, one
+parallel env per copy, ``torch.distributions`` argument checks on as before
+``TrainConfig.check_distributions``), the same route with the checks off, and the
+``"vector"`` route (the default), same ``n_envs`` and everything else equal. A last line runs
+the vector route with ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``:
+the same samples per update (``n_envs * n_robots * n_steps``) and every other hyperparameter
+equal, but fewer, wider policy calls per rollout (``n_steps`` changes, so this is not the
+default).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -104,7 +108,12 @@ def _single(seconds: float, seed: int):
 
 
 def _ppo_rate(
-    route: str, timesteps: int, n_envs: int, seed: int, hyperparams: dict | None = None
+    route: str,
+    timesteps: int,
+    n_envs: int,
+    seed: int,
+    hyperparams: dict | None = None,
+    check_distributions: bool = False,
 ) -> float:
     from agents.rl.train import TrainConfig, train
 
@@ -121,6 +130,7 @@ def _ppo_rate(
             checkpoint_freq=0,
             progress_bar=False,
             hyperparams=dict(hyperparams or {}),
+            check_distributions=check_distributions,
         )
         return train(cfg).steps_per_second
 
@@ -210,28 +220,39 @@ def main(argv: list[str] | None = None) -> int:
 
         n_steps = DEFAULT_HYPERPARAMS["ppo"]["n_steps"]
         wide = args.ppo_wide
+        # (route, n_envs, hyperparameter overrides, torch.distributions checks)
         runs = {
-            "robotenv": ("robotenv", args.ppo_n_envs, {}),
-            "vector": ("vector", args.ppo_n_envs, {}),
+            "old": ("robotenv", args.ppo_n_envs, {}, True),
+            "robotenv": ("robotenv", args.ppo_n_envs, {}, False),
+            "vector": ("vector", args.ppo_n_envs, {}, False),
         }
         if wide > 1 and n_steps % wide == 0:
-            runs["vector wide"] = ("vector", args.ppo_n_envs * wide, {"n_steps": n_steps // wide})
+            runs["vector wide"] = (
+                "vector", args.ppo_n_envs * wide, {"n_steps": n_steps // wide}, False
+            )
         rates: dict[str, list[float]] = {k: [] for k in runs}
+        load0 = os.getloadavg()[0]
         for rep in range(args.ppo_repeats):
-            for key, (route, n_envs, hp) in runs.items():
-                rates[key].append(_ppo_rate(route, args.ppo_timesteps, n_envs, rep, hp))
+            for key, (route, n_envs, hp, checks) in runs.items():
+                rates[key].append(_ppo_rate(route, args.ppo_timesteps, n_envs, rep, hp, checks))
         med = {k: statistics.median(v) for k, v in rates.items()}
         print(
             f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
-            f"timesteps, {args.ppo_repeats} alternating runs, median), robot-steps/s including "
-            "updates:"
+            f"timesteps, {args.ppo_repeats} alternating runs, median; load average "
+            f"{load0:.1f} -> {os.getloadavg()[0]:.1f}), robot-steps/s including updates:"
         )
-        old = med["robotenv"]
-        for key, (route, n_envs, hp) in runs.items():
+        old = med["old"]
+        for key, (route, n_envs, hp, checks) in runs.items():
             steps = hp.get("n_steps", n_steps)
-            label = f"route {route}, n_envs={n_envs}, n_steps={steps}"
-            print(f"  {label:42s} {med[key]:10,.0f}  {med[key] / old:5.2f}x")
-        print("  target: >= 3x the robotenv route")
+            label = (
+                f"route {route}, n_envs={n_envs}, n_steps={steps}, "
+                f"distribution checks {'on' if checks else 'off'}"
+            )
+            print(f"  {label:68s} {med[key]:10,.0f}  {med[key] / old:5.2f}x")
+        print(
+            "  target: >= 3x the first line (the robotenv route with torch.distributions' "
+            "checks on, as trained before)"
+        )
     return 0
 
 

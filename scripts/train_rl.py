@@ -97,6 +97,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--device", default=d.device)
     p.add_argument("--threads", type=int, default=d.n_threads, help="torch CPU threads")
     p.add_argument(
+        "--check-distributions",
+        action=argparse.BooleanOptionalAction,
+        default=d.check_distributions,
+        help="keep torch.distributions' argument checks on (slower, same numbers)",
+    )
+    p.add_argument(
         "--progress-bar",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -144,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             max_minutes=a.max_minutes,
             device=a.device,
             n_threads=a.threads,
+            check_distributions=a.check_distributions,
             progress_bar=progress_bar,
             verbose=a.verbose,
         )

@@ -27,6 +27,8 @@ import signal
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -42,6 +44,7 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "check_output_dir",
+    "distribution_checks",
     "model_paths",
     "plot_learning_curve",
     "train",
@@ -231,7 +234,12 @@ class TrainConfig:
     device: str = "cpu"
     """Torch device."""
     n_threads: int = 1
-    """Torch CPU threads (``torch.set_num_threads``)."""
+    """Torch CPU threads (``torch.set_num_threads``); on the shared 2-core machine 2 threads
+    made the PPO update several times slower than 1."""
+    check_distributions: bool = False
+    """Keep ``torch.distributions``' argument checks on during training. They only re-check
+    every sample and parameter of the policy's Gaussian and cost about a fifth of PPO's time
+    per timestep; with them off a NaN policy output still fails, at the env's action check."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -274,6 +282,11 @@ class TrainConfig:
             raise ValueError(
                 "TrainConfig.route must be 'vector', 'robotenv' or 'supersuit', "
                 f"got {self.route!r}"
+            )
+        if not isinstance(self.check_distributions, bool):
+            raise ValueError(
+                "TrainConfig.check_distributions must be True or False, "
+                f"got {self.check_distributions!r}"
             )
         if not isinstance(self.hyperparams, dict):
             raise ValueError(f"TrainConfig.hyperparams must be a dict, got {self.hyperparams!r}")
@@ -360,6 +373,21 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
     return cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
+
+
+@contextmanager
+def distribution_checks(enabled: bool) -> Iterator[None]:
+    """Turn ``torch.distributions``' argument validation on or off for the block, then restore it.
+
+    The checks change no number: they only raise on an out-of-support sample or parameter.
+    """
+    dist = require("torch.distributions").Distribution
+    previous = dist._validate_args
+    dist.set_default_validate_args(enabled)
+    try:
+        yield
+    finally:
+        dist.set_default_validate_args(previous)
 
 
 def train(config: TrainConfig) -> TrainResult:
@@ -487,7 +515,8 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
         callbacks.append(ProgressBarCallback(config.timesteps))
 
     t0 = time.perf_counter()
-    model.learn(config.timesteps, callback=CallbackList(callbacks))
+    with distribution_checks(config.check_distributions):
+        model.learn(config.timesteps, callback=CallbackList(callbacks))
     wall = time.perf_counter() - t0
     done = int(model.num_timesteps)
     signum = flag["signal"]

@@ -249,3 +249,36 @@ def test_wall_time_limit_stops_and_saves(tmp_path):
     res = train(config)
     assert res.timesteps < config.timesteps and res.model_path.is_file()
     assert res.wall_time < 30
+
+
+def test_distribution_checks_change_no_number(tmp_path):
+    """Training with torch.distributions' checks off (the default) gives the same model."""
+    torch = pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    from agents.rl.train import distribution_checks
+
+    before = torch.distributions.Distribution._validate_args
+    params = []
+    for checks in (True, False):
+        config = TrainConfig(
+            timesteps=256,
+            n_envs=1,
+            out=str(tmp_path / str(checks)),
+            eval_freq=0,
+            checkpoint_freq=0,
+            progress_bar=False,
+            check_distributions=checks,
+            hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 2},
+        )
+        res = train(config)
+        assert torch.distributions.Distribution._validate_args == before  # restored
+        params.append(PPO.load(str(res.model_path)).policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    for key in params[0]:
+        assert torch.equal(params[0][key], params[1][key]), key
+    with distribution_checks(False):
+        assert torch.distributions.Distribution._validate_args is False
+    assert torch.distributions.Distribution._validate_args == before
+    with pytest.raises(ValueError, match="check_distributions"):
+        TrainConfig(check_distributions=1)
