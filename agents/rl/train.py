@@ -41,6 +41,7 @@ from robotenv.scenario import get_scenario
 __all__ = [
     "ALGOS",
     "DEFAULT_HYPERPARAMS",
+    "LinearSchedule",
     "TrainConfig",
     "TrainResult",
     "check_output_dir",
@@ -222,7 +223,9 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
     lr_schedule: str = "linear"
-    """``"linear"`` (learning rate decays to 0 at the end of the run) or ``"constant"``."""
+    """``"linear"`` (learning rate decays to 0 at the end of the run: at ``timesteps``, or at
+    ``max_minutes`` of wall time if that comes first; see :class:`LinearSchedule`) or
+    ``"constant"``."""
     eval_freq: int = 250_000
     """Evaluate every this many timesteps (0: never)."""
     n_eval_episodes: int = 10
@@ -352,17 +355,37 @@ def _algo_class(algo: str) -> Any:
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
 
 
-def _linear(start: float):
-    def schedule(progress_remaining: float) -> float:
-        return start * progress_remaining
+class LinearSchedule:
+    """Learning rate ``start * min(progress_remaining, 1 - elapsed / seconds)``.
 
-    return schedule
+    SB3 passes ``progress_remaining`` (1 -> 0 over the timestep budget); with a wall-time limit
+    the rate follows whichever end comes first, so a run stopped by ``max_minutes`` still ends
+    annealed instead of at a large rate. The clock starts at :meth:`start_clock` (``train``
+    calls it just before ``learn``); before that only the timestep progress counts.
+    """
+
+    def __init__(self, start: float, seconds: float | None = None):
+        self.start = float(start)
+        self.seconds = seconds
+        self._t0: float | None = None
+
+    def start_clock(self) -> None:
+        """Count wall time from now."""
+        self._t0 = time.perf_counter()
+
+    def __call__(self, progress_remaining: float) -> float:
+        """Rate at ``progress_remaining`` (and at the current wall time)."""
+        frac = progress_remaining
+        if self.seconds is not None and self._t0 is not None:
+            frac = min(frac, max(0.0, 1.0 - (time.perf_counter() - self._t0) / self.seconds))
+        return self.start * frac
 
 
 def _make_model(config: TrainConfig, env: Any) -> Any:
     kw = config.algo_kwargs
     if config.lr_schedule == "linear":
-        kw["learning_rate"] = _linear(float(kw["learning_rate"]))
+        seconds = None if config.max_minutes is None else 60.0 * config.max_minutes
+        kw["learning_rate"] = LinearSchedule(float(kw["learning_rate"]), seconds)
     if config.algo == "td3" and "action_noise" not in kw:
         import numpy as np
 
@@ -514,6 +537,8 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     if config.progress_bar:
         callbacks.append(ProgressBarCallback(config.timesteps))
 
+    if isinstance(model.learning_rate, LinearSchedule):
+        model.learning_rate.start_clock()
     t0 = time.perf_counter()
     with distribution_checks(config.check_distributions):
         model.learn(config.timesteps, callback=CallbackList(callbacks))

@@ -282,3 +282,20 @@ def test_distribution_checks_change_no_number(tmp_path):
     assert torch.distributions.Distribution._validate_args == before
     with pytest.raises(ValueError, match="check_distributions"):
         TrainConfig(check_distributions=1)
+
+
+def test_linear_schedule_ends_at_the_first_limit(monkeypatch):
+    """The linear rate follows the timestep progress, or the wall-time limit if that is nearer."""
+    import agents.rl.train as tr
+
+    now = [100.0]
+    monkeypatch.setattr(tr.time, "perf_counter", lambda: now[0])
+    s = tr.LinearSchedule(1e-3, seconds=10.0)
+    assert s(0.5) == pytest.approx(5e-4)  # clock not started: timesteps only
+    s.start_clock()
+    now[0] = 102.0
+    assert s(0.9) == pytest.approx(8e-4)  # 20 % of the wall time gone
+    assert s(0.5) == pytest.approx(5e-4)  # timesteps further along
+    now[0] = 120.0
+    assert s(0.9) == 0.0
+    assert tr.LinearSchedule(1e-3)(0.25) == pytest.approx(2.5e-4)
