@@ -114,8 +114,28 @@ def _ppo_rate(
     seed: int,
     hyperparams: dict | None = None,
     check_distributions: bool = False,
-) -> float:
+) -> tuple[float, float, float]:
+    """Robot-steps/s of one training, and CPU seconds per 1,000 timesteps in rollouts / updates.
+
+    The split times SB3's ``collect_rollouts`` and ``train`` (the update) with the process's
+    CPU clock, which other jobs on the machine do not inflate as they do wall time.
+    """
+    from stable_baselines3 import PPO
+
     from agents.rl.train import TrainConfig, train
+
+    cpu = {"collect_rollouts": 0.0, "train": 0.0}
+    originals = {name: getattr(PPO, name) for name in cpu}
+
+    def timed(name):
+        def wrapper(self, *args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return originals[name](self, *args, **kwargs)
+            finally:
+                cpu[name] += time.process_time() - t0
+
+        return wrapper
 
     with tempfile.TemporaryDirectory() as out:
         cfg = TrainConfig(
@@ -132,7 +152,15 @@ def _ppo_rate(
             hyperparams=dict(hyperparams or {}),
             check_distributions=check_distributions,
         )
-        return train(cfg).steps_per_second
+        for name in cpu:
+            setattr(PPO, name, timed(name))
+        try:
+            res = train(cfg)
+        finally:
+            for name, fn in originals.items():
+                setattr(PPO, name, fn)
+    per_k = 1000.0 / max(res.timesteps, 1)
+    return res.steps_per_second, cpu["collect_rollouts"] * per_k, cpu["train"] * per_k
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,16 +258,19 @@ def main(argv: list[str] | None = None) -> int:
             runs["vector wide"] = (
                 "vector", args.ppo_n_envs * wide, {"n_steps": n_steps // wide}, False
             )
-        rates: dict[str, list[float]] = {k: [] for k in runs}
+        rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
         load0 = os.getloadavg()[0]
         for rep in range(args.ppo_repeats):
             for key, (route, n_envs, hp, checks) in runs.items():
                 rates[key].append(_ppo_rate(route, args.ppo_timesteps, n_envs, rep, hp, checks))
-        med = {k: statistics.median(v) for k, v in rates.items()}
+        med = {k: statistics.median(r[0] for r in v) for k, v in rates.items()}
+        cpu_roll = {k: statistics.median(r[1] for r in v) for k, v in rates.items()}
+        cpu_upd = {k: statistics.median(r[2] for r in v) for k, v in rates.items()}
         print(
             f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
             f"timesteps, {args.ppo_repeats} alternating runs, median; load average "
-            f"{load0:.1f} -> {os.getloadavg()[0]:.1f}), robot-steps/s including updates:"
+            f"{load0:.1f} -> {os.getloadavg()[0]:.1f}), robot-steps/s including updates, and "
+            "CPU seconds per 1,000 timesteps spent in rollouts / updates:"
         )
         old = med["old"]
         for key, (route, n_envs, hp, checks) in runs.items():
@@ -248,7 +279,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"route {route}, n_envs={n_envs}, n_steps={steps}, "
                 f"distribution checks {'on' if checks else 'off'}"
             )
-            print(f"  {label:68s} {med[key]:10,.0f}  {med[key] / old:5.2f}x")
+            print(
+                f"  {label:68s} {med[key]:10,.0f}  {med[key] / old:5.2f}x   "
+                f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s"
+            )
         print(
             "  target: >= 3x the first line (the robotenv route with torch.distributions' "
             "checks on, as trained before)"

@@ -28,3 +28,15 @@ def test_vector_benchmark_rejects_bad_arguments(bad):
     with pytest.raises(SystemExit) as exc:
         _bench_vector.main(bad)
     assert exc.value.code == 2
+
+
+@pytest.mark.slow
+def test_vector_benchmark_ppo_section(capsys):
+    pytest.importorskip("stable_baselines3")
+    argv = ["--num-envs", "1", "--seconds", "0.01", "--repeats", "1", "--no-vmas",
+            "--ppo-timesteps", "4096", "--ppo-repeats", "1", "--ppo-wide", "1"]
+    assert _bench_vector.main(argv) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
+    assert len(rows) == 3 and "checks on" in rows[0] and "route vector" in rows[2]
+    assert all("rollouts" in r and "updates" in r for r in rows)
