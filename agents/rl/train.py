@@ -27,6 +27,8 @@ import signal
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -39,9 +41,11 @@ from robotenv.scenario import get_scenario
 __all__ = [
     "ALGOS",
     "DEFAULT_HYPERPARAMS",
+    "LinearSchedule",
     "TrainConfig",
     "TrainResult",
     "check_output_dir",
+    "distribution_checks",
     "model_paths",
     "plot_learning_curve",
     "train",
@@ -219,7 +223,9 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
     lr_schedule: str = "linear"
-    """``"linear"`` (learning rate decays to 0 at the end of the run) or ``"constant"``."""
+    """``"linear"`` (learning rate decays to 0 at the end of the run: at ``timesteps``, or at
+    ``max_minutes`` of wall time if that comes first; see :class:`LinearSchedule`) or
+    ``"constant"``."""
     eval_freq: int = 250_000
     """Evaluate every this many timesteps (0: never)."""
     n_eval_episodes: int = 10
@@ -231,7 +237,12 @@ class TrainConfig:
     device: str = "cpu"
     """Torch device."""
     n_threads: int = 1
-    """Torch CPU threads (``torch.set_num_threads``)."""
+    """Torch CPU threads (``torch.set_num_threads``); on the shared 2-core machine 2 threads
+    made the PPO update several times slower than 1."""
+    check_distributions: bool = False
+    """Keep ``torch.distributions``' argument checks on during training. They only re-check
+    every sample and parameter of the policy's Gaussian and cost about a fifth of PPO's time
+    per timestep; with them off a NaN policy output still fails, at the env's action check."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -274,6 +285,11 @@ class TrainConfig:
             raise ValueError(
                 "TrainConfig.route must be 'vector', 'robotenv' or 'supersuit', "
                 f"got {self.route!r}"
+            )
+        if not isinstance(self.check_distributions, bool):
+            raise ValueError(
+                "TrainConfig.check_distributions must be True or False, "
+                f"got {self.check_distributions!r}"
             )
         if not isinstance(self.hyperparams, dict):
             raise ValueError(f"TrainConfig.hyperparams must be a dict, got {self.hyperparams!r}")
@@ -339,17 +355,37 @@ def _algo_class(algo: str) -> Any:
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
 
 
-def _linear(start: float):
-    def schedule(progress_remaining: float) -> float:
-        return start * progress_remaining
+class LinearSchedule:
+    """Learning rate ``start * min(progress_remaining, 1 - elapsed / seconds)``.
 
-    return schedule
+    SB3 passes ``progress_remaining`` (1 -> 0 over the timestep budget); with a wall-time limit
+    the rate follows whichever end comes first, so a run stopped by ``max_minutes`` still ends
+    annealed instead of at a large rate. The clock starts at :meth:`start_clock` (``train``
+    calls it just before ``learn``); before that only the timestep progress counts.
+    """
+
+    def __init__(self, start: float, seconds: float | None = None):
+        self.start = float(start)
+        self.seconds = seconds
+        self._t0: float | None = None
+
+    def start_clock(self) -> None:
+        """Count wall time from now."""
+        self._t0 = time.perf_counter()
+
+    def __call__(self, progress_remaining: float) -> float:
+        """Rate at ``progress_remaining`` (and at the current wall time)."""
+        frac = progress_remaining
+        if self.seconds is not None and self._t0 is not None:
+            frac = min(frac, max(0.0, 1.0 - (time.perf_counter() - self._t0) / self.seconds))
+        return self.start * frac
 
 
 def _make_model(config: TrainConfig, env: Any) -> Any:
     kw = config.algo_kwargs
     if config.lr_schedule == "linear":
-        kw["learning_rate"] = _linear(float(kw["learning_rate"]))
+        seconds = None if config.max_minutes is None else 60.0 * config.max_minutes
+        kw["learning_rate"] = LinearSchedule(float(kw["learning_rate"]), seconds)
     if config.algo == "td3" and "action_noise" not in kw:
         import numpy as np
 
@@ -360,6 +396,21 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
     return cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
+
+
+@contextmanager
+def distribution_checks(enabled: bool) -> Iterator[None]:
+    """Turn ``torch.distributions``' argument validation on or off for the block, then restore it.
+
+    The checks change no number: they only raise on an out-of-support sample or parameter.
+    """
+    dist = require("torch.distributions").Distribution
+    previous = dist._validate_args
+    dist.set_default_validate_args(enabled)
+    try:
+        yield
+    finally:
+        dist.set_default_validate_args(previous)
 
 
 def train(config: TrainConfig) -> TrainResult:
@@ -486,8 +537,11 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     if config.progress_bar:
         callbacks.append(ProgressBarCallback(config.timesteps))
 
+    if isinstance(model.learning_rate, LinearSchedule):
+        model.learning_rate.start_clock()
     t0 = time.perf_counter()
-    model.learn(config.timesteps, callback=CallbackList(callbacks))
+    with distribution_checks(config.check_distributions):
+        model.learn(config.timesteps, callback=CallbackList(callbacks))
     wall = time.perf_counter() - t0
     done = int(model.num_timesteps)
     signum = flag["signal"]

@@ -249,3 +249,53 @@ def test_wall_time_limit_stops_and_saves(tmp_path):
     res = train(config)
     assert res.timesteps < config.timesteps and res.model_path.is_file()
     assert res.wall_time < 30
+
+
+def test_distribution_checks_change_no_number(tmp_path):
+    """Training with torch.distributions' checks off (the default) gives the same model."""
+    torch = pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    from agents.rl.train import distribution_checks
+
+    before = torch.distributions.Distribution._validate_args
+    params = []
+    for checks in (True, False):
+        config = TrainConfig(
+            timesteps=256,
+            n_envs=1,
+            out=str(tmp_path / str(checks)),
+            eval_freq=0,
+            checkpoint_freq=0,
+            progress_bar=False,
+            check_distributions=checks,
+            hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 2},
+        )
+        res = train(config)
+        assert torch.distributions.Distribution._validate_args == before  # restored
+        params.append(PPO.load(str(res.model_path)).policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    for key in params[0]:
+        assert torch.equal(params[0][key], params[1][key]), key
+    with distribution_checks(False):
+        assert torch.distributions.Distribution._validate_args is False
+    assert torch.distributions.Distribution._validate_args == before
+    with pytest.raises(ValueError, match="check_distributions"):
+        TrainConfig(check_distributions=1)
+
+
+def test_linear_schedule_ends_at_the_first_limit(monkeypatch):
+    """The linear rate follows the timestep progress, or the wall-time limit if that is nearer."""
+    import agents.rl.train as tr
+
+    now = [100.0]
+    monkeypatch.setattr(tr.time, "perf_counter", lambda: now[0])
+    s = tr.LinearSchedule(1e-3, seconds=10.0)
+    assert s(0.5) == pytest.approx(5e-4)  # clock not started: timesteps only
+    s.start_clock()
+    now[0] = 102.0
+    assert s(0.9) == pytest.approx(8e-4)  # 20 % of the wall time gone
+    assert s(0.5) == pytest.approx(5e-4)  # timesteps further along
+    now[0] = 120.0
+    assert s(0.9) == 0.0
+    assert tr.LinearSchedule(1e-3)(0.25) == pytest.approx(2.5e-4)
