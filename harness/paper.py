@@ -30,7 +30,7 @@ import math
 import os
 import sys
 import textwrap
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -626,7 +626,8 @@ def claims(
             out.append(_numeric(
                 claim, var, [ag], mx, statistic="max", op="<", threshold=dt_ms, unit="ms",
                 rests_on="machine-dependent: controller time per step on this machine",
-                measured=f"longest step {max(mx):.2f} ms (worst episode) vs sampling time "
+                measured=f"longest step {max(mx):.2f} ms wall clock (worst episode; the longest "
+                         f"CPU time of any step {_max_cpu_ms(e)} ms) vs sampling time "
                          f"{dt_ms:.0f} ms"))
         claim = "The constraints on the control signals are always satisfied"
         have = [a for a in PAPER_AGENTS if names[a] in eps]
@@ -726,13 +727,25 @@ def design_choices(agent: str, scenario: Scenario | str | None = None) -> str:
 
 
 # --- Table 1 and the texts -----------------------------------------------------------------
+def _max_cpu_ms(episodes: Iterable[Episode]) -> str:
+    """The longest act's thread CPU time over ``episodes`` [ms], ``-`` if none recorded it."""
+    c = [float(np.max(x.act_cpu_times)) for x in episodes
+         if x.act_cpu_times is not None and len(x.act_cpu_times)]
+    return f"{1e3 * max(c):.2f}" if c else "-"
+
+
 def table1(episodes: Sequence[Episode], order: Sequence[str] = DEFAULT_AGENTS) -> str:
-    """Table 1 (computation time per step, all episodes pooled) beside the paper's, markdown."""
+    """Table 1 (computation time per step, all episodes pooled) beside the paper's, markdown.
+
+    The times are wall clock; the longest step's CPU time of the controller's thread stands
+    beside them, so that a wall-clock maximum set by pre-emption on a shared machine can be
+    told from the controller's own work.
+    """
     by = _by_agent(episodes)
     rows = [
-        "| controller | agent | paper | median [ms] | p95 [ms] | max [ms] | median within |"
-        " max within |",
-        "|---|---|---|---|---|---|---|---|",
+        "| controller | agent | paper | median [ms] | p95 [ms] | max [ms] | max CPU [ms] |"
+        " median within | max within |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for a in [x for x in order if x in by] + [x for x in by if x not in order]:
         st = metrics.step_times(list(by[a].values()))
@@ -747,7 +760,7 @@ def table1(episodes: Sequence[Episode], order: Sequence[str] = DEFAULT_AGENTS) -
         else:
             paper, w_med, w_max = "-", "-", "-"
         rows.append(f"| {label(a)} | `{a}` | {paper} | {st.median:.2f} | {st.p95:.2f} | "
-                    f"{st.max:.2f} | {w_med} | {w_max} |")
+                    f"{st.max:.2f} | {_max_cpu_ms(by[a].values())} | {w_med} | {w_max} |")
     return "\n".join(rows)
 
 

@@ -252,3 +252,21 @@ def test_the_readme_has_the_markers():
     text = (ROOT / "README.md").read_text()
     assert "What `make evaluate` measured" not in text  # the stale, hand-written table is gone
     assert "x-generated" in readme.replace_readme_section(text, "x-generated\n")
+
+
+def test_table1_shows_the_cpu_time_beside_the_wall_clock():
+    """A wall-clock maximum set by pre-emption is told from the controller's own work."""
+    import dataclasses
+
+    ep = lagging_episode(1.0, steps=40)
+    wall = np.full(40, 2e-3)
+    wall[7] = 48e-3  # pre-empted: a long wall time, little CPU
+    cpu = np.full(40, 2e-3)
+    cpu[9] = 3.5e-3
+    ep = dataclasses.replace(ep, solve_times=wall, act_times=wall, act_cpu_times=cpu)
+    row = [r for r in paper.table1([ep], ["pso"]).splitlines() if "`pso`" in r][0]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[5:7] == ["48.00", "3.50"]
+    old = dataclasses.replace(ep, act_cpu_times=None)  # recorded before the CPU times were
+    row = [r for r in paper.table1([old], ["pso"]).splitlines() if "`pso`" in r][0]
+    assert [c.strip() for c in row.strip("|").split("|")][6] == "-"
