@@ -72,8 +72,8 @@ class SuccessCriteria:
     ``paper``)."""
     standstill_speed: float = metrics.DEFAULT_STANDSTILL_SPEED
     """A robot stands still while its applied speed, or its net speed over every
-    :attr:`standstill_averaging_s` window, is below this [m/s]; the metrics' definition
-    (:func:`robotenv.metrics.standstills`)."""
+    :attr:`standstill_averaging_s` window, is below this [m/s] and its leader's is not; the
+    metrics' definition (:func:`robotenv.metrics.standstills`)."""
     standstill_averaging_s: float = metrics.DEFAULT_STANDSTILL_AVERAGING
     """Window of the net-speed test of a standstill [s]
     (:data:`robotenv.metrics.DEFAULT_STANDSTILL_AVERAGING`)."""
@@ -103,7 +103,8 @@ class SuccessCriteria:
         """The definition in one sentence (for report headers)."""
         return (f"at most {self.max_contacts} contacts (robot-robot or "
                 f"robot-obstacle), no standstill (applied speed, or net speed over every "
-                f"{self.standstill_averaging_s:g} s, below {self.standstill_speed:g} m/s) longer "
+                f"{self.standstill_averaging_s:g} s, below {self.standstill_speed:g} m/s while "
+                f"its leader's is not) longer "
                 f"than {self.max_standstill_s:g} s, and every robot's settled tracking RMSE "
                 f"(after the first {self.settling_fraction:.0%} of the episode) <= "
                 f"{self.max_settled_rmse_m:g} m")

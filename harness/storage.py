@@ -171,6 +171,10 @@ def scenario_digest(scenario_toml: str) -> str:
     return hashlib.sha256(scenario_toml.encode()).hexdigest()
 
 
+_NOT_IN_EPISODES = frozenset({"robotenv/metrics.py", "robotenv/rendering.py"})
+"""Sources that judge or draw a recorded episode but do not make it (left out of the key)."""
+
+
 @functools.cache
 def code_fingerprint() -> str:
     """SHA-256 (16 hex digits) of the Python sources of ``robotenv`` and ``agents``.
@@ -178,7 +182,8 @@ def code_fingerprint() -> str:
     Part of every episode key: an episode depends on the simulation and the controller code,
     not only on the options given, so an edit there (a changed default, a fixed bug) must not
     let ``--resume`` reuse episodes recorded before it. The harness's own code (reports,
-    figures) is left out: it does not change what an episode is.
+    figures) and the metrics and rendering modules are left out: they do not change what an
+    episode is.
     """
     import agents
     import robotenv
@@ -187,6 +192,8 @@ def code_fingerprint() -> str:
     for pkg in (robotenv, agents):
         root = Path(pkg.__file__).resolve().parent
         for f in sorted(root.rglob("*.py")):
+            if f.relative_to(root.parent).as_posix() in _NOT_IN_EPISODES:
+                continue
             h.update(f.relative_to(root.parent).as_posix().encode() + b"\0")
             h.update(f.read_bytes() + b"\0")
     return h.hexdigest()[:16]

@@ -769,34 +769,41 @@ def standstills(
 ) -> list[list[tuple[int, int]]]:
     """The standstills of each robot: per robot, a list of step intervals ``[a, b)``.
 
-    A robot stands still over an interval of steps when it goes (almost) nowhere, judged two
-    ways, so that neither a clean stop nor a stall under noise is missed:
+    A robot stands still over an interval of steps when it goes (almost) nowhere while its
+    leader goes on, judged two ways, so that neither a clean stop nor a stall under noise is
+    missed:
 
     * *at rest*: a maximal run of steps whose applied forward speed is ``|v| < threshold``
-      [m/s] (a controller that commands zero);
+      [m/s] (a controller that commands zero) while its leader moves at least ``threshold``;
     * *going nowhere*: a maximal interval, at least ``averaging`` [s] long, in which every
       sub-interval of ``averaging`` seconds moves the robot's true position (the recorded
-      poses) by less than ``threshold * averaging``: its mean speed over any such window is
-      below the threshold, however much its wheel speeds jitter back and forth (actuation and
-      observation noise make an MPC that holds its place command 0.05 m/s one way, then the
-      other).
+      poses) by less than ``threshold * averaging`` and its leader by at least that: its mean
+      speed over any such window is below the threshold, however much its wheel speeds jitter
+      back and forth (actuation and observation noise make an MPC that holds its place command
+      0.05 m/s one way, then the other).
 
-    A robot driving steadily at a speed above ``threshold`` has none. The edges of a stop
-    between fast motion blur by less than ``threshold * averaging / v`` (v the speed before and
-    after). Intervals of the two kinds may overlap; each is listed.
+    The leader's part keeps a robot that follows a leader slowing down to (almost) nothing,
+    as on the turning points of some Lissajous curves, from being a standstill: a perfect
+    tracker has none. A robot driving steadily at a speed above ``threshold`` has none. The
+    edges of a stop between fast motion blur by less than ``threshold * averaging / v`` (v the
+    speed before and after). Intervals of the two kinds may overlap; each is listed.
     """
     if threshold < 0 or not math.isfinite(threshold):
         raise ValueError(f"threshold must be a finite number >= 0, got {threshold!r}")
     if not averaging > 0 or not math.isfinite(averaging):
         raise ValueError(f"averaging must be a finite number > 0 [s], got {averaging!r}")
     n_steps, n = ep.n_steps, ep.n_robots
-    rest = np.abs(speeds(ep)) < threshold  # (T, n)
+    ref = np.asarray(ep.references, dtype=np.float64)
+    lead_speed = np.hypot(*np.moveaxis(np.diff(ref, axis=0), -1, 0)) / ep.dt  # (T, n)
+    rest = (np.abs(speeds(ep)) < threshold) & (lead_speed >= threshold)  # (T, n)
     w = max(1, int(round(averaging / ep.dt)))
     pos = ep.poses[:, :, :2]
     if n_steps >= w:
         net = np.hypot(*np.moveaxis(pos[w:] - pos[:-w], -1, 0))  # (T - w + 1, n)
+        lead = np.hypot(*np.moveaxis(ref[w:] - ref[:-w], -1, 0))
         # a relative margin far above rounding: a net displacement of exactly the bar is not below
-        nowhere = net < threshold * w * ep.dt * (1 - 1e-9)
+        bar = threshold * w * ep.dt * (1 - 1e-9)
+        nowhere = (net < bar) & (lead >= bar)
     else:
         nowhere = np.zeros((0, n), bool)
     out = []

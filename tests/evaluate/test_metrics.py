@@ -502,3 +502,35 @@ def test_nearest_distance_equals_brute_force():
     brute = np.sqrt(np.min(np.sum((pts[:, None] - curve[None]) ** 2, axis=-1), axis=1))
     for seg in (1, 7, 32, 64):
         assert np.array_equal(_nearest_distance(pts, curve, seg=seg), brute)
+
+
+def test_following_a_leader_that_slows_to_nothing_is_not_a_standstill():
+    """A perfect tracker of every suite leader has no standstill (over one step): some
+    Lissajous leaders of the suite crawl below 0.005 m/s for more than 3 s at their turning
+    points (test/7, 15, 17)."""
+    import robotenv
+    from robotenv.leaders import LeaderParams, reference
+
+    crawl = 0.0
+    for split in ("train", "test"):
+        for sc in robotenv.suite("v1", split):
+            t = sc.dt * np.arange(sc.max_steps + 1)
+            pos, vel, head = reference(LeaderParams(sc.leaders), t[:, None])
+            v = np.hypot(vel[..., 0], vel[..., 1])[:-1]
+            ep = Episode.from_trajectory(sc, np.concatenate([pos, head[..., None]], -1),
+                                         np.stack([v, v], -1), references=pos)
+            # (one step at most: the wheels carry the leader's speed at the step's start, the
+            # leader's step is a chord)
+            assert np.max(metrics.longest_standstill(ep)) <= sc.dt + 1e-9, sc.name
+            # the leader's own crawl: the longest interval whose every 2 s window moves it
+            # less than 0.01 m (the robot-only measure a perfect tracker would fail) [s]
+            w = 20
+            net = np.hypot(*np.moveaxis(pos[w:] - pos[:-w], -1, 0)) < 0.005 * w * sc.dt
+            for i in range(sc.n_robots):
+                crawl = max([crawl] + [(b - 1 + w - a) * sc.dt
+                                       for a, b in metrics._runs(net[:, i])])
+    assert crawl > 3.0  # so the case above is not empty
+    # the same robot held in place while its leader drives on stands still
+    sc = one_robot()
+    ep = episode(sc, still_poses(60, [(0.0, 0.0)]))
+    assert np.max(metrics.longest_standstill(ep)) == pytest.approx(6.0)

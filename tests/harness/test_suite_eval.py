@@ -29,12 +29,15 @@ def two_robots(**kw) -> Scenario:
 def make_episode(sc=None, *, offset=(0.0, 0.0), still=(0, 0), gap=None, visit=None,
                  agent="manual"):
     """Robots 3 m apart, each ``offset[i]`` m from its reference, driving at 0.1 m/s except for
-    ``still[i]`` steps at the start; ``gap``: robot 1 put at that centre distance from robot 0
-    for steps 50-52; ``visit``: robot 0 put at that (x, y) for steps 50-52."""
+    ``still[i]`` steps at the start (while its leader crawls on at 0.01 m/s, so that it is a
+    standstill; the robot then catches up at 0.2 m/s); ``gap``: robot 1 put at that centre
+    distance from robot 0 for steps 50-52; ``visit``: robot 0 put at that (x, y) for steps
+    50-52."""
     sc = sc or two_robots()
     wheels = np.full((T, 2, 2), 0.1)
     for i, k in enumerate(still):
         wheels[:k, i] = 0.0
+        wheels[k:k + k // 10, i] = 0.2
     poses = np.zeros((T + 1, 2, 3))  # driving along +x at the wheels' speed
     poses[1:, :, 0] = np.cumsum(wheels[..., 0] * DT, axis=0)
     poses[:, 1, 0] += 3.0
@@ -42,7 +45,12 @@ def make_episode(sc=None, *, offset=(0.0, 0.0), still=(0, 0), gap=None, visit=No
         poses[50:53, 1, 0] = poses[50:53, 0, 0] + gap
     if visit is not None:
         poses[50:53, 0, :2] = visit
-    refs = poses[..., :2].copy()  # the leaders go where the robots are (+ the offset)
+    refs = poses[..., :2].copy()  # the leaders go where the robots are (+ the offset) ...
+    for i, k in enumerate(still):  # ... except while a robot stands still: they crawl on
+        if k:
+            lead = np.full(T, 0.1)
+            lead[:k] = 0.01
+            refs[1:, i, 0] = np.cumsum(lead * DT) + 3.0 * i
     for i, d in enumerate(offset):
         refs[:, i, 1] += d
     return Episode.from_trajectory(sc, poses, wheels, references=refs, agent=agent)
