@@ -7,11 +7,12 @@ time in a fresh process (imports + numba cache load + first ``act``); and the cl
 of the same run (tracking RMSE per robot, smallest robot distance and obstacle clearance,
 collisions, constraint violations, smoothness = mean |u_k - u_{k-1}| and the total variation of
 omega, closed-loop cost, longest standstill at the crossing). The same controller at 40 particles
-x 40 iterations x N = 10 (the quality reference of issue 4) runs beside it, and once more without
-move blocking (the paper's full decision vector).
+x 40 iterations (the quality reference of issue 4, at the controller's own horizon) runs beside
+it, and once more without move blocking (the paper's full decision vector).
 
 The gradient-based references run in the same process on the same episode: ``ipopt`` (one IPOPT
-NLP per robot, like ``pso``) and ``ipopt-central`` (one NLP over both robots, like ``ws``), and
+NLP per robot, like ``pso``) and ``ipopt-central`` (one NLP over both robots, like ``ws``), each
+at the horizon of the controller it is compared with, and
 the script prints the ratios of controller time (median and max) and of closed-loop quality
 (cost, RMSE) of each PSO agent to its IPOPT counterpart.
 
@@ -46,10 +47,10 @@ from _bench_cli import ArgumentParser, UserError, positive_int, run  # noqa: E40
 
 PAPER_MS = {"pso": "< 4", "mopso": "<= 11", "ws": "< 12"}
 TARGET_MS = {"pso": 0.4, "mopso": 1.1, "ws": 1.2}
-REFERENCE = {"n_particles": 40, "iterations": 40, "horizon": 10}
+REFERENCE = {"n_particles": 40, "iterations": 40}
 CONFIGS = (
     ("default", {}),
-    ("40x40xN10", REFERENCE),
+    ("40x40", REFERENCE),
     ("40x40 unblocked", {**REFERENCE, "move_blocking": None}),
 )
 IPOPT_TWIN = {"pso": "ipopt", "ws": "ipopt-central", "mopso": "ipopt-central"}
@@ -146,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
             ep, m, wall = _run(name, sc, args.seed, args.steps, opts)
             rows.append((name, label, ep, m))
             print(f"  {name:13s} {label:16s} done in {wall:.1f} s", flush=True)
+    import agents
+
+    horizons = {n: agents.make(n, sc).horizon for n in names}
     ipopt_rows = {}
     if not args.no_ipopt:
         try:
@@ -153,11 +157,13 @@ def main(argv: list[str] | None = None) -> int:
         except ImportError:
             print('  IPOPT references skipped: pip install "robotenv[mpc-ref]"')
         else:
-            for twin in dict.fromkeys(IPOPT_TWIN[n] for n in names):
-                ep, m, wall = _run(twin, sc, args.seed, args.steps, {})
-                ipopt_rows[twin] = m
-                rows.append((twin, "default", ep, m))
-                print(f"  {twin:13s} {'default':16s} done in {wall:.1f} s", flush=True)
+            # the twin of each controller at that controller's horizon (mopso's is longer)
+            need = dict.fromkeys((IPOPT_TWIN[n], horizons[n]) for n in names)
+            for twin, h in need:
+                ep, m, wall = _run(twin, sc, args.seed, args.steps, {"horizon": h})
+                ipopt_rows[(twin, h)] = m
+                rows.append((twin, f"N={h}", ep, m))
+                print(f"  {twin:13s} {f'N={h}':16s} done in {wall:.1f} s", flush=True)
 
     print()
     print("Controller time per env step, both robots together [ms] (act wall time)")
@@ -196,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, label, _ep, m in rows:
             if label != "default" or name not in IPOPT_TWIN:
                 continue
-            ip = ipopt_rows[IPOPT_TWIN[name]]
+            ip = ipopt_rows[(IPOPT_TWIN[name], horizons[name])]
             print(f"{name:10s} {IPOPT_TWIN[name]:13s} "
                   f"{m['step_ms_median'] / ip['step_ms_median']:9.3f} "
                   f"{m['step_ms_max'] / ip['step_ms_max']:8.3f} {m['cost'] / ip['cost']:7.3f} "

@@ -291,7 +291,9 @@ def make_blocks(horizon: int, move_blocking: int | Sequence[int] | None) -> np.n
         ) from None
     if not lengths or min(lengths) < 1 or sum(lengths) != horizon:
         raise ValueError(
-            f"move_blocking lengths must be >= 1 and sum to horizon={horizon}, got {lengths}"
+            f"move_blocking lengths must be >= 1 and sum to horizon={horizon}, got {lengths} "
+            f"(sum {sum(lengths)}); with another horizon give move_blocking too: None (every "
+            "step free), one block length, or lengths that sum to the horizon"
         )
     return np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
 

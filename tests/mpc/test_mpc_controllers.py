@@ -286,3 +286,15 @@ def test_situation_priority_does_not_swap_during_an_encounter():
             ctrl._situation_ranks(world)
         assert (ctrl.priority == (1.0, 0.0)) is swapped
         assert ctrl.problem.priority == ctrl.priority
+
+
+def test_another_horizon_without_its_move_blocks_says_what_to_give():
+    """mopso's default blocks (2, 3, 5, 10) are for its 2 s horizon: a shorter horizon alone
+    is refused with the fix in the message, and works with blocks of its own."""
+    import agents
+
+    with pytest.raises(ValueError, match=r"sum to horizon=10, got \[2, 3, 5, 10\] \(sum 20\); "
+                                         r"with another horizon give move_blocking too"):
+        agents.make("mopso", "paper-fast", horizon=10)
+    assert agents.make("mopso", "paper-fast", horizon=10, move_blocking=(2, 3, 5)).horizon == 10
+    assert agents.make("mopso", "paper-fast", horizon=10, move_blocking=None).horizon == 10
