@@ -462,21 +462,12 @@ def make_vec_env(
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
     sc = get_scenario(scenario)
-    if route == "vector":
-        from agents.rl.vector import VectorVecEnv
-
-        venv = VectorVecEnv(
-            sc,
-            n_envs,
-            reset_options=reset_options,
-            shaping=shaping,
-            observation=observation,
-            collision_mode=collision_mode,
-            settle_time=settle_time,
-        )
-        venv.seed(seed)
-    elif route == "robotenv":
-        venv = ParallelVecEnv(
+    if route in ("vector", "robotenv"):
+        if route == "vector":
+            from agents.rl.vector import VectorVecEnv as cls
+        else:
+            cls = ParallelVecEnv
+        venv = cls(
             sc,
             n_envs,
             reset_options=reset_options,
