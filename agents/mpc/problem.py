@@ -130,6 +130,11 @@ after the robots have passed each other)."""
 _TABLE = 256
 """Steps of reference kept in the table of :meth:`NMPCProblem._reference`."""
 
+PASSAGE_WINDOW = 600
+"""Steps of the leader's path before and after the current time in which
+:meth:`NMPCProblem._passages` looks for where it enters and leaves an obstacle's zone (60 s at
+dt = 0.1 s: a leader at 0.01 m/s crosses a zone of 0.5 m in 50 s)."""
+
 
 @dataclass(frozen=True)
 class MPCWeights:
@@ -170,11 +175,10 @@ class MPCWeights:
     priority (``coordination="priority"``) [m]."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
-    detour: float = 0.5
+    detour: float = 1.0
     """Fraction in [0, 1] of the way by which reference points inside an obstacle's soft zone
     are moved onto its edge, around the obstacle (:meth:`NMPCProblem.detour`); 0 tracks the
-    leader itself. Half way is enough to lead the robot round (the obstacle term does the
-    rest) and keeps it nearer its leader than the full move."""
+    leader itself."""
     obstacle_hug: float = 0.075
     """Range [m] over which a robot's soft obstacle zone narrows as its leader comes out of
     the obstacle's hard zone (:meth:`NMPCProblem.hug`): full ``obstacle_buffer`` while the
@@ -298,6 +302,26 @@ def make_blocks(horizon: int, move_blocking: int | Sequence[int] | None) -> np.n
     return np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
 
 
+
+def _path_directions(pos: np.ndarray, lead: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """``(n, N, 2)`` unit directions of motion along the paths ``pos (n, N, 2)`` where ``moved``.
+
+    Central differences (one-sided at the ends); where a path does not move (its leader
+    stopped) or ``moved`` is False, the leader's direction ``lead`` is kept.
+    """
+    d = np.empty_like(pos)
+    if pos.shape[1] == 1:
+        return np.array(lead, copy=True)
+    d[:, 1:-1] = pos[:, 2:] - pos[:, :-2]
+    d[:, 0] = pos[:, 1] - pos[:, 0]
+    d[:, -1] = pos[:, -1] - pos[:, -2]
+    norm = np.hypot(d[..., 0], d[..., 1])
+    use = moved & (norm > 1e-9)
+    out = np.array(lead, copy=True)
+    out[use] = d[use] / norm[use, None]
+    return out
+
+
 class NMPCProblem:
     """``B`` NMPC sub-problems evaluated together over batches of candidate plans.
 
@@ -369,6 +393,11 @@ class NMPCProblem:
         self._table: tuple | None = None
         self._times = scenario.dt * np.arange(1, horizon + 1, dtype=np.float64)
         self.prm = self.packed()
+        self._arc_sides: dict[tuple[int, int, int], tuple[float, int]] = {}
+        """The arc chosen for each passage (robot, obstacle, entry step): +1 counter-clockwise,
+        -1 clockwise, and the step the leader leaves (see :meth:`_passages`)."""
+        self._arc_clock: int | None = None
+        self._lead_tab: tuple | None = None
         # per-step state, set by update()
         self.x0 = np.array(scenario.starts, dtype=np.float64)
         self.ref = np.zeros((n, horizon, 4))
@@ -490,7 +519,8 @@ class NMPCProblem:
         if self.weights.obstacle_hug > 0 and len(self.obst):
             self.obst = self.hug(self.ref, self.obst)
         if self.weights.detour > 0 and len(self.obst):
-            self.ref = self.detour(self.ref, self.x0, self.obst)
+            self.ref = self.detour(self.ref, self.x0, self.obst, time=world.time,
+                                   phases=np.asarray(world.phases, dtype=np.float64))
         if u_prev is None:
             # wheels from the observed (v, omega), as robotenv.dynamics.body_to_wheels
             half = (0.5 * self.scenario.robot.wheel_base) * world.velocity[:, 1]
@@ -501,34 +531,57 @@ class NMPCProblem:
         if fixed is not None:
             self.fixed = fixed
 
-    def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:
+    def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray, *,
+               time: float | None = None, phases: np.ndarray | None = None) -> np.ndarray:
         """References ``(n, N, 4)`` moved out of the obstacles' soft zones, around them.
 
         A leader whose path runs through an obstacle's zone (radius ``R`` = contact radius +
         margin + buffer, where the obstacle term starts) would pull its robot into the obstacle:
         the robot stops at the zone's edge and waits (a local minimum of the 1 s horizon) until
-        the reference has gone far enough beyond it. Here each reference point inside the zone
-        of obstacle ``m`` at its own step is moved sideways onto the zone's edge: in the frame
-        of the leader's direction ``d`` with the lateral axis ``l`` (``d`` turned by +90 deg),
-        ``c + lon d + side sqrt(R^2 - lon^2) l`` with ``lon`` its offset along ``d`` from the
-        centre ``c``. This is continuous where the path enters and leaves the zone. ``side``
-        is chosen once per robot, obstacle and step: the side of the deepest intruding point of
-        the horizon, or, when that point is within ``R / 4`` of the centre line, the side the
-        robot itself is on. ``MPCWeights.detour`` is the fraction of the move applied; past the
-        centre it fades out over ``MPCWeights.detour_release * R`` (measured by the lesser of
-        the reference's and the robot's own offset past the centre): there the leader itself
-        pulls the robot round the zone towards where the leader will leave it (for a robot
-        beside or past the centre the plain tracking cost has no local minimum on the zone's
-        edge; for one still in front of the obstacle it has, so that robot keeps the detour),
-        which shortens the return once the leader is out. The direction of motion
-        (``ref[..., 2:]``) is left as the leader's.
+        the reference has gone far enough beyond it. Reference points inside the zone are moved
+        onto its edge, ``MPCWeights.detour`` of the way:
+
+        * on an arc (with ``time`` and ``phases``, when the leader's whole passage through the
+          zone is in view, :meth:`_passages`): round the edge from where the leader enters to
+          where it leaves, on one side chosen once per passage, at the leader's pace. This goes
+          round whatever the leader's path does in the zone (straight through the centre, a
+          lobe that enters and turns back, a slow arc along the inside of the edge);
+        * else sideways, in the frame of the leader's direction ``d`` with the lateral axis
+          ``l`` (``d`` turned by +90 deg), ``c + lon d + side sqrt(R^2 - lon^2) l`` with
+          ``lon`` its offset along ``d`` from the centre ``c``, continuous where the path
+          enters and leaves the zone. ``side`` is the side of the deepest intruding point of
+          the horizon, or, when that point is within ``R / 4`` of the centre line, the side the
+          robot itself is on. Past the centre the move fades out over
+          ``MPCWeights.detour_release * R`` (measured by the lesser of the reference's and the
+          robot's own offset past the centre), so the leader pulls the robot round towards
+          where it will leave the zone.
+
+        Where a point was moved, the direction of motion (``ref[..., 2:]``, the target of the
+        heading term) is that of the moved reference (:func:`_path_directions`), not the
+        leader's: with the leader's direction into the obstacle, the heading term held a robot
+        that tracked the moved reference closely facing the obstacle instead of along the edge.
 
         Args:
             ref: ``(n, N, 4)`` references (x, y, cos, sin) after steps 1..N.
             x0: ``(n, 3)`` current poses.
             obst: ``(M, N, 3)`` obstacle centres over the horizon and contact radii.
+            time: the current time [s]; with ``phases``, the arcs of :meth:`_passages`.
+            phases: ``(n,)`` the leaders' phases in use.
         """
         out = np.array(ref, dtype=np.float64, copy=True)
+        moved = np.zeros(ref.shape[:2], dtype=bool)
+        arcs = None
+        if time is not None and phases is not None:
+            now = round(time / self.scenario.dt)
+            if self._arc_clock is not None and now < self._arc_clock:
+                self.forget()  # time went back: a new episode
+            self._arc_clock = now
+            zone_r = obst[:, :, 2] + self.prm[K.P_R_OBS]  # (M, N)
+            dd = np.hypot(ref[None, :, :, 0] - obst[:, None, :, 0],
+                          ref[None, :, :, 1] - obst[:, None, :, 1])  # (M, n, N)
+            need = (dd < zone_r[:, None, :]).any(axis=2)
+            if need.any():
+                arcs = self._passages(time, phases, x0, obst, need)
         frac = self.weights.detour
         release = self.weights.detour_release
         zone = self.prm[K.P_R_OBS]
@@ -565,9 +618,126 @@ class NMPCProblem:
                     x0[:, None, 1] - obst[None, m, :, 1])
                 x = np.clip(np.minimum(lon, lon_robot) / (release * R), 0.0, 1.0)
                 f = f * (1.0 - x * x * (3.0 - 2.0 * x))
+            if arcs is not None:
+                on_arc, ax, ay = arcs[m]
+                nx = np.where(on_arc, ax, nx)
+                ny = np.where(on_arc, ay, ny)
+                f = np.where(on_arc, frac, f)
             out[..., 0] += f * (nx - out[..., 0])
             out[..., 1] += f * (ny - out[..., 1])
+            moved |= f > 0
+        if moved.any():
+            out[..., 2:] = _path_directions(out[..., :2], ref[..., 2:], moved)
         return out
+
+    def _passages(self, t: float, phases: np.ndarray, x0: np.ndarray, obst: np.ndarray,
+                  need: np.ndarray):
+        """Per obstacle ``(on_arc (n, N) bool, x (n, N), y (n, N))``: the arc round its zone.
+
+        A leader's passage through obstacle ``m``'s soft zone (radius ``R``) runs from the
+        step it enters to the step it leaves; the leader's path over
+        :data:`PASSAGE_WINDOW` steps before and after ``t`` shows both. Robot ``i``'s
+        reference goes round the zone's edge instead, from the point where the leader enters
+        to the point where it leaves, at the leader's pace: the angle round the centre
+        moves in proportion to the leader's distance travelled in the zone. The arc is the one
+        through the angle of the leader's deepest point when that point is more than ``R / 4``
+        off the centre, else the shorter arc when one is clearly shorter, else the one on the
+        robot's side of the chord; once chosen for a passage it is kept (:attr:`_arc_sides`)
+        so that the robot's own motion cannot flip it. Horizon steps of passages that the
+        window cuts (a leader too slow to see both ends) are not on an arc. Only the pairs
+        ``need[m, i]`` (robot ``i``'s reference in obstacle ``m``'s zone over the horizon) are
+        looked at.
+        """
+        n, N = x0.shape[0], self.horizon
+        W = PASSAGE_WINDOW
+        dt = self.scenario.dt
+        now = round(t / dt)
+        for key in [k for k, v in self._arc_sides.items() if v[1] < now]:
+            del self._arc_sides[key]
+        tab = self._lead_tab
+        if tab is None or not np.array_equal(tab[0], phases) or not (
+                tab[1] <= now - W and now + W < tab[1] + tab[2].shape[1]):
+            first = now - W
+            steps = np.arange(first, max(self.scenario.max_steps, now) + W + N + 1)
+            self._leaders.phase = phases
+            pos, _, _ = reference(self._leaders, dt * steps[:, None])  # (S, n, 2)
+            tab = self._lead_tab = (phases.copy(), first, np.ascontiguousarray(
+                pos.transpose(1, 0, 2)))
+        j0 = now - W - tab[1]
+        lead = tab[2][:, j0 : j0 + 2 * W + 1]  # (n, T, 2), index W <-> now
+        T = lead.shape[1]
+        M = obst.shape[0]
+        cen_all = None
+        zone = self.prm[K.P_R_OBS]
+        res = []
+        for m in range(M):
+            on = np.zeros((n, N), dtype=bool)
+            ax = np.zeros((n, N))
+            ay = np.zeros((n, N))
+            res.append((on, ax, ay))
+            if not need[m].any():
+                continue
+            if self._motion.static:
+                cen = np.broadcast_to(obst[m, :1, :2], (T, 2))
+            else:
+                if cen_all is None:
+                    pos, _ = self._motion.states(t + dt * np.arange(-W, W + 1, dtype=np.float64))
+                    cen_all = pos.transpose(1, 0, 2)
+                cen = cen_all[m]
+            R = obst[m, 0, 2] + zone
+            for i in np.flatnonzero(need[m]):
+                rel = lead[i] - cen  # (T, 2)
+                d = np.hypot(rel[:, 0], rel[:, 1])
+                ins = d < R
+                k = W + 1
+                while k < W + 1 + N:
+                    if not ins[k]:
+                        k += 1
+                        continue
+                    a = k
+                    while a > 0 and ins[a - 1]:
+                        a -= 1
+                    b = k
+                    while b < T and ins[b]:
+                        b += 1
+                    k = b
+                    if a == 0 or b == T:
+                        continue  # the window cuts this passage: the lateral detour
+                    th_in = math.atan2(rel[a - 1, 1], rel[a - 1, 0])
+                    th_out = math.atan2(rel[b, 1], rel[b, 0])
+                    ccw = (th_out - th_in) % (2 * math.pi)
+                    key = (int(i), m, now - W + a)
+                    if key not in self._arc_sides:
+                        jd = a + int(np.argmin(d[a:b]))
+                        if d[jd] > 0.25 * R:
+                            th_d = math.atan2(rel[jd, 1], rel[jd, 0])
+                            use_ccw = (th_d - th_in) % (2 * math.pi) < ccw
+                        elif abs(ccw - math.pi) > 0.25 * math.pi:
+                            use_ccw = ccw < math.pi
+                        else:
+                            ex = cen[a - 1, 0] + R * math.cos(th_in)
+                            ey = cen[a - 1, 1] + R * math.sin(th_in)
+                            xx = cen[b, 0] + R * math.cos(th_out)
+                            xy = cen[b, 1] + R * math.sin(th_out)
+                            cross = (xx - ex) * (x0[i, 1] - ey) - (xy - ey) * (x0[i, 0] - ex)
+                            use_ccw = cross < 0  # the ccw arc lies right of the chord
+                        self._arc_sides[key] = (1.0 if use_ccw else -1.0, now - W + b)
+                    sweep = ccw if self._arc_sides[key][0] > 0 else ccw - 2 * math.pi
+                    seg = np.hypot(*np.diff(lead[i, a - 1 : b + 1], axis=0).T)
+                    cum = np.concatenate([[0.0], np.cumsum(seg)])
+                    frac_s = cum / max(cum[-1], 1e-12)  # index 0 <-> step a - 1
+                    lo, hi = max(a, W + 1), min(b, W + 1 + N)
+                    th = th_in + sweep * frac_s[lo - a + 1 : hi - a + 1]
+                    cols = np.arange(lo, hi) - (W + 1)
+                    on[i, cols] = True
+                    ax[i, cols] = cen[lo:hi, 0] + R * np.cos(th)
+                    ay[i, cols] = cen[lo:hi, 1] + R * np.sin(th)
+        return res
+
+    def forget(self) -> None:
+        """Drop the arcs chosen for passages (:meth:`_passages`), e.g. at a new episode."""
+        self._arc_sides = {}
+        self._arc_clock = None
 
     def hug(self, ref: np.ndarray, obst: np.ndarray) -> np.ndarray:
         """``(M, N, 3 + n)``: ``obst`` with each robot's soft zone narrowed as its leader leaves.

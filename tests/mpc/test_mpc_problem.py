@@ -205,10 +205,17 @@ def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
     np.testing.assert_allclose(out[0, inside, 0], x[inside], atol=1e-12)
     np.testing.assert_allclose(out[0, inside, 1], side * np.sqrt(R**2 - x[inside] ** 2),
                                atol=1e-12)
-    np.testing.assert_array_equal(out[..., 2:], ref[..., 2:])
+    # the direction of motion follows the moved reference: along the edge (perpendicular to
+    # the radius, within the central differences' error), forwards; elsewhere the leader's
+    np.testing.assert_array_equal(out[0, ~inside, 2:], ref[0, ~inside, 2:])
+    d = out[0, inside, 2:]
+    np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), 1.0, atol=1e-12)
+    radial = out[0, inside, :2] / R
+    assert np.all(np.abs(np.sum(d * radial, axis=1)) < 0.35)
+    assert np.all(d[:, 0] > 0)
     half = NMPCProblem(sc, [(0,)], horizon=21, weights=MPCWeights(detour=0.5, detour_release=0))
     mid = half.detour(ref, np.array([[-0.6, robot_y, 0.0]]), half.obst)
-    np.testing.assert_allclose(mid, 0.5 * (ref + out), atol=1e-12)
+    np.testing.assert_allclose(mid[..., :2], 0.5 * (ref + out)[..., :2], atol=1e-12)
     # with a release the move fades out past the centre for a robot that is past it too:
     # untouched before it, gone from release * R on, partial in between; a robot still in
     # front of the obstacle keeps the whole detour
@@ -218,7 +225,7 @@ def test_detour_moves_reference_onto_the_zone_edge(lat, robot_y, side):
                                   out)
     got = rel.detour(ref, np.array([[0.6, robot_y, 0.0]]), rel.obst)
     before, gone = inside & (x <= 0), x >= 0.5 * R
-    np.testing.assert_allclose(got[0, before], out[0, before], atol=1e-12)
+    np.testing.assert_allclose(got[0, before, :2], out[0, before, :2], atol=1e-12)
     np.testing.assert_array_equal(got[0, gone], ref[0, gone])
     between = inside & (x > 0) & (x < 0.5 * R)
     assert between.any()
@@ -462,3 +469,70 @@ def test_far_obstacles_and_pairs_skipped_exactly():
     np.testing.assert_allclose(F[0], prm[K.P_W_OBS] * obs + prm[K.P_W_PROX] * prox,
                                rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(G[0], hard, rtol=1e-9, atol=1e-12)
+
+
+def _circle_world(obstacle_x: float, horizon: int = 10):
+    """A leader on the unit circle (ccw, 0.1 m/s, at angle 0 at t = 7.5 s) and one obstacle
+    of radius 0.1 at (obstacle_x, 0) on or just inside its path."""
+    sc = Scenario(leaders=(Lissajous(w0=0.1, ax=1.0, ay=1.0, ratio=1.0, phase=-0.75),),
+                  starts=((0.0, -1.0, 0.0),), obstacles=(Obstacle(obstacle_x, 0.0, 0.1),),
+                  max_steps=200)
+    prob = NMPCProblem(sc, [(0,)], horizon=horizon, weights=MPCWeights(detour=1.0))
+    R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
+    return sc, prob, R, np.array([-0.75])
+
+
+def test_detour_arc_goes_round_the_zone_at_the_leaders_pace():
+    """The leader passes 0.1 m outside the obstacle's centre: over its whole passage the moved
+    reference runs on the zone's edge, on the outer arc (through the deepest point's side),
+    its angle round the centre moving with the leader's progress, from where the leader
+    enters to where it leaves."""
+    sc, prob, R, ph = _circle_world(0.9)
+    c = np.array([0.9, 0.0])
+    # the leader enters at cos(th) = (1.81 - R^2) / 1.8 and leaves symmetrically
+    th = math.acos((1.81 - R * R) / 1.8)
+    t_in, t_out = 7.5 - th / 0.1, 7.5 + th / 0.1
+    ang_in = math.degrees(math.atan2(-math.sin(th), math.cos(th) - 0.9))
+    seen = []
+    for t in np.arange(round(t_in) - 1.0, round(t_out) + 1.0, 0.5):
+        ref = prob._reference(t, ph)
+        out = prob.detour(ref, np.array([[0.0, -1.0, 0.0]]), prob.obst, time=t, phases=ph)
+        times = t + sc.dt * np.arange(1, prob.horizon + 1)
+        inside = np.hypot(ref[0, :, 0] - c[0], ref[0, :, 1] - c[1]) < R
+        np.testing.assert_array_equal(out[0, ~inside, :2], ref[0, ~inside, :2])
+        if not inside.any():
+            continue
+        rel = out[0, inside, :2] - c
+        np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 1]), R, atol=1e-12)
+        ang = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))
+        s = (times[inside] - t_in) / (t_out - t_in)  # constant speed: progress = time
+        np.testing.assert_allclose(ang, ang_in + s * (-2 * ang_in), atol=4.0)
+        assert np.all(rel[:, 0] > 0)  # the outer arc
+        assert np.all(np.diff(ang) > 0)  # round it, forwards
+        seen.append(ang)
+    assert len(seen) >= 8
+
+
+@pytest.mark.parametrize("robot_x,outer", [(1.15, True), (0.8, False)])
+def test_detour_arc_through_the_centre_takes_the_robots_side_and_keeps_it(robot_x, outer):
+    """The leader's path runs through the obstacle's centre: the arc is on the side of the
+    chord the robot is on when the passage first comes into the horizon, and stays there
+    when the robot then crosses to the other side."""
+    sc, prob, R, ph = _circle_world(1.0)
+    c = np.array([1.0, 0.0])
+    t = 5.5
+    sides = []
+    for x in (robot_x, 2.0 - robot_x):  # then the mirror position across the path
+        ref = prob._reference(t, ph)
+        out = prob.detour(ref, np.array([[x, -0.3, 1.57]]), prob.obst, time=t, phases=ph)
+        inside = np.hypot(ref[0, :, 0] - c[0], ref[0, :, 1] - c[1]) < R
+        assert inside.any()
+        rel = out[0, inside, :2] - c
+        np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 1]), R, atol=1e-12)
+        sides.append(bool(np.all(rel[:, 0] > -0.05)))  # the outer arc passes x > 1
+        t += 0.1
+    assert sides == [outer, outer]
+    # a new episode (time going back) forgets the choice
+    prob.detour(prob._reference(0.0, ph), np.array([[0.0, -1.0, 0.0]]), prob.obst, time=0.0,
+                phases=ph)
+    assert prob._arc_sides == {}
