@@ -130,6 +130,10 @@ after the robots have passed each other)."""
 _TABLE = 256
 """Steps of reference kept in the table of :meth:`NMPCProblem._reference`."""
 
+ARC_TIE = 0.1
+"""Relative difference below which the two arcs round a zone count as equally near the
+leader's passage (:meth:`NMPCProblem._passages`)."""
+
 PASSAGE_WINDOW = 600
 """Steps of the leader's path before and after the current time in which
 :meth:`NMPCProblem._passages` looks for where it enters and leaves an obstacle's zone (60 s at
@@ -639,11 +643,12 @@ class NMPCProblem:
         :data:`PASSAGE_WINDOW` steps before and after ``t`` shows both. Robot ``i``'s
         reference goes round the zone's edge instead, from the point where the leader enters
         to the point where it leaves, at the leader's pace: the angle round the centre
-        moves in proportion to the leader's distance travelled in the zone. The arc is the one
-        through the angle of the leader's deepest point when that point is more than ``R / 4``
-        off the centre, else the shorter arc when one is clearly shorter, else the one on the
-        robot's side of the chord; once chosen for a passage it is kept (:attr:`_arc_sides`)
-        so that the robot's own motion cannot flip it. Horizon steps of passages that the
+        moves in proportion to the leader's distance travelled in the zone. Of the two arcs
+        (counter-clockwise and clockwise) the one whose points stay nearer the leader's over
+        the passage (summed squared distance) is taken; when the two sums are within
+        :data:`ARC_TIE` of each other (a path through the centre), the one on the robot's side
+        of the chord. Once chosen for a passage the arc is kept (:attr:`_arc_sides`), so that
+        the robot's own motion cannot flip it. Horizon steps of passages that the
         window cuts (a leader too slow to see both ends) are not on an arc. Only the pairs
         ``need[m, i]`` (robot ``i``'s reference in obstacle ``m``'s zone over the horizon) are
         looked at.
@@ -706,14 +711,20 @@ class NMPCProblem:
                     th_in = math.atan2(rel[a - 1, 1], rel[a - 1, 0])
                     th_out = math.atan2(rel[b, 1], rel[b, 0])
                     ccw = (th_out - th_in) % (2 * math.pi)
+                    seg = np.hypot(*np.diff(lead[i, a - 1 : b + 1], axis=0).T)
+                    cum = np.concatenate([[0.0], np.cumsum(seg)])
+                    frac_s = cum / max(cum[-1], 1e-12)  # index 0 <-> step a - 1
                     key = (int(i), m, now - W + a)
                     if key not in self._arc_sides:
-                        jd = a + int(np.argmin(d[a:b]))
-                        if d[jd] > 0.25 * R:
-                            th_d = math.atan2(rel[jd, 1], rel[jd, 0])
-                            use_ccw = (th_d - th_in) % (2 * math.pi) < ccw
-                        elif abs(ccw - math.pi) > 0.25 * math.pi:
-                            use_ccw = ccw < math.pi
+                        # the arc that keeps the robot nearer its leader over the passage; a
+                        # tie (a path through the centre): the robot's side of the chord
+                        cost = []
+                        for sweep in (ccw, ccw - 2 * math.pi):
+                            th = th_in + sweep * frac_s
+                            cost.append(np.sum((R * np.cos(th) - rel[a - 1 : b + 1, 0]) ** 2
+                                               + (R * np.sin(th) - rel[a - 1 : b + 1, 1]) ** 2))
+                        if abs(cost[0] - cost[1]) > ARC_TIE * max(cost):
+                            use_ccw = cost[0] < cost[1]
                         else:
                             ex = cen[a - 1, 0] + R * math.cos(th_in)
                             ey = cen[a - 1, 1] + R * math.sin(th_in)
@@ -723,9 +734,6 @@ class NMPCProblem:
                             use_ccw = cross < 0  # the ccw arc lies right of the chord
                         self._arc_sides[key] = (1.0 if use_ccw else -1.0, now - W + b)
                     sweep = ccw if self._arc_sides[key][0] > 0 else ccw - 2 * math.pi
-                    seg = np.hypot(*np.diff(lead[i, a - 1 : b + 1], axis=0).T)
-                    cum = np.concatenate([[0.0], np.cumsum(seg)])
-                    frac_s = cum / max(cum[-1], 1e-12)  # index 0 <-> step a - 1
                     lo, hi = max(a, W + 1), min(b, W + 1 + N)
                     th = th_in + sweep * frac_s[lo - a + 1 : hi - a + 1]
                     cols = np.arange(lo, hi) - (W + 1)
