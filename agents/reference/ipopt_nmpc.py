@@ -353,9 +353,10 @@ class IpoptNMPC(Controller):
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the previous plan (the warm start)."""
+        """Forget the previous plan (the warm start) and the detour arcs chosen."""
         super().reset(seed)
         self._plan: np.ndarray | None = None
+        self.problem.forget()
 
     def act(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]] | None = None
