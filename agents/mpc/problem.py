@@ -580,6 +580,7 @@ class NMPCProblem:
             if self._arc_clock is not None and now < self._arc_clock:
                 self.forget()  # time went back: a new episode
             self._arc_clock = now
+            self._leader_path(now, phases)
             zone_r = obst[:, :, 2] + self.prm[K.P_R_OBS]  # (M, N)
             dd = np.hypot(ref[None, :, :, 0] - obst[:, None, :, 0],
                           ref[None, :, :, 1] - obst[:, None, :, 1])  # (M, n, N)
@@ -659,15 +660,7 @@ class NMPCProblem:
         now = round(t / dt)
         for key in [k for k, v in self._arc_sides.items() if v[1] < now]:
             del self._arc_sides[key]
-        tab = self._lead_tab
-        if tab is None or not np.array_equal(tab[0], phases) or not (
-                tab[1] <= now - W and now + W < tab[1] + tab[2].shape[1]):
-            first = now - W
-            steps = np.arange(first, max(self.scenario.max_steps, now) + W + N + 1)
-            self._leaders.phase = phases
-            pos, _, _ = reference(self._leaders, dt * steps[:, None])  # (S, n, 2)
-            tab = self._lead_tab = (phases.copy(), first, np.ascontiguousarray(
-                pos.transpose(1, 0, 2)))
+        tab = self._leader_path(now, phases)
         j0 = now - W - tab[1]
         lead = tab[2][:, j0 : j0 + 2 * W + 1]  # (n, T, 2), index W <-> now
         T = lead.shape[1]
@@ -741,6 +734,25 @@ class NMPCProblem:
                     ax[i, cols] = cen[lo:hi, 0] + R * np.cos(th)
                     ay[i, cols] = cen[lo:hi, 1] + R * np.sin(th)
         return res
+
+    def _leader_path(self, now: int, phases: np.ndarray) -> tuple:
+        """``(phases, first step, (n, S, 2))``: the leaders' positions from ``now - W`` on.
+
+        Built once per episode (at its first step, ahead of the episode's end by the window),
+        so that the first passage does not pay for it; rebuilt when the phases change or the
+        window leaves it.
+        """
+        W, N = PASSAGE_WINDOW, self.horizon
+        tab = self._lead_tab
+        if tab is None or not np.array_equal(tab[0], phases) or not (
+                tab[1] <= now - W and now + W + N < tab[1] + tab[2].shape[1]):
+            first = now - W
+            steps = np.arange(first, max(self.scenario.max_steps, now) + W + N + 1)
+            self._leaders.phase = phases
+            pos, _, _ = reference(self._leaders, self.scenario.dt * steps[:, None])  # (S, n, 2)
+            tab = self._lead_tab = (phases.copy(), first,
+                                    np.ascontiguousarray(pos.transpose(1, 0, 2)))
+        return tab
 
     def forget(self) -> None:
         """Drop the arcs chosen for passages (:meth:`_passages`), e.g. at a new episode."""
