@@ -642,7 +642,8 @@ class NMPCProblem:
         A leader's passage through obstacle ``m``'s soft zone (radius ``R``) runs from the
         step it enters to the step it leaves; the leader's path over
         :data:`PASSAGE_WINDOW` steps before and after ``t`` shows both. Robot ``i``'s
-        reference goes round the zone's edge instead, from the point where the leader enters
+        reference goes round the edge of its own soft zone instead (narrowed by :meth:`hug`
+        while the leader comes out of the hard zone), from the point where the leader enters
         to the point where it leaves, at the leader's pace: the angle round the centre
         moves in proportion to the leader's distance travelled in the zone. Of the two arcs
         (counter-clockwise and clockwise) the one whose points stay nearer the leader's over
@@ -667,6 +668,7 @@ class NMPCProblem:
         M = obst.shape[0]
         cen_all = None
         zone = self.prm[K.P_R_OBS]
+        hugged = obst.shape[2] > 3  # per-robot soft zones (NMPCProblem.hug)
         res = []
         for m in range(M):
             on = np.zeros((n, N), dtype=bool)
@@ -730,9 +732,13 @@ class NMPCProblem:
                     lo, hi = max(a, W + 1), min(b, W + 1 + N)
                     th = th_in + sweep * frac_s[lo - a + 1 : hi - a + 1]
                     cols = np.arange(lo, hi) - (W + 1)
+                    # on the edge of the robot's own soft zone at that step: narrower where
+                    # its leader comes out of the hard zone (hug), the full R where the
+                    # leader enters and leaves, so the arc meets the leader's path there
+                    r_k = obst[m, cols, 2] + (obst[m, cols, 3 + i] if hugged else zone)
                     on[i, cols] = True
-                    ax[i, cols] = cen[lo:hi, 0] + R * np.cos(th)
-                    ay[i, cols] = cen[lo:hi, 1] + R * np.sin(th)
+                    ax[i, cols] = cen[lo:hi, 0] + r_k * np.cos(th)
+                    ay[i, cols] = cen[lo:hi, 1] + r_k * np.sin(th)
         return res
 
     def _leader_path(self, now: int, phases: np.ndarray) -> tuple:
