@@ -20,24 +20,36 @@ and phase noise (every world its own phases, so nothing is shared): the rate of 
 run on randomized starts.
 
 PPO: end-to-end training throughput (robot-steps/s including rollouts and updates) of
-``agents.rl.train.train`` with the default PPO hyperparameters, alternated, no evaluation,
-checkpoints or progress bar, torch on one thread: the old pipeline (``"robotenv"`` route, one
-parallel env per copy, ``torch.distributions`` argument checks on as before
-``TrainConfig.check_distributions``), the same route with the checks off, and the
-``"vector"`` route (the default), same ``n_envs`` and everything else equal. A last line runs
-the vector route with ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``:
-the same samples per update (``n_envs * n_robots * n_steps``) and every other hyperparameter
-equal, but fewer, wider policy calls per rollout (``n_steps`` changes, so this is not the
-default).
+``agents.rl.train.train`` with the default PPO hyperparameters, no evaluation, checkpoints or
+progress bar, torch on ``--ppo-threads`` threads; every training runs in a fresh process
+(``_bench_ppo_run.py``) and the rows are alternated. ``--ppo-baseline PATH`` adds a first row:
+the training pipeline of an older checkout (its own ``agents`` and ``robotenv``, its default
+route), e.g. the commit issue 15 was filed at::
+
+    git worktree add /tmp/base303 303c608
+    python scripts/benchmark.py vector --num-envs 1 --no-vmas --seconds 0.05 --repeats 1 \
+        --ppo-baseline /tmp/base303 --ppo-timesteps 20480 --ppo-repeats 3
+    git worktree remove /tmp/base303
+
+The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) with
+``torch.distributions``' argument checks on (as trained before
+``TrainConfig.check_distributions``) and off, and the ``"vector"`` route (the default), same
+``n_envs`` and everything else equal. A last row runs the vector route with ``--ppo-wide``
+times more worlds and as many times fewer ``n_steps``: the same samples per update
+(``n_envs * n_robots * n_steps``) and every other hyperparameter equal, but fewer, wider
+policy calls per rollout (``n_steps`` changes, so this is not the default).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
-import tempfile
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from _bench_cli import ArgumentParser
@@ -116,60 +128,106 @@ def _single(seconds: float, seed: int):
     return lambda: _timed(step, acts, seconds, len(agents))
 
 
-def _ppo_rate(
-    route: str,
-    timesteps: int,
-    n_envs: int,
-    seed: int,
-    hyperparams: dict | None = None,
-    check_distributions: bool = False,
-) -> tuple[float, float, float]:
+def _ppo_rate(tree: Path, spec: dict) -> tuple[float, float, float]:
     """Robot-steps/s of one training, and CPU seconds per 1,000 timesteps in rollouts / updates.
 
-    The split times SB3's ``collect_rollouts`` and ``train`` (the update) with the process's
-    CPU clock, which other jobs on the machine do not inflate as they do wall time.
+    The training runs in a fresh process (``_bench_ppo_run.py``) with ``tree`` first on
+    ``PYTHONPATH``, so an older checkout is measured with its own ``agents`` and ``robotenv``
+    and every run, old or new, starts alike. The split times SB3's ``collect_rollouts`` and
+    ``train`` (the update) with the process's CPU clock, which other jobs on the machine do
+    not inflate as they do wall time.
     """
-    from stable_baselines3 import PPO
+    path = [str(tree)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+    proc = subprocess.run(
+        [sys.executable, str(Path(__file__).with_name("_bench_ppo_run.py")), json.dumps(spec)],
+        env=env, capture_output=True, text=True, check=False,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"PPO run in {tree} failed:\n{proc.stderr[-3000:]}")
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    if Path(res["source"]) != tree.resolve():
+        raise RuntimeError(f"PPO run meant for {tree} imported agents from {res['source']}")
+    return res["sps"], res["cpu_rollouts"], res["cpu_updates"]
 
-    from agents.rl.train import TrainConfig, train
 
-    cpu = {"collect_rollouts": 0.0, "train": 0.0}
-    originals = {name: getattr(PPO, name) for name in cpu}
+def _git_label(tree: Path) -> str:
+    """``tree``'s short commit (``tree`` if it is not a git checkout)."""
+    proc = subprocess.run(
+        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+        capture_output=True, text=True, check=False,
+    )
+    return proc.stdout.strip() if proc.returncode == 0 else str(tree)
 
-    def timed(name):
-        def wrapper(self, *args, **kwargs):
-            t0 = time.process_time()
-            try:
-                return originals[name](self, *args, **kwargs)
-            finally:
-                cpu[name] += time.process_time() - t0
 
-        return wrapper
+def _ppo_table(args: argparse.Namespace) -> None:
+    """Alternate the PPO trainings of every row ``--ppo-repeats`` times and print the medians."""
+    from agents.rl.train import DEFAULT_HYPERPARAMS
 
-    with tempfile.TemporaryDirectory() as out:
-        cfg = TrainConfig(
-            algo="ppo",
-            scenario="paper-fast",
-            timesteps=timesteps,
-            seed=seed,
-            out=out,
-            n_envs=n_envs,
-            route=route,
-            eval_freq=0,
-            checkpoint_freq=0,
-            progress_bar=False,
-            hyperparams=dict(hyperparams or {}),
-            check_distributions=check_distributions,
+    here = Path(__file__).resolve().parents[1]
+    n_steps = DEFAULT_HYPERPARAMS["ppo"]["n_steps"]
+    wide = args.ppo_wide
+    common = {
+        "algo": "ppo",
+        "scenario": "paper-fast",
+        "timesteps": args.ppo_timesteps,
+        "eval_freq": 0,
+        "checkpoint_freq": 0,
+        "progress_bar": False,
+        "n_threads": args.ppo_threads,
+    }
+    # label -> (tree, TrainConfig fields beyond `common` and the seed)
+    runs: dict[str, tuple[Path, dict]] = {}
+    if args.ppo_baseline is not None:
+        base = Path(args.ppo_baseline).resolve()
+        runs[f"baseline {_git_label(base)}: its default route robotenv, checks as then (on)"] = (
+            base, {"route": "robotenv", "n_envs": args.ppo_n_envs}
         )
-        for name in cpu:
-            setattr(PPO, name, timed(name))
-        try:
-            res = train(cfg)
-        finally:
-            for name, fn in originals.items():
-                setattr(PPO, name, fn)
-    per_k = 1000.0 / max(res.timesteps, 1)
-    return res.steps_per_second, cpu["collect_rollouts"] * per_k, cpu["train"] * per_k
+    n = args.ppo_n_envs
+    runs[f"route robotenv, n_envs={n}, n_steps={n_steps}, distribution checks on"] = (
+        here, {"route": "robotenv", "n_envs": n, "check_distributions": True}
+    )
+    runs[f"route robotenv, n_envs={n}, n_steps={n_steps}, distribution checks off"] = (
+        here, {"route": "robotenv", "n_envs": n}
+    )
+    runs[f"route vector, n_envs={n}, n_steps={n_steps}, distribution checks off"] = (
+        here, {"route": "vector", "n_envs": n}
+    )
+    if wide > 1 and n_steps % wide == 0:
+        runs[
+            f"route vector, n_envs={n * wide}, n_steps={n_steps // wide}, distribution checks off"
+        ] = (here, {"route": "vector", "n_envs": n * wide,
+                    "hyperparams": {"n_steps": n_steps // wide}})
+    rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
+    load0 = os.getloadavg()[0]
+    for rep in range(args.ppo_repeats):
+        for key, (tree, extra) in runs.items():
+            rates[key].append(_ppo_rate(tree, {**common, **extra, "seed": rep}))
+    med = {k: statistics.median(r[0] for r in v) for k, v in rates.items()}
+    cpu_roll = {k: statistics.median(r[1] for r in v) for k, v in rates.items()}
+    cpu_upd = {k: statistics.median(r[2] for r in v) for k, v in rates.items()}
+    keys = list(runs)
+    ref = keys[0]
+    per_copy = keys[1] if args.ppo_baseline is not None else keys[0]
+    print(
+        f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
+        f"timesteps, torch on {args.ppo_threads} thread(s), {args.ppo_repeats} alternating "
+        f"runs each in a fresh process, median; load average {load0:.1f} -> "
+        f"{os.getloadavg()[0]:.1f}), robot-steps/s including updates, the ratio to the first "
+        "line and to the per-copy route with checks on, and CPU seconds per 1,000 timesteps "
+        "in rollouts / updates:"
+    )
+    for key in keys:
+        print(
+            f"  {key:72s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
+            f"{med[key] / med[per_copy]:5.2f}x   "
+            f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s",
+            flush=True,
+        )
+    print(
+        "  target: >= 3x the first line (the pipeline as trained when issue 15 was filed"
+        + (")" if args.ppo_baseline is not None else ": give it with --ppo-baseline PATH)")
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -186,6 +244,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ppo-wide", type=int, default=16, help="worlds factor of the wide vector run (1: skip)"
     )
+    p.add_argument(
+        "--ppo-baseline", default=None, metavar="PATH",
+        help="a checkout of an older commit (e.g. git worktree add /tmp/base 303c608) whose "
+        "training pipeline (its default route) is timed first, alternating with ours",
+    )
+    p.add_argument("--ppo-threads", type=int, default=1, help="torch CPU threads of PPO")
     p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads of VMAS")
     p.add_argument("--smoke", action="store_true",
                    help="a second or two of work (1 and 16 worlds, 0.05 s, 1 repeat, no PPO): "
@@ -197,6 +261,10 @@ def main(argv: list[str] | None = None) -> int:
         sizes = [int(s) for s in args.num_envs.split(",") if s.strip()]
     except ValueError:
         p.error(f"--num-envs takes comma-separated integers, got {args.num_envs!r}")
+    if args.ppo_baseline is not None and not (
+        Path(args.ppo_baseline, "agents", "rl", "train.py").is_file()
+    ):
+        p.error(f"--ppo-baseline {args.ppo_baseline!r} holds no agents/rl/train.py")
     if not sizes or min(sizes) < 1:
         p.error(f"--num-envs must list integers >= 1, got {args.num_envs!r}")
     for name in (
@@ -206,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         "ppo_n_envs",
         "ppo_repeats",
         "ppo_wide",
+        "ppo_threads",
         "torch_threads",
     ):
         if getattr(args, name) <= 0:
@@ -259,49 +328,7 @@ def main(argv: list[str] | None = None) -> int:
         print("target: robotenv vector >= 10x VMAS at 1,024 worlds")
 
     if not args.no_ppo:
-        from agents.rl.train import DEFAULT_HYPERPARAMS
-
-        n_steps = DEFAULT_HYPERPARAMS["ppo"]["n_steps"]
-        wide = args.ppo_wide
-        # (route, n_envs, hyperparameter overrides, torch.distributions checks)
-        runs = {
-            "old": ("robotenv", args.ppo_n_envs, {}, True),
-            "robotenv": ("robotenv", args.ppo_n_envs, {}, False),
-            "vector": ("vector", args.ppo_n_envs, {}, False),
-        }
-        if wide > 1 and n_steps % wide == 0:
-            runs["vector wide"] = (
-                "vector", args.ppo_n_envs * wide, {"n_steps": n_steps // wide}, False
-            )
-        rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
-        load0 = os.getloadavg()[0]
-        for rep in range(args.ppo_repeats):
-            for key, (route, n_envs, hp, checks) in runs.items():
-                rates[key].append(_ppo_rate(route, args.ppo_timesteps, n_envs, rep, hp, checks))
-        med = {k: statistics.median(r[0] for r in v) for k, v in rates.items()}
-        cpu_roll = {k: statistics.median(r[1] for r in v) for k, v in rates.items()}
-        cpu_upd = {k: statistics.median(r[2] for r in v) for k, v in rates.items()}
-        print(
-            f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
-            f"timesteps, {args.ppo_repeats} alternating runs, median; load average "
-            f"{load0:.1f} -> {os.getloadavg()[0]:.1f}), robot-steps/s including updates, and "
-            "CPU seconds per 1,000 timesteps spent in rollouts / updates:"
-        )
-        old = med["old"]
-        for key, (route, n_envs, hp, checks) in runs.items():
-            steps = hp.get("n_steps", n_steps)
-            label = (
-                f"route {route}, n_envs={n_envs}, n_steps={steps}, "
-                f"distribution checks {'on' if checks else 'off'}"
-            )
-            print(
-                f"  {label:68s} {med[key]:10,.0f}  {med[key] / old:5.2f}x   "
-                f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s"
-            )
-        print(
-            "  target: >= 3x the first line (the robotenv route with torch.distributions' "
-            "checks on, as trained before)"
-        )
+        _ppo_table(args)
     return 0
 
 

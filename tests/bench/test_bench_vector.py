@@ -40,3 +40,9 @@ def test_vector_benchmark_ppo_section(capsys):
     rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
     assert len(rows) == 3 and "checks on" in rows[0] and "route vector" in rows[2]
     assert all("rollouts" in r and "updates" in r for r in rows)
+
+
+def test_vector_benchmark_rejects_a_baseline_without_agents(tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        _bench_vector.main(["--no-vmas", "--ppo-baseline", str(tmp_path)])
+    assert exc.value.code == 2
