@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from robotenv._numba import ensure_cache_dir
 
@@ -27,6 +27,7 @@ ensure_cache_dir(__file__)  # before the first @njit(cache=True)
 __all__ = [
     "batch_step",
     "vec_step_kernel",
+    "vec_step_kernel_threaded",
     "env_step_kernel",
     "integrate_one",
     "leader_terms",
@@ -566,6 +567,86 @@ def vec_step_kernel(  # noqa: D417 (the arguments are batch_step's)
         hits,
         contact,
     )
+
+
+@njit(cache=True, parallel=True)
+def vec_step_kernel_threaded(  # noqa: D417 (the other arguments are batch_step's)
+    n_chunks,
+    idx,
+    do_step,
+    req,
+    t,
+    t_bits,
+    lead,
+    lead_bits,
+    look_t,
+    moving,
+    motion,
+    obs_c0,
+    obs_v0,
+    obs_r,
+    robot,
+    weights,
+    n_obs_slots,
+    pose,
+    wheels,
+    obs,
+    rew,
+    pose_out,
+    ref,
+    wheels_out,
+    excess,
+    terms,
+    scal,
+    hits,
+    contact,
+):
+    """:func:`vec_step_kernel` on ``n_chunks`` consecutive slices of ``idx``, in numba threads.
+
+    Each slice is one :func:`vec_step_kernel` call (the same compiled step), so every world's
+    rows get the same bits as in one serial call: the worlds are independent and what
+    :func:`batch_step` shares between consecutive worlds is a deterministic function of the
+    same input bits. The slices write disjoint rows.
+    """
+    n_worlds = pose.shape[0]
+    n_idx = idx.shape[0]
+    for j in range(n_idx):  # checked here: the threads must not raise
+        if idx[j] < 0 or idx[j] >= n_worlds:
+            raise IndexError("vec_step_kernel_threaded: world index out of range")
+    for c in prange(n_chunks):
+        lo = c * n_idx // n_chunks
+        hi = (c + 1) * n_idx // n_chunks
+        if hi > lo:
+            vec_step_kernel(
+                idx[lo:hi],
+                do_step,
+                req,
+                t,
+                t_bits,
+                lead,
+                lead_bits,
+                look_t,
+                moving,
+                motion,
+                obs_c0,
+                obs_v0,
+                obs_r,
+                robot,
+                weights,
+                n_obs_slots,
+                pose,
+                wheels,
+                obs,
+                rew,
+                pose_out,
+                ref,
+                wheels_out,
+                excess,
+                terms,
+                scal,
+                hits,
+                contact,
+            )
 
 
 @njit(cache=True)  # a call, not inlined: no reference counting of its arrays

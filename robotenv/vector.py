@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from robotenv._kernels import vec_step_kernel
+from robotenv._kernels import vec_step_kernel, vec_step_kernel_threaded
 from robotenv.env import (
     DisturbanceChannel,
     RobotTrackingEnv,
@@ -90,6 +90,27 @@ def _seed_value(seed: Any) -> int | None:
     return int(seed)
 
 
+_THREADED_MIN_WORLDS = 64
+"""Fewer worlds than this in one call (e.g. an automatic reset of a few) run on one thread:
+waking the others would cost more than it saves."""
+
+
+def _check_threads(num_threads: Any) -> int:
+    from numba import config
+
+    top = int(config.NUMBA_NUM_THREADS)
+    if (
+        isinstance(num_threads, (bool, np.bool_))
+        or not isinstance(num_threads, (int, np.integer))
+        or not 1 <= num_threads <= top
+    ):
+        raise ValueError(
+            f"num_threads must be an int in [1, {top}] (numba.config.NUMBA_NUM_THREADS), "
+            f"got {num_threads!r}"
+        )
+    return int(num_threads)
+
+
 class VectorRobotEnv:
     """``num_envs`` worlds of one scenario, stepped together (see the module docstring).
 
@@ -99,6 +120,9 @@ class VectorRobotEnv:
             ``"paper"``).
         collision_mode: ``"terminate"`` (a contact ends that world's episode) or ``"continue"``.
         max_cycles: overrides the episode length in steps.
+        num_threads: threads of the compiled step (1: the calling thread only). With more, the
+            worlds are split into ``num_threads`` consecutive slices stepped in numba's threads
+            (same bits as one thread); at most ``numba.config.NUMBA_NUM_THREADS`` (the cores).
     """
 
     render_mode = None
@@ -117,7 +141,9 @@ class VectorRobotEnv:
         scenario: str | Scenario | None = None,
         collision_mode: str = "terminate",
         max_cycles: int | None = None,
+        num_threads: int = 1,
     ):
+        self.num_threads: int = _check_threads(num_threads)
         if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, (int, np.integer)):
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         num_envs = operator.index(num_envs)
@@ -266,7 +292,16 @@ class VectorRobotEnv:
 
     def _kernel(self, idx: np.ndarray, do_step: bool, robot_row: np.ndarray) -> None:
         env = self._env
-        vec_step_kernel(
+        threads = self.num_threads
+        if threads > 1 and idx.shape[0] >= _THREADED_MIN_WORLDS:
+            import numba
+
+            numba.set_num_threads(threads)
+            kernel, head = vec_step_kernel_threaded, (threads,)
+        else:
+            kernel, head = vec_step_kernel, ()
+        kernel(
+            *head,
             idx,
             do_step,
             self._req,
@@ -432,7 +467,8 @@ class VectorRobotEnv:
     def __repr__(self) -> str:
         return (
             f"VectorRobotEnv(num_envs={self.num_envs}, scenario={self.scenario.name!r}, "
-            f"collision_mode={self.collision_mode!r}, max_cycles={self.scenario.max_steps})"
+            f"collision_mode={self.collision_mode!r}, max_cycles={self.scenario.max_steps}, "
+            f"num_threads={self.num_threads})"
         )
 
 
@@ -442,8 +478,13 @@ def vector_env(
     scenario: str | Scenario | None = None,
     collision_mode: str = "terminate",
     max_cycles: int | None = None,
+    num_threads: int = 1,
 ) -> VectorRobotEnv:
     """Build ``num_envs`` worlds of one scenario stepped together (:class:`VectorRobotEnv`)."""
     return VectorRobotEnv(
-        num_envs, scenario=scenario, collision_mode=collision_mode, max_cycles=max_cycles
+        num_envs,
+        scenario=scenario,
+        collision_mode=collision_mode,
+        max_cycles=max_cycles,
+        num_threads=num_threads,
     )

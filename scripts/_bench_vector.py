@@ -10,9 +10,11 @@ resets included) beside VMAS ``navigation`` (2 agents, ``device="cpu"``, continu
 with the same ``num_envs`` in the same process, and the single parallel env. Both get the
 same treatment: random actions drawn before the timed loop (a pool of 8 batches, cycled),
 only ``step`` timed, measurements alternated so machine noise hits both alike; the median of
-``--repeats`` is reported. Ours runs on one thread and so does VMAS by default
-(``--torch-threads``): on the loaded 2-core machine torch's 2 threads made VMAS ten times
-slower (14k against 155k robot-steps/s at 1,024 worlds), so one thread is its best here.
+``--repeats`` is reported. ``--threads 1,2`` gives a row per thread count: robotenv's
+``num_threads`` (the worlds split over numba threads) and VMAS's ``torch.set_num_threads``
+alike, so each ratio compares equal thread budgets (default: 1 thread each; on the loaded
+2-core machine torch's 2 threads once made VMAS ten times slower, 14k against 155k
+robot-steps/s at 1,024 worlds).
 The ``robotenv vector`` column resets without noise: every world has the scenario's leader
 phases, and the kernel computes the leader terms (ten of a robot's fifteen sin/cos) once per
 step for all worlds at the same time. The ``noisy resets`` column resets with start, heading
@@ -74,10 +76,14 @@ NOISY = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
 """Reset options of the "noisy resets" column: every world has its own leader phases."""
 
 
-def _ours(num_envs: int, seconds: float, seed: int, options: dict | None = None):
+def _ours(
+    num_envs: int, seconds: float, seed: int, options: dict | None = None, threads: int = 1
+):
     import robotenv
 
-    venv = robotenv.vector_env(num_envs, scenario="paper", collision_mode="continue")
+    venv = robotenv.vector_env(
+        num_envs, scenario="paper", collision_mode="continue", num_threads=threads
+    )
     venv.reset(seed=seed, options=options)
     n = venv.n_robots
     vmax = venv.scenario.robot.max_wheel_speed
@@ -87,10 +93,11 @@ def _ours(num_envs: int, seconds: float, seed: int, options: dict | None = None)
     return lambda: _timed(venv.step, acts, seconds, n * num_envs)
 
 
-def _vmas(num_envs: int, seconds: float, seed: int):
+def _vmas(num_envs: int, seconds: float, seed: int, threads: int = 1):
     import torch
     import vmas
 
+    torch.set_num_threads(threads)
     env = vmas.make_env(
         scenario="navigation",
         num_envs=num_envs,
@@ -106,7 +113,12 @@ def _vmas(num_envs: int, seconds: float, seed: int):
         for _ in range(POOL)
     ]
     _timed(env.step, acts, 0.05, env.n_agents * num_envs)
-    return lambda: _timed(env.step, acts, seconds, env.n_agents * num_envs)
+
+    def run():
+        torch.set_num_threads(threads)
+        return _timed(env.step, acts, seconds, env.n_agents * num_envs)
+
+    return run
 
 
 def _single(seconds: float, seed: int):
@@ -250,7 +262,11 @@ def main(argv: list[str] | None = None) -> int:
         "training pipeline (its default route) is timed first, alternating with ours",
     )
     p.add_argument("--ppo-threads", type=int, default=1, help="torch CPU threads of PPO")
-    p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads of VMAS")
+    p.add_argument(
+        "--threads", default="1",
+        help="comma-separated thread counts: a row per count, robotenv's num_threads and VMAS's "
+        "torch threads alike",
+    )
     p.add_argument("--smoke", action="store_true",
                    help="a second or two of work (1 and 16 worlds, 0.05 s, 1 repeat, no PPO): "
                    "checks it runs, not its speed")
@@ -265,6 +281,17 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.ppo_baseline, "agents", "rl", "train.py").is_file()
     ):
         p.error(f"--ppo-baseline {args.ppo_baseline!r} holds no agents/rl/train.py")
+    try:
+        thread_counts = [int(s) for s in args.threads.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--threads takes comma-separated integers, got {args.threads!r}")
+    from numba import config
+
+    if not thread_counts or not all(1 <= t <= config.NUMBA_NUM_THREADS for t in thread_counts):
+        p.error(
+            f"--threads must list integers in [1, {config.NUMBA_NUM_THREADS}] (the cores), "
+            f"got {args.threads!r}"
+        )
     if not sizes or min(sizes) < 1:
         p.error(f"--num-envs must list integers >= 1, got {args.num_envs!r}")
     for name in (
@@ -275,7 +302,6 @@ def main(argv: list[str] | None = None) -> int:
         "ppo_repeats",
         "ppo_wide",
         "ppo_threads",
-        "torch_threads",
     ):
         if getattr(args, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
@@ -289,41 +315,47 @@ def main(argv: list[str] | None = None) -> int:
             print('vmas is not installed (pip install "robotenv[bench]"); VMAS column skipped')
             use_vmas = False
         else:
-            torch.set_num_threads(args.torch_threads)
             print(
-                f"VMAS {vmas.__version__} on CPU, torch {torch.__version__} with "
-                f"{torch.get_num_threads()} threads; robotenv on 1 thread"
+                f"VMAS {vmas.__version__} on CPU, torch {torch.__version__}; each row gives "
+                "VMAS as many torch threads as robotenv's num_threads"
             )
 
     single = _single(args.seconds, 0)
     r_single = statistics.median(single() for _ in range(args.repeats))
     print(
         f"\nrobot-steps/s against num_envs ({args.repeats} alternating runs of "
-        f"{args.seconds:g} s, median); single parallel env (paper): {r_single:,.0f}"
+        f"{args.seconds:g} s, median; load average {os.getloadavg()[0]:.1f}); single parallel "
+        f"env (paper, 1 thread): {r_single:,.0f}"
     )
     print(
-        f"{'num_envs':>8s} {'robotenv vector':>16s} {'VMAS navigation':>16s} {'ratio':>7s}"
-        f" {'vs single env':>13s} {'noisy resets':>13s} {'ratio':>7s}"
+        f"{'num_envs':>8s} {'threads':>7s} {'robotenv vector':>16s} {'VMAS navigation':>16s}"
+        f" {'ratio':>7s} {'vs single env':>13s} {'noisy resets':>13s} {'ratio':>7s}"
     )
     for e in sizes:
-        ours = _ours(e, args.seconds, 0)
-        noisy = _ours(e, args.seconds, 0, NOISY)
-        theirs = _vmas(e, args.seconds, 0) if use_vmas else None
-        r_o, r_n, r_v = [], [], []
-        for _ in range(args.repeats):
-            r_o.append(ours())
-            r_n.append(noisy())
-            if theirs is not None:
-                r_v.append(theirs())
-        mo, mn = statistics.median(r_o), statistics.median(r_n)
-        mv = statistics.median(r_v) if r_v else float("nan")
-        ratio = f"{mo / mv:6.1f}x" if r_v else "    n/a"
-        ratio_n = f"{mn / mv:6.1f}x" if r_v else "    n/a"
-        vm = f"{mv:16,.0f}" if r_v else f"{'n/a':>16s}"
-        print(
-            f"{e:8d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x {mn:13,.0f} {ratio_n}",
-            flush=True,
-        )
+        for th in thread_counts:
+            ours = _ours(e, args.seconds, 0, threads=th)
+            noisy = _ours(e, args.seconds, 0, NOISY, threads=th)
+            theirs = _vmas(e, args.seconds, 0, threads=th) if use_vmas else None
+            r_o, r_n, r_v = [], [], []
+            for _ in range(args.repeats):
+                r_o.append(ours())
+                r_n.append(noisy())
+                if theirs is not None:
+                    r_v.append(theirs())
+            mo, mn = statistics.median(r_o), statistics.median(r_n)
+            mv = statistics.median(r_v) if r_v else float("nan")
+            ratio = f"{mo / mv:6.1f}x" if r_v else "    n/a"
+            ratio_n = f"{mn / mv:6.1f}x" if r_v else "    n/a"
+            vm = f"{mv:16,.0f}" if r_v else f"{'n/a':>16s}"
+            print(
+                f"{e:8d} {th:7d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x {mn:13,.0f} "
+                f"{ratio_n}",
+                flush=True,
+            )
+        if use_vmas:
+            import torch
+
+            torch.set_num_threads(1)
     if use_vmas and 1024 in sizes:
         print("target: robotenv vector >= 10x VMAS at 1,024 worlds")
 

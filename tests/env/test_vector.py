@@ -307,3 +307,55 @@ def test_scenario_disturbances_and_their_fixed_model_across_autoresets():
     venv.reset(options={"actuation_noise": 0.2})  # a reset may change them
     _, _, _, _, vinfo = venv.step(np.zeros((2, 2, 2)))
     assert np.all(vinfo["disturbances"]["actuation_noise"] != 0)
+
+
+def _all_arrays(out):
+    """The arrays of one reset or step result, flattened to name -> array (final_obs stacked)."""
+    *arrays, infos = out
+    flat = {f"out{j}": np.asarray(a) for j, a in enumerate(arrays)}
+    for key, value in _flat(infos).items():
+        if key == "final_obs":
+            flat["final_obs.ended"] = np.array([v is not None for v in value])
+            ended = [v.ravel() for v in value if v is not None]
+            value = np.concatenate([np.zeros(0, np.float32), *ended])
+        elif key == "final_info":
+            continue
+        flat[key] = np.asarray(value)
+    if "final_info" in infos:
+        flat.update({f"final.{k}": np.asarray(v) for k, v in _flat(infos["final_info"]).items()})
+    return flat
+
+
+@pytest.mark.slow  # the threaded kernel compiles in about 10 s on a cold cache
+@pytest.mark.skipif(
+    __import__("numba").config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads"
+)
+@pytest.mark.parametrize(
+    "scenario, mode, options",
+    [("tight", "terminate", NOISE), (MOVING, "continue", SAME_PHASES),
+     ("paper-fast", "continue", DISTURBED)],
+)
+def test_threads_give_the_bits_of_one_thread(scenario, mode, options):
+    sc = tight_scenario() if scenario == "tight" else robotenv.get_scenario(scenario)
+    sc = sc.replace(max_steps=40)
+    E = 70  # over the threaded kernel's minimum, with automatic resets of a few worlds
+    one = vector_env(E, scenario=sc, collision_mode=mode)
+    two = vector_env(E, scenario=sc, collision_mode=mode, num_threads=2)
+    a, b = _all_arrays(one.reset(seed=3, options=options)), _all_arrays(
+        two.reset(seed=3, options=options))
+    rng = np.random.default_rng(1)
+    ended = 0
+    for _ in range(90):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        act = rng.uniform(-0.9, 0.9, (E, sc.n_robots, 2))
+        a, b = _all_arrays(one.step(act)), _all_arrays(two.step(act))
+        ended += int(np.sum(a["out2"] | a["out3"]))
+    assert ended > 0
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2", 10_000])
+def test_bad_num_threads(bad):
+    with pytest.raises(ValueError, match="num_threads"):
+        vector_env(2, scenario="paper-fast", num_threads=bad)
