@@ -33,10 +33,11 @@ route), e.g. the commit issue 15 was filed at::
         --ppo-baseline /tmp/base303 --ppo-timesteps 20480 --ppo-repeats 3
     git worktree remove /tmp/base303
 
-The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) with
-``torch.distributions``' argument checks on (as trained before
-``TrainConfig.check_distributions``) and off, and the ``"vector"`` route (the default), same
-``n_envs`` and everything else equal. A last row runs the vector route with ``--ppo-wide``
+The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) as it
+trained before ``TrainConfig.check_distributions`` and ``fused_optimizer`` (``torch.distributions``'
+argument checks on, Adam's per-tensor loop) and with both defaults (checks off, fused Adam),
+and the ``"vector"`` route (the default) with Adam's loop and fused, same ``n_envs`` and
+everything else equal. A last row runs the vector route with ``--ppo-wide``
 times more worlds and as many times fewer ``n_steps``: the same samples per update
 (``n_envs * n_robots * n_steps``) and every other hyperparameter equal, but fewer, wider
 policy calls per rollout (``n_steps`` changes, so this is not the default).
@@ -196,20 +197,24 @@ def _ppo_table(args: argparse.Namespace) -> None:
             base, {"route": "robotenv", "n_envs": args.ppo_n_envs}
         )
     n = args.ppo_n_envs
-    runs[f"route robotenv, n_envs={n}, n_steps={n_steps}, distribution checks on"] = (
-        here, {"route": "robotenv", "n_envs": n, "check_distributions": True}
+    head = f"n_envs={n}, n_steps={n_steps}"
+    runs[f"route robotenv, {head}, checks on, Adam loop"] = (
+        here,
+        {"route": "robotenv", "n_envs": n, "check_distributions": True, "fused_optimizer": False},
     )
-    runs[f"route robotenv, n_envs={n}, n_steps={n_steps}, distribution checks off"] = (
+    runs[f"route robotenv, {head}, checks off, Adam fused"] = (
         here, {"route": "robotenv", "n_envs": n}
     )
-    runs[f"route vector, n_envs={n}, n_steps={n_steps}, distribution checks off"] = (
-        here, {"route": "vector", "n_envs": n}
+    runs[f"route vector, {head}, checks off, Adam loop"] = (
+        here, {"route": "vector", "n_envs": n, "fused_optimizer": False}
     )
+    runs[f"route vector, {head}, checks off, Adam fused"] = (here, {"route": "vector", "n_envs": n})
     if wide > 1 and n_steps % wide == 0:
-        runs[
-            f"route vector, n_envs={n * wide}, n_steps={n_steps // wide}, distribution checks off"
-        ] = (here, {"route": "vector", "n_envs": n * wide,
-                    "hyperparams": {"n_steps": n_steps // wide}})
+        wide_steps = n_steps // wide
+        runs[f"route vector, n_envs={n * wide}, n_steps={wide_steps}, checks off, Adam fused"] = (
+            here,
+            {"route": "vector", "n_envs": n * wide, "hyperparams": {"n_steps": wide_steps}},
+        )
     rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
     load0 = os.getloadavg()[0]
     for rep in range(args.ppo_repeats):

@@ -103,6 +103,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="keep torch.distributions' argument checks on (slower, same numbers)",
     )
     p.add_argument(
+        "--fused-optimizer",
+        action=argparse.BooleanOptionalAction,
+        default=d.fused_optimizer,
+        help="PPO: torch's fused Adam (the same update; last-bit rounding may differ)",
+    )
+    p.add_argument(
         "--progress-bar",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -151,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             device=a.device,
             n_threads=a.threads,
             check_distributions=a.check_distributions,
+            fused_optimizer=a.fused_optimizer,
             progress_bar=progress_bar,
             verbose=a.verbose,
         )

@@ -243,6 +243,11 @@ class TrainConfig:
     """Keep ``torch.distributions``' argument checks on during training. They only re-check
     every sample and parameter of the policy's Gaussian and cost about a fifth of PPO's time
     per timestep; with them off a NaN policy output still fails, at the env's action check."""
+    fused_optimizer: bool = True
+    """PPO: step Adam with torch's fused kernel (``fused=True``, torch >= 2.4) instead of its
+    per-tensor loop: the same update with the same settings in one call per step, about a
+    tenth less update time here. Rounding may differ in the last bits, so runs are not bit
+    for bit those made with ``False`` (they stay deterministic for a seed)."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -285,6 +290,11 @@ class TrainConfig:
             raise ValueError(
                 "TrainConfig.route must be 'vector', 'robotenv' or 'supersuit', "
                 f"got {self.route!r}"
+            )
+        if not isinstance(self.fused_optimizer, bool):
+            raise ValueError(
+                "TrainConfig.fused_optimizer must be True or False, "
+                f"got {self.fused_optimizer!r}"
             )
         if not isinstance(self.check_distributions, bool):
             raise ValueError(
@@ -393,9 +403,32 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
         vmax = float(env.action_space.high[0])
         kw["action_noise"] = noise(np.zeros(2), 0.1 * vmax * np.ones(2))
     cls = _algo_class(config.algo)
-    return cls(
+    model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
+    if config.fused_optimizer and config.algo == "ppo":
+        _use_fused_adam(model.policy)
+    return model
+
+
+def _use_fused_adam(policy: Any) -> bool:
+    """Replace ``policy.optimizer`` (SB3's Adam, still unused) by the same Adam, fused.
+
+    The settings SB3 gave it (learning rate, betas, its ``eps=1e-5``...) are kept as they are;
+    only the implementation changes. Returns False, leaving the optimizer alone, if it is not
+    an Adam over one parameter group or torch cannot fuse it on this device (torch < 2.4 on
+    CPU): the per-tensor loop is the same algorithm.
+    """
+    torch = require("torch")
+    opt = policy.optimizer
+    if type(opt) is not torch.optim.Adam or len(opt.param_groups) != 1 or opt.state:
+        return False
+    settings = {**opt.defaults, "fused": True, "foreach": None}
+    try:
+        policy.optimizer = torch.optim.Adam(opt.param_groups[0]["params"], **settings)
+    except (RuntimeError, ValueError, TypeError):
+        return False
+    return True
 
 
 @contextmanager

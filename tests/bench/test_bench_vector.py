@@ -38,7 +38,7 @@ def test_vector_benchmark_ppo_section(capsys):
     assert _bench_vector.main(argv) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
-    assert len(rows) == 3 and "checks on" in rows[0] and "route vector" in rows[2]
+    assert len(rows) == 4 and "checks on" in rows[0] and "route vector" in rows[3]
     assert all("rollouts" in r and "updates" in r for r in rows)
 
 

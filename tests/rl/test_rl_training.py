@@ -284,6 +284,40 @@ def test_distribution_checks_change_no_number(tmp_path):
         TrainConfig(check_distributions=1)
 
 
+def test_fused_optimizer_is_the_same_update_to_rounding(tmp_path):
+    """PPO's fused Adam (the default) keeps SB3's settings and ends near the per-tensor loop."""
+    torch = pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    params, groups = [], []
+    for fused in (True, False):
+        config = TrainConfig(
+            timesteps=256,
+            n_envs=1,
+            out=str(tmp_path / str(fused)),
+            eval_freq=0,
+            checkpoint_freq=0,
+            progress_bar=False,
+            fused_optimizer=fused,
+            lr_schedule="constant",
+            hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 2},
+        )
+        model = PPO.load(str(train(config).model_path))
+        params.append(model.policy.state_dict())
+        groups.append(model.policy.optimizer.param_groups[0])
+    if tuple(int(v) for v in torch.__version__.split(".")[:2]) >= (2, 4):
+        assert groups[0]["fused"] is True
+    assert not groups[1]["fused"]
+    same = {"lr", "betas", "eps", "weight_decay", "amsgrad", "maximize"}
+    assert {k: groups[0][k] for k in same} == {k: groups[1][k] for k in same}
+    assert groups[0]["eps"] == 1e-5  # SB3's PPO setting, kept
+    assert params[0].keys() == params[1].keys()
+    for key in params[0]:
+        torch.testing.assert_close(params[0][key], params[1][key], rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="fused_optimizer"):
+        TrainConfig(fused_optimizer="yes")
+
+
 def test_linear_schedule_ends_at_the_first_limit(monkeypatch):
     """The linear rate follows the timestep progress, or the wall-time limit if that is nearer."""
     import agents.rl.train as tr
