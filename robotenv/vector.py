@@ -122,7 +122,10 @@ class VectorRobotEnv:
         max_cycles: overrides the episode length in steps.
         num_threads: threads of the compiled step (1: the calling thread only). With more, the
             worlds are split into ``num_threads`` consecutive slices stepped in numba's threads
-            (same bits as one thread); at most ``numba.config.NUMBA_NUM_THREADS`` (the cores).
+            (same bits as one thread; calls with fewer than 64 worlds stay on one thread); at
+            most ``numba.config.NUMBA_NUM_THREADS`` (the cores). It pays only on cores that
+            nothing else uses: each step waits for its slowest slice, and on a 2-core machine
+            busy with other jobs 2 threads were slower than 1.
     """
 
     render_mode = None

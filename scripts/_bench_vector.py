@@ -230,15 +230,18 @@ def _ppo_table(args: argparse.Namespace) -> None:
         f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
         f"timesteps, torch on {args.ppo_threads} thread(s), {args.ppo_repeats} alternating "
         f"runs each in a fresh process, median; load average {load0:.1f} -> "
-        f"{os.getloadavg()[0]:.1f}), robot-steps/s including updates, the ratio to the first "
-        "line and to the per-copy route with checks on, and CPU seconds per 1,000 timesteps "
-        "in rollouts / updates:"
+        f"{os.getloadavg()[0]:.1f}): robot-steps/s including updates and its ratio to the "
+        "first line and to the per-copy route with checks on; CPU seconds per 1,000 timesteps "
+        "in rollouts / updates, and the first line's CPU total (rollouts + updates) over the "
+        "row's, which the other jobs on the machine inflate much less than wall time:"
     )
+    cpu = {k: cpu_roll[k] + cpu_upd[k] for k in keys}
     for key in keys:
         print(
-            f"  {key:72s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
+            f"  {key:70s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
             f"{med[key] / med[per_copy]:5.2f}x   "
-            f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s",
+            f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s, "
+            f"CPU {cpu[ref] / cpu[key]:4.2f}x",
             flush=True,
         )
     print(
