@@ -32,10 +32,10 @@ Layout conventions (all float64 unless noted):
   position and direction of motion (x, y, cos, sin) after steps ``1..N``; ``u_prev (n, 2)``
   wheels applied in the last env step; ``fixed (B, n, N, 2)`` predicted positions of robots
   that a sub-problem does not control, as sub-problem ``b`` sees them (the same for every
-  ``b`` unless the robots' information differs: delays, drops, noise); ``pair (n, n, 2)``
+  ``b`` unless the robots' information differs: delays, drops, noise); ``pair (n, n, 3)``
   for robot ``i`` against robot ``j``: the weight of its soft proximity and right-hand terms
-  (1 or 0: the coordination) and the range of its right-hand rule [m] (at least the soft
-  distance).
+  (1 or 0: the coordination), the range of its right-hand rule [m] (at least the soft
+  distance) and the side it keeps (+1 right, -1 left: ``NMPCProblem.sides``).
 * ``ctrl (B, C)`` int64: sub-problem ``b`` controls robots ``ctrl[b, 0..C-1]``; its decision
   vector is ``[robot c][block k][v_r, v_l]`` of length ``D = C * n_blocks * 2``.
 * ``blk (N,)`` int64: the block of each horizon step (move blocking; ``arange(N)`` without).
@@ -367,7 +367,8 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
     """Add robot-robot proximity, right-hand rule and hard distance terms to ``F`` and ``G``.
 
     The soft terms (proximity, right-hand rule) of robot ``i`` against ``j`` are scaled by
-    ``pair[i, j, 0]`` and the right-hand rule acts below ``pair[i, j, 1]`` (the coordination of
+    ``pair[i, j, 0]``, the right-hand rule acts below ``pair[i, j, 1]`` and keeps the side
+    ``pair[i, j, 2]`` (+1 right, -1 left, mirrored) (the coordination of
     :class:`agents.mpc.problem.NMPCProblem`); the hard distance violation counts for every pair.
     Every term needs ``d < pair[i, j, 1]``; a candidate whose pair cannot come that close (the
     start distance minus both robots' ``reach``, see :func:`_eval_swarm`) is skipped.
@@ -387,6 +388,7 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
                 continue
             soft = pair[i, j, 0]
             side_range = pair[i, j, 1]
+            keep = pair[i, j, 2]
             r2 = side_range * side_range
             cj = -1
             for c2 in range(C):
@@ -435,15 +437,15 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
                         # right-hand rule (keep right of an oncoming robot), in the frame of
                         # the own reference direction -- not the own heading, which the robot
                         # could turn to dodge the term. A robot ahead whose leader comes the
-                        # other way should be at least d_prox to the left (lat >= d_prox); the
-                        # preference fades with distance and vanishes once it is beside or
-                        # behind.
+                        # other way should be at least d_prox to the left (lat >= d_prox; to
+                        # the right with keep = -1); the preference fades with distance and
+                        # vanishes once it is beside or behind.
                         if w_side > 0.0 and soft > 0.0:
                             cc = ref[i, k, 2]
                             ss = ref[i, k, 3]
                             onc = -(cc * ref[j, k, 2] + ss * ref[j, k, 3])
                             lon = cc * dx + ss * dy
-                            lat = -ss * dx + cc * dy
+                            lat = keep * (-ss * dx + cc * dy)
                             if onc > 0.0 and lon > 0.0 and lat < d_prox:
                                 e = (d_prox - lat) / d_prox
                                 fade = 1.0 - d / side_range

@@ -277,6 +277,7 @@ class MPCController(Controller):
         chk = self._check
         chk.x0, chk.ref, chk.u_prev, chk.fixed = prob.x0, prob.ref, prob.u_prev, prob.fixed
         chk.obst = prob.obst
+        chk.pair = prob.pair  # the same ranks (set_priority) and the sides of this step
         X = cands[:, prob.ctrl].transpose(1, 0, 2, 3, 4).reshape(prob.n_batch, 4, -1)
         _, G = chk.evaluate(X)
         viol = G.sum(axis=2)  # (B, 4)

@@ -130,6 +130,14 @@ after the robots have passed each other)."""
 _TABLE = 256
 """Steps of reference kept in the table of :meth:`NMPCProblem._reference`."""
 
+SIDE_TIE = 0.05
+"""Miss distance [m] within which two robots pass each other on the conventional side (keep
+right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
+
+LANE_LOOKAHEAD = 128
+"""Steps beyond the reference table over which an encounter's passing side is looked up, so
+that an encounter cut by the table's end gets the side of its closest approach."""
+
 
 @dataclass(frozen=True)
 class MPCWeights:
@@ -350,6 +358,7 @@ class NMPCProblem:
         self.scenario = scenario
         self.weights = weights
         self.coordination, self.priority = check_coordination(coordination, priority, n)
+        self._side = np.ones((n, n))
         self.pair = self._pairs()
         self.ctrl = np.array(ctrl, dtype=np.int64)
         self.blk = make_blocks(horizon, move_blocking)
@@ -372,6 +381,8 @@ class NMPCProblem:
         # per-step state, set by update()
         self.x0 = np.array(scenario.starts, dtype=np.float64)
         self.ref = np.zeros((n, horizon, 4))
+        self.ref_speed = np.zeros((n, horizon))
+        """``(n, N)``: each leader's speed after steps 1..N (with :attr:`ref`)."""
         self.u_prev = np.zeros((n, 2))
         self.fixed = np.zeros((n, horizon, 2))
 
@@ -457,15 +468,39 @@ class NMPCProblem:
         self.pair = self._pairs()
 
     def _pairs(self) -> np.ndarray:
-        """``(n, n, 2)``: soft-term weight and right-hand range of robot ``i`` against ``j``."""
+        """``(n, n, 3)``: robot ``i``'s soft weight, right-hand range and side against ``j``."""
         w, sc = self.weights, self.scenario
         d_prox = sc.safety_distance + w.proximity_buffer
         rank = np.asarray(self.priority)
         yields = (self.coordination == "priority") & (rank[None, :] > rank[:, None])
-        out = np.empty((sc.n_robots, sc.n_robots, 2))
+        out = np.empty((sc.n_robots, sc.n_robots, 3))
         out[..., 0] = avoidance(self.coordination, self.priority)
         out[..., 1] = np.where(yields, max(w.yield_range, d_prox), max(w.right_hand_range, d_prox))
+        out[..., 2] = self._side
         return out
+
+    @staticmethod
+    def sides(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """``(n, n)`` passing side of every pair: +1 keep right, -1 keep left.
+
+        ``m_ij = (p_j - p_i) x (v_j - v_i) / |v_j - v_i|`` is the signed miss distance of the
+        two robots' relative motion (> 0: ``j`` passes on ``i``'s left; it is the same for
+        ``(j, i)``, so both robots choose the same way of passing). Pairs whose miss distance
+        is more than :data:`SIDE_TIE` to the right pass each other right side to right side
+        (-1): a fixed keep-right rule would make them cross over, through each other's path,
+        which in dense encounters sent a yielding robot round the other one or left two robots
+        face to face. Otherwise, and for pairs moving alike, the convention (+1).
+
+        Args:
+            pos: ``(n, 2)`` positions.
+            vel: ``(n, 2)`` velocities (the leaders': the motion the robots are to follow).
+        """
+        r = pos[None, :, :] - pos[:, None, :]  # r[i, j] = p_j - p_i
+        v = vel[None, :, :] - vel[:, None, :]
+        speed = np.hypot(v[..., 0], v[..., 1])
+        cross = r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
+        miss = cross / np.where(speed > 1e-9, speed, 1.0)
+        return np.where((speed > 1e-9) & (miss < -SIDE_TIE), -1.0, 1.0)
 
     # --- per step ------------------------------------------------------------------------------
     def update(
@@ -500,6 +535,12 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
+        if self.prm[K.P_W_SIDE] > 0 and self.scenario.n_robots > 1:
+            # the right-hand rule's side per pair, from where the robots are now and how their
+            # leaders move (self.ref holds the directions before any detour moved the points)
+            vel = self.ref[:, 0, 2:4] * self.ref_speed[:, :1]
+            self._side = self.sides(self.x0[:, :2], vel)
+            self.pair[..., 2] = self._side
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:
         """References ``(n, N, 4)`` moved out of the obstacles' soft zones, around them.
@@ -636,13 +677,25 @@ class NMPCProblem:
             or not tab[1] <= step < tab[1] + _TABLE - N
         ):
             if abs(k - step) > 1e-6:  # off the step grid: compute directly
-                return self._reference_at(t + self._times, phases)
+                ref, self.ref_speed = self._reference_at(t + self._times, phases,
+                                                         with_speed=True)
+                return ref
             times = dt * np.arange(step + 1, step + 1 + _TABLE)
-            tab = self._table = (phases.copy(), step, self._reference_at(times, phases))
+            tab = self._table = (phases.copy(), step,
+                                 *self._reference_at(times, phases, with_speed=True))
         j = step - tab[1]
+        self.ref_speed = np.ascontiguousarray(tab[3][:, j : j + N])
         return np.ascontiguousarray(tab[2][:, j : j + N])
 
-    def _reference_at(self, times: np.ndarray, phases: np.ndarray) -> np.ndarray:
+    def _reference_at(
+        self, times: np.ndarray, phases: np.ndarray, *, with_speed: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """``(n, T, 4)`` references at ``times`` (and ``(n, T)`` speeds with ``with_speed``)."""
+        lanes = self.coordination == "lanes"
+        T = len(times)
+        if lanes and T > 1:  # look further ahead for the passing side of each encounter
+            step = times[-1] - times[-2]
+            times = np.concatenate([times, times[-1] + step * np.arange(1, LANE_LOOKAHEAD + 1)])
         self._leaders.phase = phases
         pos, vel, _ = reference(self._leaders, times[:, None])  # (T, n, 2)
         ref = np.empty((self.scenario.n_robots, len(times), 4))
@@ -651,25 +704,35 @@ class NMPCProblem:
         safe = np.where(speed > 0, speed, 1.0)
         ref[..., 2] = np.where(speed > 0, vel[..., 0].T / safe, 1.0)  # heading of the velocity
         ref[..., 3] = np.where(speed > 0, vel[..., 1].T / safe, 0.0)
-        if self.coordination == "lanes":
-            ref[..., :2] += self._lane_offsets(ref)
-        return ref
+        if lanes:
+            ref[..., :2] += self._lane_offsets(ref, vel.transpose(1, 0, 2))
+        ref, speed = ref[:, :T], speed[:, :T]
+        return (ref, speed) if with_speed else ref
 
-    def _lane_offsets(self, ref: np.ndarray) -> np.ndarray:
-        """``(n, T, 2)`` shift of each reference to the right of its direction of motion.
+    def _lane_offsets(self, ref: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """``(n, T, 2)`` shift of each reference to the side it keeps, across its direction.
 
-        Robot ``i``'s reference moves ``lane = (safety_distance + proximity_buffer) / 2`` to the
-        right while a leader comes the other way (``onc = -dir_i . dir_j > 0``) and the two
+        Robot ``i``'s reference moves ``lane = (safety_distance + proximity_buffer) / 2``
+        sideways while a leader comes the other way (``onc = -dir_i . dir_j > 0``) and the two
         leaders are closer than ``right_hand_range + 2 lane``, ramping in smoothly from there to
-        full width at ``2 lane``. Two oncoming robots then pass left side to left side in lanes
-        ``2 lane`` apart. The shift depends on the leaders only (known in advance), so unlike a
-        penalty on the robots' relative position it puts no barrier in the robots' way.
+        full width at ``2 lane``. The side is that of :meth:`sides` at the leaders' closest
+        approach in the encounter (a run of steps with a shift): to the right, so that two
+        oncoming robots pass left side to left side in lanes ``2 lane`` apart, unless their
+        leaders pass right side to right side anyway, then to the left (shifting right would
+        make them cross through each other's path). Against several leaders the nearest shift
+        wins. The shift depends on the leaders only (known in advance), so unlike a penalty on
+        the robots' relative position it puts no barrier in the robots' way.
+
+        Args:
+            ref: ``(n, T, 4)`` the leaders' positions and directions.
+            vel: ``(n, T, 2)`` their velocities.
         """
         w, sc = self.weights, self.scenario
         lane = 0.5 * (sc.safety_distance + w.proximity_buffer)
         r_in, r_out = 2.0 * lane, 2.0 * lane + w.right_hand_range
         n = ref.shape[0]
         amount = np.zeros(ref.shape[:2])
+        side = np.ones(ref.shape[:2])
         for i in range(n):
             for j in range(n):
                 if i == j:
@@ -683,9 +746,21 @@ class NMPCProblem:
                 r_o = r_out - s * s * (3.0 - 2.0 * s) * (1.0 - LANE_FADE_BEHIND) * (r_out - r_in)
                 x = np.clip((r_o - dist) / (r_o - r_in), 0.0, 1.0)
                 ramp = x * x * (3.0 - 2.0 * x)  # smoothstep
-                amount[i] = np.maximum(amount[i], np.maximum(onc, 0.0) * ramp)
+                a = np.maximum(onc, 0.0) * ramp
+                on = a > 0
+                if not on.any():
+                    continue
+                pass_side = np.ones(len(a))
+                edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+                for k0, k1 in zip(edges[::2], edges[1::2], strict=True):
+                    kc = k0 + int(np.argmin(dist[k0:k1]))
+                    sd = self.sides(ref[[i, j], kc, :2], vel[[i, j], kc])[0, 1]
+                    pass_side[k0:k1] = sd
+                take = a > amount[i]
+                amount[i] = np.where(take, a, amount[i])
+                side[i] = np.where(take, pass_side, side[i])
         right = np.stack([ref[..., 3], -ref[..., 2]], axis=-1)  # direction turned by -90 deg
-        return lane * amount[..., None] * right
+        return lane * (side * amount)[..., None] * right
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objectives and hard violations of candidates.
