@@ -74,7 +74,7 @@ class _GroupNLP:
         rb = sc.robot
         w = problem.weights
         prm = problem.prm
-        pair = problem.pair  # (n, n, 2): soft weight and right-hand range of i against j
+        pair = problem.pair  # (n, n, 3): soft weight, right-hand range, side of i against j
         n, N, C = sc.n_robots, problem.horizon, len(group)
         dt, b = sc.dt, rb.wheel_base
         self.group, self.N, self.C, self.n = group, N, C, n
@@ -93,9 +93,12 @@ class _GroupNLP:
         # each robot's soft zone beyond the contact radius (N,) per obstacle: narrowed while its
         # leader leaves the obstacle (NMPCProblem.hug), else the constant margin + buffer
         p_zone = [ca.SX.sym(f"zone{m}", N, n) for m in range(obst.shape[0])]
+        # the side each robot keeps against each other one (+1 right, -1 left), set every step
+        # by NMPCProblem.update (NMPCProblem.sides)
+        p_side = ca.SX.sym("side", n, n)
         params = ca.vertcat(
             ca.vec(p_x0), *[ca.vec(r) for r in p_ref], ca.vec(p_up), *[ca.vec(f) for f in p_fix],
-            *[ca.vec(o) for o in p_obs], *[ca.vec(z) for z in p_zone],
+            *[ca.vec(o) for o in p_obs], *[ca.vec(z) for z in p_zone], ca.vec(p_side),
         )
         self._problem = problem
 
@@ -179,7 +182,7 @@ class _GroupNLP:
                     dx, dy = jx - px, jy - py
                     d = dist(dx, dy)
                     cost += elastic(d, d_hard, f"sr{c}_{k}_{j}")
-                    soft, side_range = pair[i, j]
+                    soft, side_range = pair[i, j, :2]
                     if soft == 0:
                         continue
                     prox = ca.fmax(0, d_prox - d) ** 2
@@ -190,7 +193,7 @@ class _GroupNLP:
                         rc, rs_ = ref[2, k], ref[3, k]
                         onc = -(rc * p_ref[j][2, k] + rs_ * p_ref[j][3, k])
                         lon = rc * dx + rs_ * dy
-                        lat = -rs_ * dx + rc * dy
+                        lat = p_side[i, j] * (-rs_ * dx + rc * dy)
                         e = ca.fmax(0, (d_prox - lat) / d_prox)
                         fade = ca.fmax(0, 1 - d / side_range)
                         side = fade * ca.fmax(0, onc) * ca.fmax(0, lon) / d * e * e
@@ -226,6 +229,7 @@ class _GroupNLP:
                 *[fixed[j].ravel() for j in range(self.n)],
                 *[obst[m, :, :2].ravel() for m in range(obst.shape[0])],
                 *[self._zone(obst, m).ravel() for m in range(obst.shape[0])],
+                self._problem.pair[..., 2].T.ravel(),
             ]
         )
         w0 = np.concatenate(

@@ -104,7 +104,9 @@ def test_nlp_cost_equals_the_pso_problem(name, scenario):
     fixed = prob.predict(prob.hold())[..., :2]
     prob.fixed = fixed
     active = []
-    for _ in range(5):
+    for trial in range(6):
+        if trial == 3:  # the mirrored right-hand rule too (robots passing right to right)
+            prob.pair[..., 2] = -prob.pair[..., 2]
         plans = prob.repair(rng.uniform(-0.7, 0.7, (n, N, 2)))
         poses = prob.predict(plans)
         for nlp in ctrl._nlps:
