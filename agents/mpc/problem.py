@@ -134,6 +134,10 @@ SIDE_TIE = 0.05
 """Miss distance [m] within which two robots pass each other on the conventional side (keep
 right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
 
+SIDE_REACH = 0.5
+"""Distance [m] beyond a pair's right-hand range within which an oncoming robot counts for the
+side a robot takes among several (:meth:`NMPCProblem.sides`)."""
+
 LANE_LOOKAHEAD = 128
 """Steps beyond the reference table over which an encounter's passing side is looked up, so
 that an encounter cut by the table's end gets the side of its closest approach."""
@@ -480,7 +484,10 @@ class NMPCProblem:
         return out
 
     @staticmethod
-    def sides(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+    def sides(
+        pos: np.ndarray, vel: np.ndarray, among: np.ndarray | None = None,
+        clearance: float = 0.0,
+    ) -> np.ndarray:
         """``(n, n)`` passing side of every pair: +1 keep right, -1 keep left.
 
         ``m_ij = (p_j - p_i) x (v_j - v_i) / |v_j - v_i|`` is the signed miss distance of the
@@ -491,16 +498,42 @@ class NMPCProblem:
         which in dense encounters sent a yielding robot round the other one or left two robots
         face to face. Otherwise, and for pairs moving alike, the convention (+1).
 
+        With ``among`` (``(n, n)`` bool: the oncoming robots ``j`` that robot ``i`` passes at
+        once), robot ``i`` picks one gap between them, sorted by miss distance, that is at
+        least ``2 clearance`` wide (or outside all of them): the one it reaches with the least
+        sideways move, each robot passed on the left side counting :data:`SIDE_TIE` twice (for
+        one robot this is the rule above). Robots on either side of that gap are passed
+        accordingly, so a robot does not try to squeeze between two that are too close.
+
         Args:
             pos: ``(n, 2)`` positions.
             vel: ``(n, 2)`` velocities (the leaders': the motion the robots are to follow).
+            among: see above (default: every pair on its own).
+            clearance: the lateral distance to keep from each robot passed [m].
         """
         r = pos[None, :, :] - pos[:, None, :]  # r[i, j] = p_j - p_i
         v = vel[None, :, :] - vel[:, None, :]
         speed = np.hypot(v[..., 0], v[..., 1])
         cross = r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
         miss = cross / np.where(speed > 1e-9, speed, 1.0)
-        return np.where((speed > 1e-9) & (miss < -SIDE_TIE), -1.0, 1.0)
+        out = np.where((speed > 1e-9) & (miss < -SIDE_TIE), -1.0, 1.0)
+        if among is None:
+            return out
+        for i in range(len(pos)):
+            js = np.flatnonzero(among[i] & (speed[i] > 1e-9))
+            if len(js) < 2:
+                continue
+            order = js[np.argsort(miss[i, js], kind="stable")]
+            m = miss[i, order]
+            lo = np.concatenate([[-np.inf], m + clearance])  # gap g: above the g lowest robots
+            hi = np.concatenate([m - clearance, [np.inf]])
+            move = np.maximum(0.0, np.maximum(lo, -hi))  # sideways move into the gap
+            cost = np.where(lo <= hi, move, np.inf) + 2.0 * SIDE_TIE * np.arange(len(m) + 1)
+            if not np.isfinite(cost).any():
+                continue
+            g = int(np.argmin(cost))
+            out[i, order] = np.where(np.arange(len(m)) < g, -1.0, 1.0)
+        return out
 
     # --- per step ------------------------------------------------------------------------------
     def update(
@@ -538,8 +571,13 @@ class NMPCProblem:
         if self.prm[K.P_W_SIDE] > 0 and self.scenario.n_robots > 1:
             # the right-hand rule's side per pair, from where the robots are now and how their
             # leaders move (self.ref holds the directions before any detour moved the points)
-            vel = self.ref[:, 0, 2:4] * self.ref_speed[:, :1]
-            self._side = self.sides(self.x0[:, :2], vel)
+            d = self.ref[:, 0, 2:4]
+            vel = d * self.ref_speed[:, :1]
+            pos = self.x0[:, :2]
+            gap = np.linalg.norm(pos[None] - pos[:, None], axis=-1)
+            among = ((self.pair[..., 0] > 0) & (d @ d.T < 0)
+                     & (gap < self.pair[..., 1] + SIDE_REACH))
+            self._side = self.sides(pos, vel, among, self.prm[K.P_D_PROX])
             self.pair[..., 2] = self._side
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:
