@@ -59,7 +59,11 @@ Its slope at ``lat = 0`` makes both robots shift to their own right as soon as t
 enters the horizon, so they pass left side to left side in parallel lanes; robots that follow
 or cross at right angles are not affected (``onc <= 0``), and the term vanishes once the other
 robot is beside or behind. Every controller uses the same rule, so it also serves the
-decentralized PSO-NMPC, which has no negotiation between robots.
+decentralized PSO-NMPC, which has no negotiation between robots. Keeping right is the
+convention for robots that meet (nearly) head-on; robots that already pass each other right
+side to right side keep that side instead (the mirrored rule, ``lat -> -lat``), and a robot
+meeting several picks one gap between them (:meth:`NMPCProblem.sides`): a fixed keep-right rule
+made such robots cross through each other's path.
 
 Coordination (``coordination=``, who gives way to whom at an encounter):
 
@@ -69,7 +73,8 @@ Coordination (``coordination=``, who gives way to whom at an encounter):
 * ``"lanes"``: symmetric like ``"right-hand"``, but the side is chosen in the reference, not by
   a penalty: while a leader comes the other way and the two leaders are near, each robot's
   reference moves half a lane (``(safety_distance + proximity_buffer) / 2``) to the right of its
-  direction of motion (``NMPCProblem._lane_offsets``) and the right-hand term is off. The shift
+  direction of motion (to the left if the leaders pass right side to right side;
+  ``NMPCProblem._lane_offsets``) and the right-hand term is off. The shift
   depends on the leaders only, so it puts no barrier in the robots' way (the right-hand penalty
   grows as the robots approach, and in the centralized WS-MOMPC both robots waited at the edge of
   its range on ``paper``). Default of WS-MOMPC.

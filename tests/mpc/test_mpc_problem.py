@@ -263,6 +263,71 @@ def test_proximity_and_right_hand_rule():
     assert costs[1][0] == pytest.approx(costs[1][1], rel=1e-6)  # symmetric without it
 
 
+def test_mirrored_right_hand_rule_is_the_mirror_image():
+    """With the side -1 (keep left) the rule costs a plan what the mirror plan costs under +1;
+    straight references make the head-on encounter exactly mirror-symmetric."""
+    sc = get_scenario("paper").replace(obstacles=())
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0)
+    prob = NMPCProblem(sc, [(0,)], weights=w, coordination="right-hand")
+    prob.update(_world(sc, [(-0.3, 0.0, 0.0), (0.3, 0.0, math.pi)]))
+    prob.ref[0, :, 2:4] = [1.0, 0.0]
+    prob.ref[1, :, 2:4] = [-1.0, 0.0]
+    prob.fixed = np.tile([0.3, 0.0], (2, 10, 1))  # the other robot stands still
+    turn = 0.5 * B * 1.0
+    right = np.tile([0.1 - turn, 0.1 + turn], 10)
+    left = np.tile([0.1 + turn, 0.1 - turn], 10)
+    X = np.stack([right, left])[None]
+    prob.pair[..., 2] = 1.0
+    keep_right = prob.evaluate(X)[0][0, :, 0]
+    prob.pair[..., 2] = -1.0
+    keep_left = prob.evaluate(X)[0][0, :, 0]
+    assert keep_right[0] < keep_right[1] and keep_left[1] < keep_left[0]
+    np.testing.assert_allclose(keep_left, keep_right[::-1], rtol=1e-9)
+
+
+@pytest.mark.parametrize("lat,side", [(0.2, 1.0), (-0.2, -1.0), (-0.02, 1.0), (0.0, 1.0)])
+def test_sides_follow_the_miss_distance(lat, side):
+    """Robots whose relative motion passes right side to right side keep that side (-1), the
+    others keep right (+1, also within SIDE_TIE of head-on); both robots of a pair agree."""
+    pos = np.array([[0.0, 0.0], [2.0, lat], [0.0, 1.0]])
+    vel = np.array([[0.3, 0.0], [-0.2, 0.0], [0.3, 0.0]])  # robot 2 moves like robot 0
+    out = NMPCProblem.sides(pos, vel)
+    assert out[0, 1] == out[1, 0] == side
+    assert out[0, 2] == out[2, 0] == 1.0
+
+
+def test_sides_pick_one_gap_among_several():
+    """A robot meeting two oncoming robots too close together to pass between passes both on
+    the same side; between two far enough apart it passes between them."""
+    vel = np.array([[0.3, 0.0], [-0.3, 0.0], [-0.3, 0.0]])
+    among = ~np.eye(3, dtype=bool)
+    narrow = np.array([[0.0, 0.0], [1.0, 0.1], [1.0, -0.44]])
+    out = NMPCProblem.sides(narrow, vel, among, clearance=0.35)
+    np.testing.assert_array_equal(out[0, 1:], [-1.0, -1.0])  # left of both (0.45 m away)
+    np.testing.assert_array_equal(NMPCProblem.sides(narrow, vel)[0, 1:], [1.0, -1.0])
+    wide = np.array([[0.0, 0.0], [1.0, 0.5], [1.0, -0.5]])
+    np.testing.assert_array_equal(NMPCProblem.sides(wide, vel, among, 0.35)[0, 1:], [1.0, -1.0])
+
+
+@pytest.mark.parametrize("lat", [0.2, -0.2])
+def test_lanes_shift_apart_on_the_side_the_leaders_pass(lat):
+    """Leaders passing left side to left side shift to their right, right side to right side
+    to their left: either way the two references move apart, never across each other."""
+    sc = get_scenario("paper")
+    prob = NMPCProblem(sc, [(0, 1)], coordination="lanes")
+    x = 0.1 * np.arange(60)  # 1 m/s in steps of 0.1 s
+    ref = np.zeros((2, 60, 4))
+    ref[0, :, 0], ref[0, :, 2] = -3.0 + x, 1.0
+    ref[1, :, 0], ref[1, :, 1], ref[1, :, 2] = 3.0 - x, lat, -1.0
+    vel = np.zeros((2, 60, 2))
+    vel[0, :, 0], vel[1, :, 0] = 1.0, -1.0
+    off = prob._lane_offsets(ref, vel)
+    k = 30  # the leaders meet
+    assert abs(off[0, k, 1]) > 0.1 and abs(off[1, k, 1]) > 0.1
+    assert np.sign(off[0, k, 1]) == -np.sign(lat) and np.sign(off[1, k, 1]) == np.sign(lat)
+    assert np.all(np.sign(off[0, :, 1]) * np.sign(lat) <= 0)  # one side over the encounter
+
+
 def test_centralized_proximity_uses_the_candidates_joint_motion():
     sc = get_scenario("paper").replace(obstacles=())
     w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0)
