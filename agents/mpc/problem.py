@@ -516,28 +516,12 @@ class NMPCProblem:
             among: see above (default: every pair on its own).
             clearance: the lateral distance to keep from each robot passed [m].
         """
-        r = pos[None, :, :] - pos[:, None, :]  # r[i, j] = p_j - p_i
-        v = vel[None, :, :] - vel[:, None, :]
-        speed = np.hypot(v[..., 0], v[..., 1])
-        cross = r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
-        miss = cross / np.where(speed > 1e-9, speed, 1.0)
-        out = np.where((speed > 1e-9) & (miss < -SIDE_TIE), -1.0, 1.0)
-        if among is None:
-            return out
-        for i in range(len(pos)):
-            js = np.flatnonzero(among[i] & (speed[i] > 1e-9))
-            if len(js) < 2:
-                continue
-            order = js[np.argsort(miss[i, js], kind="stable")]
-            m = miss[i, order]
-            lo = np.concatenate([[-np.inf], m + clearance])  # gap g: above the g lowest robots
-            hi = np.concatenate([m - clearance, [np.inf]])
-            move = np.maximum(0.0, np.maximum(lo, -hi))  # sideways move into the gap
-            cost = np.where(lo <= hi, move, np.inf) + 2.0 * SIDE_TIE * np.arange(len(m) + 1)
-            if not np.isfinite(cost).any():
-                continue
-            g = int(np.argmin(cost))
-            out[i, order] = np.where(np.arange(len(m)) < g, -1.0, 1.0)
+        n = len(pos)
+        out = np.empty((n, n))
+        among = np.zeros((n, n), dtype=bool) if among is None else np.asarray(among, dtype=bool)
+        K.pass_sides(np.ascontiguousarray(pos, dtype=np.float64),
+                     np.ascontiguousarray(vel, dtype=np.float64), np.ascontiguousarray(among),
+                     float(clearance), SIDE_TIE, out)
         return out
 
     # --- per step ------------------------------------------------------------------------------
