@@ -455,68 +455,6 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
 
 
 @njit(cache=True)
-def pass_sides(pos, vel, among, clearance, tie, out):
-    """Passing side ``out (n, n)`` of every pair (+1 keep right, -1 keep left).
-
-    The rule of :meth:`agents.mpc.problem.NMPCProblem.sides`: ``-1`` where the signed miss
-    distance ``m_ij`` of the relative motion is below ``-tie``; with ``among[i]`` holding two or
-    more robots, robot ``i`` takes the gap between them (sorted by ``m_ij``, at least
-    ``2 clearance`` wide, or outside) with the least sideways move, ``2 tie`` per robot passed
-    on the left side added, and passes the robots below the gap on the left side.
-    """
-    n = pos.shape[0]
-    miss = np.zeros((n, n))
-    moving = np.zeros((n, n), dtype=np.bool_)
-    for i in range(n):
-        for j in range(n):
-            out[i, j] = 1.0
-            if i == j:
-                continue
-            rx = pos[j, 0] - pos[i, 0]
-            ry = pos[j, 1] - pos[i, 1]
-            vx = vel[j, 0] - vel[i, 0]
-            vy = vel[j, 1] - vel[i, 1]
-            sp = math.sqrt(vx * vx + vy * vy)
-            if sp > 1e-9:
-                moving[i, j] = True
-                miss[i, j] = (rx * vy - ry * vx) / sp
-                if miss[i, j] < -tie:
-                    out[i, j] = -1.0
-    idx = np.empty(n, dtype=np.int64)
-    m = np.empty(n)
-    for i in range(n):
-        K = 0
-        for j in range(n):
-            if j != i and among[i, j] and moving[i, j]:
-                # insertion into the list sorted by miss distance
-                a = K
-                while a > 0 and m[a - 1] > miss[i, j]:
-                    m[a] = m[a - 1]
-                    idx[a] = idx[a - 1]
-                    a -= 1
-                m[a] = miss[i, j]
-                idx[a] = j
-                K += 1
-        if K < 2:
-            continue
-        best = np.inf
-        g_best = -1
-        for g in range(K + 1):  # gap g: above the g lowest robots
-            lo = -np.inf if g == 0 else m[g - 1] + clearance
-            hi = np.inf if g == K else m[g] - clearance
-            if lo > hi:
-                continue
-            move = max(0.0, max(lo, -hi)) + 2.0 * tie * g
-            if move < best:
-                best = move
-                g_best = g
-        if g_best < 0:
-            continue
-        for a in range(K):
-            out[i, idx[a]] = -1.0 if a < g_best else 1.0
-
-
-@njit(cache=True)
 def _cos_sin(x0):
     n = x0.shape[0]
     cs = np.empty((n, 2))

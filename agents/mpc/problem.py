@@ -61,9 +61,8 @@ or cross at right angles are not affected (``onc <= 0``), and the term vanishes 
 robot is beside or behind. Every controller uses the same rule, so it also serves the
 decentralized PSO-NMPC, which has no negotiation between robots. Keeping right is the
 convention for robots that meet (nearly) head-on; robots that already pass each other right
-side to right side keep that side instead (the mirrored rule, ``lat -> -lat``), and a robot
-meeting several picks one gap between them (:meth:`NMPCProblem.sides`): a fixed keep-right rule
-made such robots cross through each other's path.
+side to right side keep that side instead (the mirrored rule, ``lat -> -lat``;
+:meth:`NMPCProblem.sides`): a fixed keep-right rule made them cross through each other's path.
 
 Coordination (``coordination=``, who gives way to whom at an encounter):
 
@@ -138,10 +137,6 @@ _TABLE = 256
 SIDE_TIE = 0.05
 """Miss distance [m] within which two robots pass each other on the conventional side (keep
 right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
-
-SIDE_REACH = 0.5
-"""Distance [m] beyond a pair's right-hand range within which an oncoming robot counts for the
-side a robot takes among several (:meth:`NMPCProblem.sides`)."""
 
 LANE_LOOKAHEAD = 128
 """Steps beyond the reference table over which an encounter's passing side is looked up, so
@@ -489,10 +484,7 @@ class NMPCProblem:
         return out
 
     @staticmethod
-    def sides(
-        pos: np.ndarray, vel: np.ndarray, among: np.ndarray | None = None,
-        clearance: float = 0.0,
-    ) -> np.ndarray:
+    def sides(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """``(n, n)`` passing side of every pair: +1 keep right, -1 keep left.
 
         ``m_ij = (p_j - p_i) x (v_j - v_i) / |v_j - v_i|`` is the signed miss distance of the
@@ -503,26 +495,16 @@ class NMPCProblem:
         which in dense encounters sent a yielding robot round the other one or left two robots
         face to face. Otherwise, and for pairs moving alike, the convention (+1).
 
-        With ``among`` (``(n, n)`` bool: the oncoming robots ``j`` that robot ``i`` passes at
-        once), robot ``i`` picks one gap between them, sorted by miss distance, that is at
-        least ``2 clearance`` wide (or outside all of them): the one it reaches with the least
-        sideways move, each robot passed on the left side counting :data:`SIDE_TIE` twice (for
-        one robot this is the rule above). Robots on either side of that gap are passed
-        accordingly, so a robot does not try to squeeze between two that are too close.
-
         Args:
             pos: ``(n, 2)`` positions.
             vel: ``(n, 2)`` velocities (the leaders': the motion the robots are to follow).
-            among: see above (default: every pair on its own).
-            clearance: the lateral distance to keep from each robot passed [m].
         """
-        n = len(pos)
-        out = np.empty((n, n))
-        among = np.zeros((n, n), dtype=bool) if among is None else np.asarray(among, dtype=bool)
-        K.pass_sides(np.ascontiguousarray(pos, dtype=np.float64),
-                     np.ascontiguousarray(vel, dtype=np.float64), np.ascontiguousarray(among),
-                     float(clearance), SIDE_TIE, out)
-        return out
+        r = pos[None, :, :] - pos[:, None, :]  # r[i, j] = p_j - p_i
+        v = vel[None, :, :] - vel[:, None, :]
+        speed = np.hypot(v[..., 0], v[..., 1])
+        cross = r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
+        miss = cross / np.where(speed > 1e-9, speed, 1.0)
+        return np.where((speed > 1e-9) & (miss < -SIDE_TIE), -1.0, 1.0)
 
     # --- per step ------------------------------------------------------------------------------
     def update(
@@ -560,13 +542,8 @@ class NMPCProblem:
         if self.prm[K.P_W_SIDE] > 0 and self.scenario.n_robots > 1:
             # the right-hand rule's side per pair, from where the robots are now and how their
             # leaders move (self.ref holds the directions before any detour moved the points)
-            d = self.ref[:, 0, 2:4]
-            vel = d * self.ref_speed[:, :1]
-            pos = self.x0[:, :2]
-            gap = np.linalg.norm(pos[None] - pos[:, None], axis=-1)
-            among = ((self.pair[..., 0] > 0) & (d @ d.T < 0)
-                     & (gap < self.pair[..., 1] + SIDE_REACH))
-            self._side = self.sides(pos, vel, among, self.prm[K.P_D_PROX])
+            vel = self.ref[:, 0, 2:4] * self.ref_speed[:, :1]
+            self._side = self.sides(self.x0[:, :2], vel)
             self.pair[..., 2] = self._side
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:

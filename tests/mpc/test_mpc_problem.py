@@ -296,19 +296,6 @@ def test_sides_follow_the_miss_distance(lat, side):
     assert out[0, 2] == out[2, 0] == 1.0
 
 
-def test_sides_pick_one_gap_among_several():
-    """A robot meeting two oncoming robots too close together to pass between passes both on
-    the same side; between two far enough apart it passes between them."""
-    vel = np.array([[0.3, 0.0], [-0.3, 0.0], [-0.3, 0.0]])
-    among = ~np.eye(3, dtype=bool)
-    narrow = np.array([[0.0, 0.0], [1.0, 0.1], [1.0, -0.44]])
-    out = NMPCProblem.sides(narrow, vel, among, clearance=0.35)
-    np.testing.assert_array_equal(out[0, 1:], [-1.0, -1.0])  # left of both (0.45 m away)
-    np.testing.assert_array_equal(NMPCProblem.sides(narrow, vel)[0, 1:], [1.0, -1.0])
-    wide = np.array([[0.0, 0.0], [1.0, 0.5], [1.0, -0.5]])
-    np.testing.assert_array_equal(NMPCProblem.sides(wide, vel, among, 0.35)[0, 1:], [1.0, -1.0])
-
-
 @pytest.mark.parametrize("lat", [0.2, -0.2])
 def test_lanes_shift_apart_on_the_side_the_leaders_pass(lat):
     """Leaders passing left side to left side shift to their right, right side to right side
