@@ -496,10 +496,16 @@ class NMPCProblem:
         face to face. Otherwise, and for pairs moving alike, the convention (+1).
 
         Args:
-            pos: ``(n, 2)`` positions.
+            pos: ``(n, 2)`` positions, or ``(n, n, 2)``: row ``i`` as robot ``i`` knows them
+                (decentralized, with stale information), its own on the diagonal.
             vel: ``(n, 2)`` velocities (the leaders': the motion the robots are to follow).
         """
-        r = pos[None, :, :] - pos[:, None, :]  # r[i, j] = p_j - p_i
+        pos = np.asarray(pos, dtype=np.float64)
+        if pos.ndim == 2:
+            r = pos[None, :, :] - pos[:, None, :]  # r[i, j] = p_j - p_i
+        else:
+            own = pos[np.arange(len(pos)), np.arange(len(pos))]
+            r = pos - own[:, None, :]
         v = vel[None, :, :] - vel[:, None, :]
         speed = np.hypot(v[..., 0], v[..., 1])
         cross = r[..., 0] * v[..., 1] - r[..., 1] * v[..., 0]
@@ -539,11 +545,20 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
+        self.set_sides(self.x0[:, :2])
+
+    def set_sides(self, pos: np.ndarray) -> None:
+        """Set the right-hand rule's side of every pair (:meth:`sides`) from ``pos``.
+
+        ``pos``: ``(n, 2)`` where the robots are, or ``(n, n, 2)`` where each robot believes
+        them (row ``i``: robot ``i``'s view; the decentralized PSO-NMPC passes its
+        predictions of the others one step ahead). :meth:`update` calls it with the current
+        poses. The leaders' velocities come from :attr:`ref` (directions, which a detour
+        leaves unchanged) and :attr:`ref_speed`. No-op without a right-hand term.
+        """
         if self.prm[K.P_W_SIDE] > 0 and self.scenario.n_robots > 1:
-            # the right-hand rule's side per pair, from where the robots are now and how their
-            # leaders move (self.ref holds the directions before any detour moved the points)
             vel = self.ref[:, 0, 2:4] * self.ref_speed[:, :1]
-            self._side = self.sides(self.x0[:, :2], vel)
+            self._side = self.sides(pos, vel)
             self.pair[..., 2] = self._side
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray) -> np.ndarray:

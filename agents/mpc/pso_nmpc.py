@@ -139,6 +139,9 @@ class PSONMPC(MPCController):
             prob.fixed = prob.predict(prev)[..., :2]
         else:
             prob.fixed = self._stale_predictions()
+        # the passing sides from what each robot knows: its predictions of the others one step
+        # ahead (its own shifted plan on the diagonal), not their true current poses
+        prob.set_sides(prob.fixed[:, :, 0])
         seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
 
         sol = self.solver.solve(seeds, self._objw, self._rng)
