@@ -371,6 +371,8 @@ class IpoptNMPC(Controller):
         prev = prob.hold() if self._plan is None else prob.shift(self._plan)
         prev_poses = prob.predict(prev)
         fixed = prev_poses[..., :2]
+        if prob.n_ctrl == 1:  # decentralized: the passing sides one step ahead, as PSONMPC
+            prob.set_sides(fixed[:, 0])
         plans = np.empty_like(prev)
         objs, iters, statuses = [], 0, []
         for nlp in self._nlps:
