@@ -294,6 +294,8 @@ def test_sides_follow_the_miss_distance(lat, side):
     out = NMPCProblem.sides(pos, vel)
     assert out[0, 1] == out[1, 0] == side
     assert out[0, 2] == out[2, 0] == 1.0
+    # every robot's own view (row i), here all the same: the same sides
+    np.testing.assert_array_equal(NMPCProblem.sides(np.broadcast_to(pos, (3, 3, 2)), vel), out)
 
 
 @pytest.mark.parametrize("lat", [0.2, -0.2])
