@@ -10,9 +10,11 @@ resets included) beside VMAS ``navigation`` (2 agents, ``device="cpu"``, continu
 with the same ``num_envs`` in the same process, and the single parallel env. Both get the
 same treatment: random actions drawn before the timed loop (a pool of 8 batches, cycled),
 only ``step`` timed, measurements alternated so machine noise hits both alike; the median of
-``--repeats`` is reported. Ours runs on one thread and so does VMAS by default
-(``--torch-threads``): on the loaded 2-core machine torch's 2 threads made VMAS ten times
-slower (14k against 155k robot-steps/s at 1,024 worlds), so one thread is its best here.
+``--repeats`` is reported. ``--threads 1,2`` gives a row per thread count: robotenv's
+``num_threads`` (the worlds split over numba threads) and VMAS's ``torch.set_num_threads``
+alike, so each ratio compares equal thread budgets (default: 1 thread each; on the loaded
+2-core machine torch's 2 threads once made VMAS ten times slower, 14k against 155k
+robot-steps/s at 1,024 worlds).
 The ``robotenv vector`` column resets without noise: every world has the scenario's leader
 phases, and the kernel computes the leader terms (ten of a robot's fifteen sin/cos) once per
 step for all worlds at the same time. The ``noisy resets`` column resets with start, heading
@@ -20,24 +22,37 @@ and phase noise (every world its own phases, so nothing is shared): the rate of 
 run on randomized starts.
 
 PPO: end-to-end training throughput (robot-steps/s including rollouts and updates) of
-``agents.rl.train.train`` with the default PPO hyperparameters, alternated, no evaluation,
-checkpoints or progress bar, torch on one thread: the old pipeline (``"robotenv"`` route, one
-parallel env per copy, ``torch.distributions`` argument checks on as before
-``TrainConfig.check_distributions``), the same route with the checks off, and the
-``"vector"`` route (the default), same ``n_envs`` and everything else equal. A last line runs
-the vector route with ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``:
-the same samples per update (``n_envs * n_robots * n_steps``) and every other hyperparameter
-equal, but fewer, wider policy calls per rollout (``n_steps`` changes, so this is not the
-default).
+``agents.rl.train.train`` with the default PPO hyperparameters, no evaluation, checkpoints or
+progress bar, torch on ``--ppo-threads`` threads; every training runs in a fresh process
+(``_bench_ppo_run.py``) and the rows are alternated. ``--ppo-baseline PATH`` adds a first row:
+the training pipeline of an older checkout (its own ``agents`` and ``robotenv``, its default
+route), e.g. the commit issue 15 was filed at::
+
+    git worktree add /tmp/base303 303c608
+    python scripts/benchmark.py vector --num-envs 1 --no-vmas --seconds 0.05 --repeats 1 \
+        --ppo-baseline /tmp/base303 --ppo-timesteps 20480 --ppo-repeats 3
+    git worktree remove /tmp/base303
+
+The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) as it
+trained before ``TrainConfig.check_distributions`` and ``fused_optimizer`` (``torch.distributions``'
+argument checks on, Adam's per-tensor loop) and with both defaults (checks off, fused Adam),
+and the ``"vector"`` route (the default) with Adam's loop and fused, same ``n_envs`` and
+everything else equal. A last row runs the vector route with ``--ppo-wide``
+times more worlds and as many times fewer ``n_steps``: the same samples per update
+(``n_envs * n_robots * n_steps``) and every other hyperparameter equal, but fewer, wider
+policy calls per rollout (``n_steps`` changes, so this is not the default).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
-import tempfile
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from _bench_cli import ArgumentParser
@@ -62,10 +77,14 @@ NOISY = {"start_noise": 0.1, "heading_noise": 0.5, "phase_noise": 0.5}
 """Reset options of the "noisy resets" column: every world has its own leader phases."""
 
 
-def _ours(num_envs: int, seconds: float, seed: int, options: dict | None = None):
+def _ours(
+    num_envs: int, seconds: float, seed: int, options: dict | None = None, threads: int = 1
+):
     import robotenv
 
-    venv = robotenv.vector_env(num_envs, scenario="paper", collision_mode="continue")
+    venv = robotenv.vector_env(
+        num_envs, scenario="paper", collision_mode="continue", num_threads=threads
+    )
     venv.reset(seed=seed, options=options)
     n = venv.n_robots
     vmax = venv.scenario.robot.max_wheel_speed
@@ -75,10 +94,11 @@ def _ours(num_envs: int, seconds: float, seed: int, options: dict | None = None)
     return lambda: _timed(venv.step, acts, seconds, n * num_envs)
 
 
-def _vmas(num_envs: int, seconds: float, seed: int):
+def _vmas(num_envs: int, seconds: float, seed: int, threads: int = 1):
     import torch
     import vmas
 
+    torch.set_num_threads(threads)
     env = vmas.make_env(
         scenario="navigation",
         num_envs=num_envs,
@@ -94,7 +114,12 @@ def _vmas(num_envs: int, seconds: float, seed: int):
         for _ in range(POOL)
     ]
     _timed(env.step, acts, 0.05, env.n_agents * num_envs)
-    return lambda: _timed(env.step, acts, seconds, env.n_agents * num_envs)
+
+    def run():
+        torch.set_num_threads(threads)
+        return _timed(env.step, acts, seconds, env.n_agents * num_envs)
+
+    return run
 
 
 def _single(seconds: float, seed: int):
@@ -116,60 +141,113 @@ def _single(seconds: float, seed: int):
     return lambda: _timed(step, acts, seconds, len(agents))
 
 
-def _ppo_rate(
-    route: str,
-    timesteps: int,
-    n_envs: int,
-    seed: int,
-    hyperparams: dict | None = None,
-    check_distributions: bool = False,
-) -> tuple[float, float, float]:
+def _ppo_rate(tree: Path, spec: dict) -> tuple[float, float, float]:
     """Robot-steps/s of one training, and CPU seconds per 1,000 timesteps in rollouts / updates.
 
-    The split times SB3's ``collect_rollouts`` and ``train`` (the update) with the process's
-    CPU clock, which other jobs on the machine do not inflate as they do wall time.
+    The training runs in a fresh process (``_bench_ppo_run.py``) with ``tree`` first on
+    ``PYTHONPATH``, so an older checkout is measured with its own ``agents`` and ``robotenv``
+    and every run, old or new, starts alike. The split times SB3's ``collect_rollouts`` and
+    ``train`` (the update) with the process's CPU clock, which other jobs on the machine do
+    not inflate as they do wall time.
     """
-    from stable_baselines3 import PPO
+    path = [str(tree)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+    proc = subprocess.run(
+        [sys.executable, str(Path(__file__).with_name("_bench_ppo_run.py")), json.dumps(spec)],
+        env=env, capture_output=True, text=True, check=False,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"PPO run in {tree} failed:\n{proc.stderr[-3000:]}")
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    if Path(res["source"]) != tree.resolve():
+        raise RuntimeError(f"PPO run meant for {tree} imported agents from {res['source']}")
+    return res["sps"], res["cpu_rollouts"], res["cpu_updates"]
 
-    from agents.rl.train import TrainConfig, train
 
-    cpu = {"collect_rollouts": 0.0, "train": 0.0}
-    originals = {name: getattr(PPO, name) for name in cpu}
+def _git_label(tree: Path) -> str:
+    """``tree``'s short commit (``tree`` if it is not a git checkout)."""
+    proc = subprocess.run(
+        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+        capture_output=True, text=True, check=False,
+    )
+    return proc.stdout.strip() if proc.returncode == 0 else str(tree)
 
-    def timed(name):
-        def wrapper(self, *args, **kwargs):
-            t0 = time.process_time()
-            try:
-                return originals[name](self, *args, **kwargs)
-            finally:
-                cpu[name] += time.process_time() - t0
 
-        return wrapper
+def _ppo_table(args: argparse.Namespace) -> None:
+    """Alternate the PPO trainings of every row ``--ppo-repeats`` times and print the medians."""
+    from agents.rl.train import DEFAULT_HYPERPARAMS
 
-    with tempfile.TemporaryDirectory() as out:
-        cfg = TrainConfig(
-            algo="ppo",
-            scenario="paper-fast",
-            timesteps=timesteps,
-            seed=seed,
-            out=out,
-            n_envs=n_envs,
-            route=route,
-            eval_freq=0,
-            checkpoint_freq=0,
-            progress_bar=False,
-            hyperparams=dict(hyperparams or {}),
-            check_distributions=check_distributions,
+    here = Path(__file__).resolve().parents[1]
+    n_steps = DEFAULT_HYPERPARAMS["ppo"]["n_steps"]
+    wide = args.ppo_wide
+    common = {
+        "algo": "ppo",
+        "scenario": "paper-fast",
+        "timesteps": args.ppo_timesteps,
+        "eval_freq": 0,
+        "checkpoint_freq": 0,
+        "progress_bar": False,
+        "n_threads": args.ppo_threads,
+    }
+    # label -> (tree, TrainConfig fields beyond `common` and the seed)
+    runs: dict[str, tuple[Path, dict]] = {}
+    if args.ppo_baseline is not None:
+        base = Path(args.ppo_baseline).resolve()
+        runs[f"baseline {_git_label(base)}: its default route robotenv, checks as then (on)"] = (
+            base, {"route": "robotenv", "n_envs": args.ppo_n_envs}
         )
-        for name in cpu:
-            setattr(PPO, name, timed(name))
-        try:
-            res = train(cfg)
-        finally:
-            for name, fn in originals.items():
-                setattr(PPO, name, fn)
-    per_k = 1000.0 / max(res.timesteps, 1)
-    return res.steps_per_second, cpu["collect_rollouts"] * per_k, cpu["train"] * per_k
+    n = args.ppo_n_envs
+    head = f"n_envs={n}, n_steps={n_steps}"
+    runs[f"route robotenv, {head}, checks on, Adam loop"] = (
+        here,
+        {"route": "robotenv", "n_envs": n, "check_distributions": True, "fused_optimizer": False},
+    )
+    runs[f"route robotenv, {head}, checks off, Adam fused"] = (
+        here, {"route": "robotenv", "n_envs": n}
+    )
+    runs[f"route vector, {head}, checks off, Adam loop"] = (
+        here, {"route": "vector", "n_envs": n, "fused_optimizer": False}
+    )
+    runs[f"route vector, {head}, checks off, Adam fused"] = (here, {"route": "vector", "n_envs": n})
+    if wide > 1 and n_steps % wide == 0:
+        wide_steps = n_steps // wide
+        runs[f"route vector, n_envs={n * wide}, n_steps={wide_steps}, checks off, Adam fused"] = (
+            here,
+            {"route": "vector", "n_envs": n * wide, "hyperparams": {"n_steps": wide_steps}},
+        )
+    rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
+    load0 = os.getloadavg()[0]
+    for rep in range(args.ppo_repeats):
+        for key, (tree, extra) in runs.items():
+            rates[key].append(_ppo_rate(tree, {**common, **extra, "seed": rep}))
+    med = {k: statistics.median(r[0] for r in v) for k, v in rates.items()}
+    cpu_roll = {k: statistics.median(r[1] for r in v) for k, v in rates.items()}
+    cpu_upd = {k: statistics.median(r[2] for r in v) for k, v in rates.items()}
+    keys = list(runs)
+    ref = keys[0]
+    per_copy = keys[1] if args.ppo_baseline is not None else keys[0]
+    print(
+        f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
+        f"timesteps, torch on {args.ppo_threads} thread(s), {args.ppo_repeats} alternating "
+        f"runs each in a fresh process, median; load average {load0:.1f} -> "
+        f"{os.getloadavg()[0]:.1f}): robot-steps/s including updates and its ratio to the "
+        "first line and to the per-copy route with checks on; CPU seconds per 1,000 timesteps "
+        "in rollouts / updates, and the first line's CPU total (rollouts + updates) over the "
+        "row's, which the other jobs on the machine inflate much less than wall time:"
+    )
+    cpu = {k: cpu_roll[k] + cpu_upd[k] for k in keys}
+    for key in keys:
+        print(
+            f"  {key:70s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
+            f"{med[key] / med[per_copy]:5.2f}x   "
+            f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s, "
+            f"CPU {cpu[ref] / cpu[key]:4.2f}x",
+            flush=True,
+        )
+    print(
+        "  target: >= 3x the first line (the pipeline as trained when issue 15 was filed"
+        + (")" if args.ppo_baseline is not None else ": give it with --ppo-baseline PATH)")
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -186,7 +264,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ppo-wide", type=int, default=16, help="worlds factor of the wide vector run (1: skip)"
     )
-    p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads of VMAS")
+    p.add_argument(
+        "--ppo-baseline", default=None, metavar="PATH",
+        help="a checkout of an older commit (e.g. git worktree add /tmp/base 303c608) whose "
+        "training pipeline (its default route) is timed first, alternating with ours",
+    )
+    p.add_argument("--ppo-threads", type=int, default=1, help="torch CPU threads of PPO")
+    p.add_argument(
+        "--threads", default="1",
+        help="comma-separated thread counts: a row per count, robotenv's num_threads and VMAS's "
+        "torch threads alike",
+    )
     p.add_argument("--smoke", action="store_true",
                    help="a second or two of work (1 and 16 worlds, 0.05 s, 1 repeat, no PPO): "
                    "checks it runs, not its speed")
@@ -197,6 +285,21 @@ def main(argv: list[str] | None = None) -> int:
         sizes = [int(s) for s in args.num_envs.split(",") if s.strip()]
     except ValueError:
         p.error(f"--num-envs takes comma-separated integers, got {args.num_envs!r}")
+    if args.ppo_baseline is not None and not (
+        Path(args.ppo_baseline, "agents", "rl", "train.py").is_file()
+    ):
+        p.error(f"--ppo-baseline {args.ppo_baseline!r} holds no agents/rl/train.py")
+    try:
+        thread_counts = [int(s) for s in args.threads.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--threads takes comma-separated integers, got {args.threads!r}")
+    from numba import config
+
+    if not thread_counts or not all(1 <= t <= config.NUMBA_NUM_THREADS for t in thread_counts):
+        p.error(
+            f"--threads must list integers in [1, {config.NUMBA_NUM_THREADS}] (the cores), "
+            f"got {args.threads!r}"
+        )
     if not sizes or min(sizes) < 1:
         p.error(f"--num-envs must list integers >= 1, got {args.num_envs!r}")
     for name in (
@@ -206,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
         "ppo_n_envs",
         "ppo_repeats",
         "ppo_wide",
-        "torch_threads",
+        "ppo_threads",
     ):
         if getattr(args, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
@@ -220,88 +323,52 @@ def main(argv: list[str] | None = None) -> int:
             print('vmas is not installed (pip install "robotenv[bench]"); VMAS column skipped')
             use_vmas = False
         else:
-            torch.set_num_threads(args.torch_threads)
             print(
-                f"VMAS {vmas.__version__} on CPU, torch {torch.__version__} with "
-                f"{torch.get_num_threads()} threads; robotenv on 1 thread"
+                f"VMAS {vmas.__version__} on CPU, torch {torch.__version__}; each row gives "
+                "VMAS as many torch threads as robotenv's num_threads"
             )
 
     single = _single(args.seconds, 0)
     r_single = statistics.median(single() for _ in range(args.repeats))
     print(
         f"\nrobot-steps/s against num_envs ({args.repeats} alternating runs of "
-        f"{args.seconds:g} s, median); single parallel env (paper): {r_single:,.0f}"
+        f"{args.seconds:g} s, median; load average {os.getloadavg()[0]:.1f}); single parallel "
+        f"env (paper, 1 thread): {r_single:,.0f}"
     )
     print(
-        f"{'num_envs':>8s} {'robotenv vector':>16s} {'VMAS navigation':>16s} {'ratio':>7s}"
-        f" {'vs single env':>13s} {'noisy resets':>13s} {'ratio':>7s}"
+        f"{'num_envs':>8s} {'threads':>7s} {'robotenv vector':>16s} {'VMAS navigation':>16s}"
+        f" {'ratio':>7s} {'vs single env':>13s} {'noisy resets':>13s} {'ratio':>7s}"
     )
     for e in sizes:
-        ours = _ours(e, args.seconds, 0)
-        noisy = _ours(e, args.seconds, 0, NOISY)
-        theirs = _vmas(e, args.seconds, 0) if use_vmas else None
-        r_o, r_n, r_v = [], [], []
-        for _ in range(args.repeats):
-            r_o.append(ours())
-            r_n.append(noisy())
-            if theirs is not None:
-                r_v.append(theirs())
-        mo, mn = statistics.median(r_o), statistics.median(r_n)
-        mv = statistics.median(r_v) if r_v else float("nan")
-        ratio = f"{mo / mv:6.1f}x" if r_v else "    n/a"
-        ratio_n = f"{mn / mv:6.1f}x" if r_v else "    n/a"
-        vm = f"{mv:16,.0f}" if r_v else f"{'n/a':>16s}"
-        print(
-            f"{e:8d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x {mn:13,.0f} {ratio_n}",
-            flush=True,
-        )
+        for th in thread_counts:
+            ours = _ours(e, args.seconds, 0, threads=th)
+            noisy = _ours(e, args.seconds, 0, NOISY, threads=th)
+            theirs = _vmas(e, args.seconds, 0, threads=th) if use_vmas else None
+            r_o, r_n, r_v = [], [], []
+            for _ in range(args.repeats):
+                r_o.append(ours())
+                r_n.append(noisy())
+                if theirs is not None:
+                    r_v.append(theirs())
+            mo, mn = statistics.median(r_o), statistics.median(r_n)
+            mv = statistics.median(r_v) if r_v else float("nan")
+            ratio = f"{mo / mv:6.1f}x" if r_v else "    n/a"
+            ratio_n = f"{mn / mv:6.1f}x" if r_v else "    n/a"
+            vm = f"{mv:16,.0f}" if r_v else f"{'n/a':>16s}"
+            print(
+                f"{e:8d} {th:7d} {mo:16,.0f} {vm} {ratio} {mo / r_single:12.1f}x {mn:13,.0f} "
+                f"{ratio_n}",
+                flush=True,
+            )
+        if use_vmas:
+            import torch
+
+            torch.set_num_threads(1)
     if use_vmas and 1024 in sizes:
         print("target: robotenv vector >= 10x VMAS at 1,024 worlds")
 
     if not args.no_ppo:
-        from agents.rl.train import DEFAULT_HYPERPARAMS
-
-        n_steps = DEFAULT_HYPERPARAMS["ppo"]["n_steps"]
-        wide = args.ppo_wide
-        # (route, n_envs, hyperparameter overrides, torch.distributions checks)
-        runs = {
-            "old": ("robotenv", args.ppo_n_envs, {}, True),
-            "robotenv": ("robotenv", args.ppo_n_envs, {}, False),
-            "vector": ("vector", args.ppo_n_envs, {}, False),
-        }
-        if wide > 1 and n_steps % wide == 0:
-            runs["vector wide"] = (
-                "vector", args.ppo_n_envs * wide, {"n_steps": n_steps // wide}, False
-            )
-        rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
-        load0 = os.getloadavg()[0]
-        for rep in range(args.ppo_repeats):
-            for key, (route, n_envs, hp, checks) in runs.items():
-                rates[key].append(_ppo_rate(route, args.ppo_timesteps, n_envs, rep, hp, checks))
-        med = {k: statistics.median(r[0] for r in v) for k, v in rates.items()}
-        cpu_roll = {k: statistics.median(r[1] for r in v) for k, v in rates.items()}
-        cpu_upd = {k: statistics.median(r[2] for r in v) for k, v in rates.items()}
-        print(
-            f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
-            f"timesteps, {args.ppo_repeats} alternating runs, median; load average "
-            f"{load0:.1f} -> {os.getloadavg()[0]:.1f}), robot-steps/s including updates, and "
-            "CPU seconds per 1,000 timesteps spent in rollouts / updates:"
-        )
-        old = med["old"]
-        for key, (route, n_envs, hp, checks) in runs.items():
-            steps = hp.get("n_steps", n_steps)
-            label = (
-                f"route {route}, n_envs={n_envs}, n_steps={steps}, "
-                f"distribution checks {'on' if checks else 'off'}"
-            )
-            print(
-                f"  {label:68s} {med[key]:10,.0f}  {med[key] / old:5.2f}x   "
-                f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s"
-            )
-        print(
-            "  target: >= 3x the first line (the robotenv route with torch.distributions' "
-            "checks on, as trained before)"
-        )
+        _ppo_table(args)
     return 0
 
 

@@ -295,7 +295,7 @@ class MPCController(Controller):
             # range, leaders coming towards each other) keeps its order without freezing the
             # swaps of every other pair
             gap = np.linalg.norm(world.pose[:, None, :2] - world.pose[None, :, :2], axis=-1)
-            head = prob.ref[:, 0, 2:4]
+            head = prob.lead_dir  # the leaders' directions, not the detoured ones
             w = self.weights
             near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
             seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
@@ -332,6 +332,7 @@ class MPCController(Controller):
         chk = self._check
         chk.x0, chk.ref, chk.u_prev, chk.fixed = prob.x0, prob.ref, prob.u_prev, prob.fixed
         chk.obst = prob.obst
+        chk.pair = prob.pair  # the same ranks (set_priority) and the sides of this step
         X = cands[:, prob.ctrl].transpose(1, 0, 2, 3, 4).reshape(prob.n_batch, 4, -1)
         _, G = chk.evaluate(X)
         viol = G.sum(axis=2)  # (B, 4)
