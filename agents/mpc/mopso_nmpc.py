@@ -59,9 +59,21 @@ box (``warm_fraction``) and from the warm start itself; with Coello's rate 0.5 t
 controller measured TV 55 rad/s and a worst settled RMSE of 0.113 m (seeds 0-1), so mutation is
 off by default (``mutation_rate=0.5`` restores it).
 
-Defaults: 40 particles x 40 iterations (Coello's inertia 0.4, c1 = c2 = 1.25, no mutation,
-repository of 30, 30 grid divisions) on blocks of 2, 3 and 5 steps; the fused loop keeps this
-within the time budget (1.1 ms per env step).
+Search effort (why the default inertia is 0.6, not Coello's 0.4). With 4-6 robots the swarm
+moves in 32-48 dimensions and the robots' plans are coupled through the hard safety distance
+(a robot that fell behind after giving way can only catch up if the robots in its way move
+aside in the same candidate). There the imprecision is the search's, not the cost's: 16 times
+the budget brings MOPSO-NMPC to WS-MOMPC's tracking, and on a 6-robot ``train`` episode the
+chosen plans' summed cost was 1.5 times what a weighted-sum PSO of 48 x 36 finds on the same
+states. At inertia 0.4 the particles settle on the warm start within a few iterations; 0.6
+keeps them travelling longer (on ``v1:train`` with noise and disturbances, seeds 0-1: 47 of 64
+episodes successful against 39; 0.5 also 47). Leaders chosen per robot from the repository
+(each robot's coordinates following the member best in its objective, or whole members best in
+one objective or in the sum) measured no better than the grid's roulette and were dropped.
+
+Defaults: 40 particles x ``40 + 3 (n - 2)`` iterations for ``n`` robots (inertia 0.6,
+c1 = c2 = 1.25, no mutation, repository of 30, 30 grid divisions) on blocks of 2, 3, 5 and 10
+steps; the fused loop keeps this within the time budget.
 """
 
 from __future__ import annotations
@@ -77,7 +89,7 @@ from agents.mpc.swarm import SwarmMOPSO
 from agents.optim import pareto
 from agents.optim.mopso import MOPSOOptions
 from agents.optim.pso import BOUND_VELOCITY
-from robotenv.scenario import Scenario
+from robotenv.scenario import Scenario, get_scenario
 
 __all__ = ["DECISIONS", "MOPSONMPC", "PaperMOPSONMPC"]
 
@@ -97,7 +109,8 @@ class MOPSONMPC(MPCController):
         move_blocking: ``None`` (every step free), a block length, or block lengths summing to
             ``horizon``.
         n_particles: swarm size.
-        iterations: MOPSO iterations per step.
+        iterations: MOPSO iterations per step; ``None``: ``40 + 3 (n - 2)`` for ``n`` robots
+            (more where the decision vector is longer, within the per-robot time budget).
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
@@ -109,7 +122,8 @@ class MOPSONMPC(MPCController):
         objective_weights: weights of the ``"weighted"`` rule (default equal).
         repository_size: MOPSO repository limit.
         n_div: grid divisions per objective.
-        inertia: MOPSO inertia weight (constant, as in Coello et al.).
+        inertia: MOPSO inertia weight (constant, as in Coello et al., who use 0.4; see the
+            module docstring for the default).
         c1: cognitive coefficient.
         c2: social coefficient.
         mutation_rate: Coello's mutation rate p_M (default 0: off, see the module docstring).
@@ -131,7 +145,7 @@ class MOPSONMPC(MPCController):
         horizon: int = 20,
         move_blocking: int | Sequence[int] | None = (2, 3, 5, 10),
         n_particles: int = 40,
-        iterations: int = 40,
+        iterations: int | None = None,
         weights: MPCWeights | None = None,
         coordination: str = "priority",
         priority: Sequence[float] | str | None = "error",
@@ -140,7 +154,7 @@ class MOPSONMPC(MPCController):
         objective_weights: Sequence[float] | None = None,
         repository_size: int = 30,
         n_div: int = 30,
-        inertia: float = 0.4,
+        inertia: float = 0.6,
         c1: float = 1.25,
         c2: float = 1.25,
         mutation_rate: float = 0.0,
@@ -150,6 +164,8 @@ class MOPSONMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
     ):
+        if iterations is None:
+            iterations = 40 + 3 * max(get_scenario(scenario).n_robots - 2, 0)
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,

@@ -6,7 +6,8 @@ noise). ``test_stale_info.py`` requires the same actions to the last bit with th
 disturbances off, so the support for stale information changed nothing else. The fixture
 predates the line-of-sight heading term, so the controllers are built with its two weights
 (``heading_lookahead``, ``heading_gate``) at 0, which is exactly the older cost, and with the
-1 s horizon in blocks of (2, 3, 5) steps (``mopso``'s default became 2 s later).
+1 s horizon in blocks of (2, 3, 5) steps (``mopso``'s default became 2 s later), and ``mopso``
+with its search settings of then (:data:`PINNED`: inertia 0.4, 40 iterations).
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ AGENTS = ("pso", "ws", "mopso")
 STEPS = 12
 OPTIONS = {"start_noise": 0.03, "heading_noise": 0.2}
 PATH = Path(__file__).with_name("data") / "actions_v0.npz"
+PINNED = {"mopso": {"inertia": 0.4, "iterations": 40}}
+"""Options that have changed default since the fixture was recorded."""
 
 
 def actions(name: str, steps: int = STEPS) -> np.ndarray:
@@ -33,7 +36,7 @@ def actions(name: str, steps: int = STEPS) -> np.ndarray:
     env = robotenv.parallel_env(scenario="paper-fast")
     v0 = dataclasses.replace(MPCWeights(), heading_lookahead=0.0, heading_gate=0.0)
     ctrl = agents.make(name, "paper-fast", seed=0, weights=v0, horizon=10,
-                       move_blocking=(2, 3, 5))
+                       move_blocking=(2, 3, 5), **PINNED.get(name, {}))
     obs, infos = env.reset(seed=0, options=OPTIONS)
     ctrl.reset(seed=0)
     out = []

@@ -298,3 +298,18 @@ def test_another_horizon_without_its_move_blocks_says_what_to_give():
         agents.make("mopso", "paper-fast", horizon=10)
     assert agents.make("mopso", "paper-fast", horizon=10, move_blocking=(2, 3, 5)).horizon == 10
     assert agents.make("mopso", "paper-fast", horizon=10, move_blocking=None).horizon == 10
+
+
+@pytest.mark.parametrize(("scenario", "n", "iterations"),
+                         [("paper-fast", 2, 40), ("ring-3", 3, 43), ("suite:v1/train/8", 6, 52)])
+def test_mopso_default_iterations_grow_with_the_robots(scenario, n, iterations):
+    """``iterations=None``: 40 + 3 (n - 2); an explicit count and the paper variant keep theirs."""
+    import agents
+
+    c = agents.make("mopso", scenario)
+    assert c.scenario.n_robots == n
+    assert c.iterations == c.solver.options.max_iter == iterations
+    assert c.solver.options.w == 0.6
+    assert agents.make("mopso", scenario, iterations=7).solver.options.max_iter == 7
+    p = agents.make("mopso:paper", scenario)
+    assert p.solver.options.max_iter == 40 and p.solver.options.w == 0.4
