@@ -59,21 +59,21 @@ box (``warm_fraction``) and from the warm start itself; with Coello's rate 0.5 t
 controller measured TV 55 rad/s and a worst settled RMSE of 0.113 m (seeds 0-1), so mutation is
 off by default (``mutation_rate=0.5`` restores it).
 
-Search effort (why the default inertia is 0.6, not Coello's 0.4). With 4-6 robots the swarm
-moves in 32-48 dimensions and the robots' plans are coupled through the hard safety distance
-(a robot that fell behind after giving way can only catch up if the robots in its way move
-aside in the same candidate). There the imprecision is the search's, not the cost's: 16 times
-the budget brings MOPSO-NMPC to WS-MOMPC's tracking, and on a 6-robot ``train`` episode the
-chosen plans' summed cost was 1.5 times what a weighted-sum PSO of 48 x 36 finds on the same
-states. At inertia 0.4 the particles settle on the warm start within a few iterations; 0.6
-keeps them travelling longer (on ``v1:train`` with noise and disturbances, seeds 0-1: 47 of 64
-episodes successful against 39; 0.5 also 47). Leaders chosen per robot from the repository
-(each robot's coordinates following the member best in its objective, or whole members best in
-one objective or in the sum) measured no better than the grid's roulette and were dropped.
+Search effort grows with the robots. With 4-6 robots the swarm moves in 32-48 dimensions and
+the plans are coupled through the hard safety distance (a robot that fell behind after giving
+way can only catch up if the robots in its way move aside in the same candidate). There the
+imprecision is the search's, not the cost's: 16 times the budget brings MOPSO-NMPC to
+WS-MOMPC's tracking. At Coello's inertia 0.4 the particles settle on the warm start within a
+few iterations; a higher inertia keeps them travelling longer, and a few more iterations add
+search where the decision vector is longer. With two robots (16 dimensions) 0.4 tracks better
+(``paper``), so the inertia grows from there: ``0.4 + 0.05 (n - 2)`` up to 0.6, and
+``40 + 3 (n - 2)`` iterations, for ``n`` robots. (Leaders chosen per robot from the repository
+-- each robot's coordinates following the member best in its objective -- measured no better
+than the grid's roulette on the suite's ``train`` split.)
 
-Defaults: 40 particles x ``40 + 3 (n - 2)`` iterations for ``n`` robots (inertia 0.6,
-c1 = c2 = 1.25, no mutation, repository of 30, 30 grid divisions) on blocks of 2, 3, 5 and 10
-steps; the fused loop keeps this within the time budget.
+Defaults: 40 particles, the iterations and inertia above, c1 = c2 = 1.25, no mutation,
+repository of 30, 30 grid divisions, on blocks of 2, 3, 5 and 10 steps; the fused loop keeps
+this within the time budget.
 """
 
 from __future__ import annotations
@@ -122,8 +122,8 @@ class MOPSONMPC(MPCController):
         objective_weights: weights of the ``"weighted"`` rule (default equal).
         repository_size: MOPSO repository limit.
         n_div: grid divisions per objective.
-        inertia: MOPSO inertia weight (constant, as in Coello et al., who use 0.4; see the
-            module docstring for the default).
+        inertia: MOPSO inertia weight (constant, as in Coello et al.); ``None``: Coello's 0.4
+            for two robots, 0.05 more per further robot up to 0.6 (see the module docstring).
         c1: cognitive coefficient.
         c2: social coefficient.
         mutation_rate: Coello's mutation rate p_M (default 0: off, see the module docstring).
@@ -154,7 +154,7 @@ class MOPSONMPC(MPCController):
         objective_weights: Sequence[float] | None = None,
         repository_size: int = 30,
         n_div: int = 30,
-        inertia: float = 0.6,
+        inertia: float | None = None,
         c1: float = 1.25,
         c2: float = 1.25,
         mutation_rate: float = 0.0,
@@ -164,8 +164,11 @@ class MOPSONMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
     ):
+        extra = max(get_scenario(scenario).n_robots - 2, 0)  # robots beyond two
         if iterations is None:
-            iterations = 40 + 3 * max(get_scenario(scenario).n_robots - 2, 0)
+            iterations = 40 + 3 * extra
+        if inertia is None:
+            inertia = (8 + min(extra, 4)) / 20  # 0.4, 0.45, ..., 0.6
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,

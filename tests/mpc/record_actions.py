@@ -27,7 +27,7 @@ AGENTS = ("pso", "ws", "mopso")
 STEPS = 12
 OPTIONS = {"start_noise": 0.03, "heading_noise": 0.2}
 PATH = Path(__file__).with_name("data") / "actions_v0.npz"
-PINNED = {"mopso": {"inertia": 0.4, "iterations": 40}}
+PINNED = {"mopso": {"inertia": 0.4, "iterations": 40}}  # the defaults on 2 robots, made explicit
 """Options that have changed default since the fixture was recorded."""
 
 

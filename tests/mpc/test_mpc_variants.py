@@ -102,7 +102,7 @@ def test_default_variants_keep_their_departures():
         assert c.horizon == (20 if name == "mopso" else 10)
         assert c.coordination == ("lanes" if name == "ws" else "priority")
     assert agents.make("mopso", "paper-fast").solver.options.p_mut == 0.0
-    assert agents.make("mopso", "paper-fast").solver.options.w == 0.6  # Coello et al.: 0.4
+    assert agents.make("mopso", "suite:v1/train/8").solver.options.w == 0.6  # 6 robots
 
 
 def test_sum_decision_picks_the_least_equal_weight_sum():
