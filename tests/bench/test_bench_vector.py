@@ -38,5 +38,11 @@ def test_vector_benchmark_ppo_section(capsys):
     assert _bench_vector.main(argv) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
-    assert len(rows) == 3 and "checks on" in rows[0] and "route vector" in rows[2]
+    assert len(rows) == 4 and "checks on" in rows[0] and "route vector" in rows[3]
     assert all("rollouts" in r and "updates" in r for r in rows)
+
+
+def test_vector_benchmark_rejects_a_baseline_without_agents(tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        _bench_vector.main(["--no-vmas", "--ppo-baseline", str(tmp_path)])
+    assert exc.value.code == 2
