@@ -64,14 +64,13 @@ the plans are coupled through the hard safety distance (a robot that fell behind
 way can only catch up if the robots in its way move aside in the same candidate). There the
 imprecision is the search's, not the cost's: 16 times the budget brings MOPSO-NMPC to
 WS-MOMPC's tracking. At Coello's inertia 0.4 the particles settle on the warm start within a
-few iterations; a higher inertia keeps them travelling longer, and a few more iterations add
-search where the decision vector is longer. With two robots (16 dimensions) 0.4 tracks better
-(``paper``), so the inertia grows from there: ``0.4 + 0.05 (n - 2)`` up to 0.6, and
-``40 + 3 (n - 2)`` iterations, for ``n`` robots. (Leaders chosen per robot from the repository
--- each robot's coordinates following the member best in its objective -- measured no better
-than the grid's roulette on the suite's ``train`` split.)
+few iterations; a higher inertia keeps them travelling longer. With two robots (16 dimensions)
+0.4 tracks better (``paper``), so the inertia grows from there: ``0.4 + 0.05 (n - 2)`` for
+``n`` robots, up to 0.6. (More iterations per robot, and leaders chosen per robot from the
+repository -- each robot's coordinates following the member best in its objective -- measured
+no better on the suite's ``train`` split.)
 
-Defaults: 40 particles, the iterations and inertia above, c1 = c2 = 1.25, no mutation,
+Defaults: 40 particles x 40 iterations, the inertia above, c1 = c2 = 1.25, no mutation,
 repository of 30, 30 grid divisions, on blocks of 2, 3, 5 and 10 steps; the fused loop keeps
 this within the time budget.
 """
@@ -109,8 +108,7 @@ class MOPSONMPC(MPCController):
         move_blocking: ``None`` (every step free), a block length, or block lengths summing to
             ``horizon``.
         n_particles: swarm size.
-        iterations: MOPSO iterations per step; ``None``: ``40 + 3 (n - 2)`` for ``n`` robots
-            (more where the decision vector is longer, within the per-robot time budget).
+        iterations: MOPSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
@@ -145,7 +143,7 @@ class MOPSONMPC(MPCController):
         horizon: int = 20,
         move_blocking: int | Sequence[int] | None = (2, 3, 5, 10),
         n_particles: int = 40,
-        iterations: int | None = None,
+        iterations: int = 40,
         weights: MPCWeights | None = None,
         coordination: str = "priority",
         priority: Sequence[float] | str | None = "error",
@@ -164,10 +162,8 @@ class MOPSONMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
     ):
-        extra = max(get_scenario(scenario).n_robots - 2, 0)  # robots beyond two
-        if iterations is None:
-            iterations = 40 + 3 * extra
         if inertia is None:
+            extra = max(get_scenario(scenario).n_robots - 2, 0)  # robots beyond two
             inertia = (8 + min(extra, 4)) / 20  # 0.4, 0.45, ..., 0.6
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,

@@ -7,7 +7,7 @@ disturbances off, so the support for stale information changed nothing else. The
 predates the line-of-sight heading term, so the controllers are built with its two weights
 (``heading_lookahead``, ``heading_gate``) at 0, which is exactly the older cost, and with the
 1 s horizon in blocks of (2, 3, 5) steps (``mopso``'s default became 2 s later), and ``mopso``
-with its search settings of then (:data:`PINNED`: inertia 0.4, 40 iterations).
+with its inertia of then (:data:`PINNED`: 0.4, which the default still is on two robots).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ AGENTS = ("pso", "ws", "mopso")
 STEPS = 12
 OPTIONS = {"start_noise": 0.03, "heading_noise": 0.2}
 PATH = Path(__file__).with_name("data") / "actions_v0.npz"
-PINNED = {"mopso": {"inertia": 0.4, "iterations": 40}}  # the defaults on 2 robots, made explicit
+PINNED = {"mopso": {"inertia": 0.4}}
 """Options that have changed default since the fixture was recorded."""
 
 

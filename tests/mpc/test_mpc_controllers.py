@@ -300,18 +300,19 @@ def test_another_horizon_without_its_move_blocks_says_what_to_give():
     assert agents.make("mopso", "paper-fast", horizon=10, move_blocking=None).horizon == 10
 
 
-@pytest.mark.parametrize(("scenario", "n", "iterations"),
-                         [("paper-fast", 2, 40), ("ring-3", 3, 43), ("suite:v1/train/8", 6, 52)])
-def test_mopso_default_iterations_grow_with_the_robots(scenario, n, iterations):
-    """``None``: 40 + 3 (n - 2) iterations, inertia 0.4 + 0.05 (n - 2); explicit values and the
-    paper variant keep theirs."""
+@pytest.mark.parametrize(
+    ("scenario", "n", "inertia"),
+    [("paper-fast", 2, 0.4), ("ring-3", 3, 0.45), ("suite:v1/train/8", 6, 0.6)],
+)
+def test_mopso_default_inertia_grows_with_the_robots(scenario, n, inertia):
+    """``inertia=None``: 0.4 + 0.05 (n - 2) up to 0.6; an explicit value and the paper variant
+    keep theirs, and the budget stays 40 x 40."""
     import agents
 
     c = agents.make("mopso", scenario)
     assert c.scenario.n_robots == n
-    assert c.iterations == c.solver.options.max_iter == iterations
-    assert c.solver.options.w == {2: 0.4, 3: 0.45, 6: 0.6}[n]
-    assert agents.make("mopso", scenario, iterations=7).solver.options.max_iter == 7
+    assert c.solver.options.w == inertia
+    assert c.solver.options.max_iter == 40 and c.solver.options.n_particles == 40
     assert agents.make("mopso", scenario, inertia=0.3).solver.options.w == 0.3
     p = agents.make("mopso:paper", scenario)
     assert p.solver.options.max_iter == 40 and p.solver.options.w == 0.4

@@ -46,11 +46,11 @@ def test_mopso_2_s_horizon_does_not_wait_at_obstacles(k):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("k", [12, 14])
-def test_mopso_search_effort_tracks_with_many_robots(k):
-    """Where ``mopso`` at Coello's inertia 0.4 and 40 iterations tracked too loosely (seed 0,
-    worst settled RMSE train/12 (6 robots) 0.230 m, train/14 (5 robots) 0.224 m): with the
-    inertia and iterations that grow with the robots it measured 0.129 and 0.131 m."""
+@pytest.mark.parametrize("k", [14, 15])
+def test_mopso_inertia_tracks_with_many_robots(k):
+    """Where ``mopso`` at Coello's inertia 0.4 tracked too loosely (seed 0, worst settled RMSE
+    train/14 (5 robots) 0.224 m, train/15 (6 robots) 0.441 m): with the inertia that grows with
+    the robots it measured 0.142 and 0.181 m."""
     ep = run_episode("mopso", f"suite:v1/train/{k}", 0, reset_options=RESET)
     assert metrics.collisions(ep)["total"] == 0
     assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
