@@ -63,12 +63,12 @@ Search effort grows with the robots. With 4-6 robots the swarm moves in 32-48 di
 the plans are coupled through the hard safety distance (a robot that fell behind after giving
 way can only catch up if the robots in its way move aside in the same candidate). There the
 imprecision is the search's, not the cost's: 16 times the budget brings MOPSO-NMPC to
-WS-MOMPC's tracking. At Coello's inertia 0.4 the particles settle on the warm start within a
-few iterations; a higher inertia keeps them travelling longer. With two robots (16 dimensions)
-0.4 tracks better (``paper``), so the inertia grows from there: ``0.4 + 0.05 (n - 2)`` for
-``n`` robots, up to 0.6. (More iterations per robot, and leaders chosen per robot from the
-repository -- each robot's coordinates following the member best in its objective -- measured
-no better on the suite's ``train`` split.)
+WS-MOMPC's tracking. A higher inertia than Coello's 0.4 keeps the particles travelling longer
+before they gather round the leaders, which measured much better there (``v1:train``); with
+two robots (16 dimensions) 0.4 tracks better (``paper``: 0.6 measured a settled RMSE of 0.093
+against 0.088 m), so the inertia grows from there: ``0.4 + 0.05 (n - 2)`` for ``n`` robots, up
+to 0.6. (More iterations per robot, and leaders chosen per robot from the repository -- each
+robot's coordinates following the member best in its objective -- measured no better.)
 
 Defaults: 40 particles x 40 iterations, the inertia above, c1 = c2 = 1.25, no mutation,
 repository of 30, 30 grid divisions, on blocks of 2, 3, 5 and 10 steps; the fused loop keeps
