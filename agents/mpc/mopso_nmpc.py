@@ -59,9 +59,20 @@ box (``warm_fraction``) and from the warm start itself; with Coello's rate 0.5 t
 controller measured TV 55 rad/s and a worst settled RMSE of 0.113 m (seeds 0-1), so mutation is
 off by default (``mutation_rate=0.5`` restores it).
 
-Defaults: 40 particles x 40 iterations (Coello's inertia 0.4, c1 = c2 = 1.25, no mutation,
-repository of 30, 30 grid divisions) on blocks of 2, 3 and 5 steps; the fused loop keeps this
-within the time budget (1.1 ms per env step).
+Search effort grows with the robots. With 4-6 robots the swarm moves in 32-48 dimensions and
+the plans are coupled through the hard safety distance (a robot that fell behind after giving
+way can only catch up if the robots in its way move aside in the same candidate). There the
+imprecision is the search's, not the cost's: 16 times the budget brings MOPSO-NMPC to
+WS-MOMPC's tracking. A higher inertia than Coello's 0.4 keeps the particles travelling longer
+before they gather round the leaders, which measured much better there (``v1:train``); with
+two robots (16 dimensions) 0.4 tracks better (``paper``: 0.6 measured a settled RMSE of 0.093
+against 0.088 m), so the inertia grows from there: ``0.4 + 0.05 (n - 2)`` for ``n`` robots, up
+to 0.6. (More iterations per robot, and leaders chosen per robot from the repository -- each
+robot's coordinates following the member best in its objective -- measured no better.)
+
+Defaults: 40 particles x 40 iterations, the inertia above, c1 = c2 = 1.25, no mutation,
+repository of 30, 30 grid divisions, on blocks of 2, 3, 5 and 10 steps; the fused loop keeps
+this within the time budget.
 """
 
 from __future__ import annotations
@@ -77,7 +88,7 @@ from agents.mpc.swarm import SwarmMOPSO
 from agents.optim import pareto
 from agents.optim.mopso import MOPSOOptions
 from agents.optim.pso import BOUND_VELOCITY
-from robotenv.scenario import Scenario
+from robotenv.scenario import Scenario, get_scenario
 
 __all__ = ["DECISIONS", "MOPSONMPC", "PaperMOPSONMPC"]
 
@@ -109,7 +120,8 @@ class MOPSONMPC(MPCController):
         objective_weights: weights of the ``"weighted"`` rule (default equal).
         repository_size: MOPSO repository limit.
         n_div: grid divisions per objective.
-        inertia: MOPSO inertia weight (constant, as in Coello et al.).
+        inertia: MOPSO inertia weight (constant, as in Coello et al.); ``None``: Coello's 0.4
+            for two robots, 0.05 more per further robot up to 0.6 (see the module docstring).
         c1: cognitive coefficient.
         c2: social coefficient.
         mutation_rate: Coello's mutation rate p_M (default 0: off, see the module docstring).
@@ -140,7 +152,7 @@ class MOPSONMPC(MPCController):
         objective_weights: Sequence[float] | None = None,
         repository_size: int = 30,
         n_div: int = 30,
-        inertia: float = 0.4,
+        inertia: float | None = None,
         c1: float = 1.25,
         c2: float = 1.25,
         mutation_rate: float = 0.0,
@@ -150,6 +162,9 @@ class MOPSONMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
     ):
+        if inertia is None:
+            extra = max(get_scenario(scenario).n_robots - 2, 0)  # robots beyond two
+            inertia = (8 + min(extra, 4)) / 20  # 0.4, 0.45, ..., 0.6
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,

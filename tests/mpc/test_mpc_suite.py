@@ -43,3 +43,17 @@ def test_mopso_2_s_horizon_does_not_wait_at_obstacles(k):
     rmse = metrics.tracking_rmse(ep, after=metrics.resolve_settling_time(ep))
     print(f"mopso train/{k}: settled RMSE per robot {rmse.round(3)}")
     assert rmse.max() <= 0.2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", [14, 15])
+def test_mopso_inertia_tracks_with_many_robots(k):
+    """Where ``mopso`` at Coello's inertia 0.4 tracked too loosely (seed 0, worst settled RMSE
+    train/14 (5 robots) 0.224 m, train/15 (6 robots) 0.441 m): with the inertia that grows with
+    the robots it measured 0.142 and 0.181 m."""
+    ep = run_episode("mopso", f"suite:v1/train/{k}", 0, reset_options=RESET)
+    assert metrics.collisions(ep)["total"] == 0
+    assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
+    rmse = metrics.tracking_rmse(ep, after=metrics.resolve_settling_time(ep))
+    print(f"mopso train/{k}: settled RMSE per robot {rmse.round(3)}")
+    assert rmse.max() <= 0.2
