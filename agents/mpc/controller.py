@@ -6,7 +6,6 @@ problem they build and which optimizer solves it.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -14,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Controller, StepResult, WorldView, read_world
+from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.problem import MPCWeights, NMPCProblem
 from agents.optim.pso import PSOOptions
@@ -25,12 +24,6 @@ RANK_TAU = 1.0
 """Time constant of the tracking-error average behind ``priority="error"`` [s]."""
 RANK_HYSTERESIS = 0.25
 """Relative margin by which the averages must contradict the order before it changes."""
-POSE_GAIN = 0.2
-"""Fraction of the way from the odometry's prediction to the observed own pose taken at every
-step by the pose filter of :meth:`MPCController._filtered` (1 would use the raw observation)."""
-AGREE = 1e-6
-"""Innovation [m, rad] below which the observed pose is taken as it is: it agrees with the
-odometry to float32 rounding (no observation noise), so there is nothing to filter."""
 
 __all__ = [
     "MPCController", "check_choice", "check_float", "check_int", "pso_options", "safe_actions",
@@ -173,8 +166,6 @@ class MPCController(Controller):
         self._plan: np.ndarray | None = None
         self.problem.forget()
         self._cmd: np.ndarray | None = None  # the wheels commanded at the last step
-        self._est: np.ndarray | None = None  # filtered own poses (see _filtered)
-        self._est_time: float | None = None
         self._check: NMPCProblem | None = None
         n = self.scenario.n_robots
         self._ema = np.zeros(n)  # running mean of each robot's squared tracking error [m^2]
@@ -186,7 +177,7 @@ class MPCController(Controller):
     ) -> dict[str, np.ndarray]:
         """Solve the NMPC problem(s) for the current step and return every robot's wheels."""
         t0 = time.perf_counter()
-        world = self._filtered(read_world(observations, infos, self.scenario, self.layout))
+        world = read_world(observations, infos, self.scenario, self.layout)
         self.world = world  # for _solve: what each robot knows of the others
         prob = self.problem
         # the rate term compares with the wheels this controller commanded last step, not the
@@ -216,46 +207,6 @@ class MPCController(Controller):
             **rec,
         )
         return self._actions_dict(actions)
-
-    def _filtered(self, world: WorldView) -> WorldView:
-        """``world`` with each robot's own pose replaced by a filtered estimate.
-
-        Only when the env reports observed values (disturbances on), and never for the
-        ``paper`` variants: the estimate of the last step is moved by the velocity the robot
-        applied (its odometry, ``world.velocity``) and then :data:`POSE_GAIN` of the way to
-        the observed pose. A controller that replans from the raw pose reacts to every draw
-        of the observation noise: with a slow leader (1-2 mm per step) and 1 cm of noise the
-        robot turns one way and the other and makes little net progress (standstills of 3-5 s
-        on the suite). A robot whose observation agrees with the prediction to within
-        :data:`AGREE` (no observation noise) keeps the observed pose as it is, so runs without
-        observation noise are unchanged. The others' poses (what each robot received) are
-        left as they are.
-        """
-        if world.others is None or self.variant == "paper":
-            return world
-        obs = world.pose
-        if self._est is None or self._est_time is None or world.time <= self._est_time:
-            est = obs.copy()
-        else:
-            b, dt = self.scenario.robot.wheel_base, self.scenario.dt
-            v, om = world.velocity[:, 0], world.velocity[:, 1]
-            steps = max(1, round((world.time - self._est_time) / dt))
-            wheels = np.repeat(np.stack([v + 0.5 * b * om, v - 0.5 * b * om], axis=-1)[:, None],
-                               steps, axis=1)
-            pred = K.rollout(np.ascontiguousarray(self._est), np.ascontiguousarray(wheels), b,
-                             dt)[:, -1]
-            dxy = obs[:, :2] - pred[:, :2]
-            dth = np.arctan2(np.sin(obs[:, 2] - pred[:, 2]), np.cos(obs[:, 2] - pred[:, 2]))
-            est = pred.copy()
-            est[:, :2] += POSE_GAIN * dxy
-            est[:, 2] += POSE_GAIN * dth
-            agree = (np.hypot(dxy[:, 0], dxy[:, 1]) < AGREE) & (np.abs(dth) < AGREE)
-            est[agree] = obs[agree]
-        self._est, self._est_time = est, world.time
-        others = world.others.copy()
-        idx = np.arange(len(est))
-        others[idx, idx] = est
-        return dataclasses.replace(world, pose=est, others=others)
 
     def _set_ranks(self, ranks: np.ndarray) -> None:
         self.problem.set_priority(ranks)

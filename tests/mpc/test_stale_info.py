@@ -115,35 +115,3 @@ def test_controllers_run_with_every_disturbance(name):
         errs.append(max(infos[a]["tracking_error"] for a in env.possible_agents))
     assert np.all(np.isfinite(errs)) and errs[-1] < 0.5
 
-
-def _poses(name, options, steps):
-    """Per step: the pose the controller used, the observed one and the true one."""
-    env = robotenv.parallel_env(scenario="paper-fast")
-    ctrl = agents.make(name, "paper-fast", seed=0)
-    obs, infos = env.reset(seed=0, options=options)
-    ctrl.reset(seed=0)
-    used, seen, true = [], [], []
-    for _ in range(steps):
-        act = ctrl.act(obs, infos)
-        used.append(ctrl.world.pose.copy())
-        seen.append(np.stack([infos[a]["observed"]["pose"] for a in env.possible_agents]))
-        true.append(np.stack([infos[a]["pose"] for a in env.possible_agents]))
-        obs, _, _, _, infos = env.step(act)
-    return np.array(used), np.array(seen), np.array(true)
-
-
-def test_pose_filter_halves_the_observation_noise():
-    used, seen, true = _poses("pso", {"obs_noise": 0.02}, 40)
-    err_used = np.sqrt(np.mean(np.sum((used[10:, :, :2] - true[10:, :, :2]) ** 2, axis=-1)))
-    err_seen = np.sqrt(np.mean(np.sum((seen[10:, :, :2] - true[10:, :, :2]) ** 2, axis=-1)))
-    assert err_used < 0.5 * err_seen
-    np.testing.assert_array_equal(used[0], seen[0])  # the first step: nothing to filter with
-
-
-@pytest.mark.parametrize("name,options", [("pso", {"delay_steps": 2}),
-                                          ("pso:paper", {"obs_noise": 0.02})])
-def test_pose_filter_keeps_exact_observations_and_the_paper_variants(name, options):
-    """Without observation noise the observed pose agrees with the odometry and is used as it
-    is; the paper variants always use the observed pose."""
-    used, seen, _ = _poses(name, options, 15)
-    np.testing.assert_array_equal(used, seen)
