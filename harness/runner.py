@@ -83,10 +83,10 @@ def run_episode(
     the recorded episode, so that one-off costs (JIT compilation, caches) do not count as
     controller time; the recorded episode is the same with or without it. During the episode
     the objects alive before it are frozen out of Python's cyclic garbage collector
-    (``gc.freeze``): a full collection then scans only what the episode allocated, instead of
-    every module, array and compiled kernel loaded (with mopso on a 6-robot scenario: 124k
-    objects, 24 ms of CPU per full collection, against 0.0 ms frozen; one such collection
-    inside an act is several times MOPSO-NMPC's longest solve).
+    (``gc.freeze``) and its automatic runs are off (restored after), as
+    in a real-time control loop: one gen-2 collection inside an act cost 14-43 ms of CPU with
+    mopso on a 6-robot suite scenario, against a longest solve of 8 ms with it off, and a full
+    549-step episode leaves no cyclic garbage (``gc.collect()`` after it finds 0 objects).
 
     Args:
         agent_name: a name known to :func:`agents.make` (passed through unchanged, including
@@ -145,6 +145,8 @@ def run_episode(
     _record_state(0, infos)
     gc.collect()
     gc.freeze()
+    gc_was_on = gc.isenabled()
+    gc.disable()
     try:
         for k in range(t_steps):
             c0 = time.thread_time()
@@ -170,6 +172,8 @@ def run_episode(
             if progress is not None:
                 progress(1)
     finally:
+        if gc_was_on:
+            gc.enable()
         gc.unfreeze()
     env.close()
     rb = sc.robot

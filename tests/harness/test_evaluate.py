@@ -70,6 +70,29 @@ def test_run_episode_records_everything():
     assert len(ep.status) == 30
 
 
+def test_run_episode_keeps_the_cyclic_gc_out_of_the_acts(monkeypatch):
+    """No automatic collection lands inside a recorded act; the caller's GC state comes back."""
+    import gc
+
+    seen = []
+    act = agents.reference.tracker.KanayamaTracker.act
+
+    def spy(self, observations, infos=None):
+        seen.append(gc.isenabled())
+        return act(self, observations, infos)
+
+    monkeypatch.setattr(agents.reference.tracker.KanayamaTracker, "act", spy)
+    assert gc.isenabled()
+    run_episode("tracker", "paper-fast", seed=0, steps=5)
+    assert seen[-5:] == [False] * 5 and gc.isenabled()  # (a warm-up act may come first)
+    gc.disable()
+    try:
+        run_episode("tracker", "paper-fast", seed=0, steps=2)
+        assert not gc.isenabled()  # a caller that turned it off keeps it off
+    finally:
+        gc.enable()
+
+
 def test_run_episode_is_deterministic_and_seeded():
     opts = {"start_noise": 0.02, "heading_noise": 0.1}
     a = run_episode("tracker", "paper-fast", seed=1, steps=20, reset_options=opts)
