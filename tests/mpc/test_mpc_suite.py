@@ -45,12 +45,7 @@ def test_mopso_2_s_horizon_does_not_wait_at_obstacles(k):
     them: train/0 3.1 s, train/21 3.4 s, train/24 5.5 s) or falling behind (train/26: worst
     settled RMSE 0.205 m). The default 2 s horizon measured 2.8 / 2.5 / 2.6 / 2.3 s and at
     most 0.11 m."""
-    ep = run_episode("mopso", f"suite:v1/train/{k}", 0, reset_options=RESET)
-    assert metrics.collisions(ep)["total"] == 0
-    assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
-    rmse = metrics.tracking_rmse(ep, after=metrics.resolve_settling_time(ep))
-    print(f"mopso train/{k}: settled RMSE per robot {rmse.round(3)}")
-    assert rmse.max() <= 0.2
+    _mopso_holds(k)
 
 
 @pytest.mark.slow
@@ -59,6 +54,11 @@ def test_mopso_inertia_tracks_with_many_robots(k):
     """Where ``mopso`` at Coello's inertia 0.4 tracked too loosely (seed 0, worst settled RMSE
     train/14 (5 robots) 0.224 m, train/15 (6 robots) 0.441 m): with the inertia that grows with
     the robots it measured 0.142 and 0.181 m."""
+    _mopso_holds(k)
+
+
+def _mopso_holds(k: int) -> None:
+    """mopso on train/k: no contact, no standstill over the bar, every robot within 0.2 m."""
     ep = run_episode("mopso", f"suite:v1/train/{k}", 0, reset_options=RESET)
     assert metrics.collisions(ep)["total"] == 0
     assert metrics.longest_standstill(ep).max() <= MAX_STANDSTILL
