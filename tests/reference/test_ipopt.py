@@ -80,6 +80,25 @@ def test_bad_options(options, match):
         agents.make("ipopt", "paper-fast", **options)
 
 
+def _assert_costs_agree(ctrl, prob, fixed, plans):
+    """Every sub-problem's NLP cost of ``plans`` equals NMPCProblem.evaluate's ``F + hard * G``.
+
+    Returns, per sub-problem, ``(cost, hard violation summed)``.
+    """
+    poses = prob.predict(plans)
+    out = []
+    for b, nlp in enumerate(ctrl._nlps):
+        grp = list(nlp.group)
+        got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
+        Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
+        Xb[b, 0] = prob.to_blocks(plans[grp][None])  # one sub-problem's decision vector
+        F, G = prob.evaluate(Xb)
+        want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
+        assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
+        out.append((got, float(G[b, 0].sum())))
+    return out
+
+
 @pytest.mark.parametrize(
     "name,scenario", [("ipopt", "paper-fast"), ("ipopt-central", "paper-fast"), ("ipopt", "ring-3")]
 )
@@ -108,18 +127,7 @@ def test_nlp_cost_equals_the_pso_problem(name, scenario):
         if trial == 3:  # the mirrored right-hand rule too (robots passing right to right)
             prob.pair[..., 2] = -prob.pair[..., 2]
         plans = prob.repair(rng.uniform(-0.7, 0.7, (n, N, 2)))
-        poses = prob.predict(plans)
-        for nlp in ctrl._nlps:
-            grp = list(nlp.group)
-            got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
-            X = prob.to_blocks(plans[grp][None])  # one sub-problem's decision vector
-            b = ctrl._nlps.index(nlp)
-            Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
-            Xb[b, 0] = X
-            F, G = prob.evaluate(Xb)
-            want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
-            assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
-            active.append(G[b, 0].sum() > 0)
+        active += [g > 0 for _, g in _assert_costs_agree(ctrl, prob, fixed, plans)]
     assert any(active)  # the hard terms were exercised
 
 
@@ -147,16 +155,7 @@ def test_nlp_cost_equals_the_pso_problem_with_moving_obstacles():
     active = []
     for _ in range(3):
         plans = prob.repair(rng.uniform(-0.1, 0.1, (n, N, 2)))
-        poses = prob.predict(plans)
-        for b, nlp in enumerate(ctrl._nlps):
-            grp = list(nlp.group)
-            got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
-            Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
-            Xb[b, 0] = prob.to_blocks(plans[grp][None])
-            F, G = prob.evaluate(Xb)
-            want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
-            assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
-            active.append(G[b, 0].sum() > 0)
+        active += [g > 0 for _, g in _assert_costs_agree(ctrl, prob, fixed, plans)]
     assert any(active)
 
 
@@ -180,21 +179,11 @@ def test_nlp_cost_equals_the_pso_problem_with_narrowed_soft_zones():
     fixed = prob.predict(prob.hold())[..., :2]
     prob.fixed = fixed
     plans = np.zeros((n, N, 2))  # standing still: robot 0 stays in the full zone
-    poses = prob.predict(plans)
     costs = []
     for narrow in (False, True):
         z = np.full((M, N, n), sc.obstacle_margin + w.obstacle_buffer)
         if narrow:
             z[0, :, 0] = sc.obstacle_margin + w.hug_buffer
         prob.obst = np.ascontiguousarray(np.concatenate([base, z], axis=2))
-        for b, nlp in enumerate(ctrl._nlps):
-            grp = list(nlp.group)
-            got = nlp.cost(prob.x0, prob.ref, prob.u_prev, fixed, plans[grp], poses[grp])
-            Xb = np.zeros((prob.n_batch, 1, prob.n_dims))
-            Xb[b, 0] = prob.to_blocks(plans[grp][None])
-            F, G = prob.evaluate(Xb)
-            want = float(np.sum(F[b, 0] + prob.weights.hard * G[b, 0]))
-            assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
-            if b == 0:
-                costs.append(got)
+        costs.append(_assert_costs_agree(ctrl, prob, fixed, plans)[0][0])
     assert costs[0] > costs[1]  # the narrowed zone removed robot 0's obstacle term
