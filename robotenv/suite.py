@@ -1,10 +1,12 @@
-"""A procedural scenario suite with a ``train`` split (for choosing defaults) and a ``test`` split.
+"""A procedural scenario suite: ``train`` and ``val`` splits (for choosing defaults), ``test``.
 
 ``suite("v1", split="train")`` returns the same list of validated :class:`Scenario` on every
 call: scenario ``k`` of a split is drawn from ``numpy.random.default_rng([master, k])`` with the
-split's fixed master seed (:data:`MASTER_SEEDS`; the two splits use different seeds, so they are
+split's fixed master seed (:data:`MASTER_SEEDS`; the splits use different seeds, so they are
 disjoint). Names are ``"suite:v1/<split>/<k>"`` and resolve through
-:func:`robotenv.scenario.get_scenario`.
+:func:`robotenv.scenario.get_scenario`. ``train`` and ``test`` hold 32 scenarios; ``val`` holds
+64, drawn the same way: it checks that a default chosen on ``train`` carries over to scenarios
+it was not chosen on, before anything is reported on ``test`` (which no default may look at).
 
 The generator (parameters in :class:`SuiteParams`), per scenario:
 
@@ -55,6 +57,7 @@ __all__ = [
     "ENCOUNTERS",
     "MASTER_SEEDS",
     "SPLITS",
+    "SPLIT_SIZES",
     "SuiteParams",
     "feasibility_problems",
     "generate_scenario",
@@ -63,14 +66,18 @@ __all__ = [
     "suite_names",
 ]
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")
 """The splits of every suite version."""
 
 MASTER_SEEDS: dict[tuple[str, str], int] = {
     ("v1", "train"): 20261216_1,
     ("v1", "test"): 20261216_2,
+    ("v1", "val"): 20261216_3,
 }
 """Fixed master seed of each (version, split)."""
+
+SPLIT_SIZES: dict[tuple[str, str], int] = {("v1", "val"): 64}
+"""Scenarios of a (version, split) that does not hold :attr:`SuiteParams.n_scenarios`."""
 
 ENCOUNTERS = ("head-on", "crossing", "following")
 """Kinds of robot-robot encounter the generator builds."""
@@ -90,7 +97,7 @@ class SuiteParams:
     """Parameters of the scenario generator (one set per suite version)."""
 
     n_scenarios: int = 32
-    """Scenarios per split."""
+    """Scenarios per split (unless :data:`SPLIT_SIZES` names another size)."""
     robots: tuple[int, int] = (2, 6)
     """Smallest and largest number of robots."""
     ratios: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0)
@@ -207,8 +214,7 @@ VERSIONS: dict[str, SuiteParams] = {"v1": SuiteParams()}
 # --- names --------------------------------------------------------------------------------
 def suite_names(version: str = "v1", split: str = "test") -> list[str]:
     """The scenario names of a split, ``"suite:<version>/<split>/<k>"``."""
-    params = _params(version, split)
-    return [f"{PREFIX}{version}/{split}/{k}" for k in range(params.n_scenarios)]
+    return [f"{PREFIX}{version}/{split}/{k}" for k in range(_size(version, split))]
 
 
 def parse_suite_name(name: str) -> tuple[str, str, int]:
@@ -222,10 +228,10 @@ def parse_suite_name(name: str) -> tuple[str, str, int]:
             f"got {name!r}"
         )
     version, split, k = parts[0], parts[1], int(parts[2])
-    params = _params(version, split)
-    if k >= params.n_scenarios:
+    n = _size(version, split)
+    if k >= n:
         raise ValueError(
-            f"suite {version}/{split} has scenarios 0..{params.n_scenarios - 1}, got {k} in "
+            f"suite {version}/{split} has scenarios 0..{n - 1}, got {k} in "
             f"{name!r}"
         )
     return version, split, k
@@ -239,6 +245,11 @@ def _params(version: str, split: str) -> SuiteParams:
     return VERSIONS[version]
 
 
+def _size(version: str, split: str) -> int:
+    """Number of scenarios of a split."""
+    return SPLIT_SIZES.get((version, split), _params(version, split).n_scenarios)
+
+
 # --- the suite ----------------------------------------------------------------------------
 def suite(version: str = "v1", split: str = "test") -> list[Scenario]:
     """The scenarios of a suite split, deterministic (see the module docstring)."""
@@ -246,8 +257,7 @@ def suite(version: str = "v1", split: str = "test") -> list[Scenario]:
 
 
 def _suite(version: str, split: str) -> tuple[Scenario, ...]:
-    params = _params(version, split)
-    return tuple(_scenario(version, split, k) for k in range(params.n_scenarios))
+    return tuple(_scenario(version, split, k) for k in range(_size(version, split)))
 
 
 @functools.lru_cache(maxsize=256)

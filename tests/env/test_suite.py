@@ -29,11 +29,12 @@ from robotenv.suite import (
 SUITE_HASHES = {
     "train": "d9f22246a1cc599007aa142e34ce87915b1f8054497b74c0168d232cd7a535ee",
     "test": "3cd2df2618efdde67673041893bc5b347b160bfa47ac2841b1cdf71181179d4f",
+    "val": "4c27170f4e0861c000d972195e0d66e8fc14c4feba47cd975274e88467b2bd50",
 }
 P = SuiteParams()
 
 
-@pytest.fixture(scope="module", params=["train", "test"])
+@pytest.fixture(scope="module", params=["train", "val", "test"])
 def split(request):
     return request.param, robotenv.suite("v1", split=request.param)
 
@@ -55,15 +56,23 @@ def test_suite_is_deterministic_without_the_cache(split):
         assert fresh == scenarios[k]
 
 
-def test_splits_are_disjoint():
-    train = robotenv.suite("v1", "train")
-    test = robotenv.suite("v1", "test")
-    assert MASTER_SEEDS[("v1", "train")] != MASTER_SEEDS[("v1", "test")]
-    unnamed = {sc.replace(name="x") for sc in train}
-    assert not any(sc.replace(name="x") in unnamed for sc in test)
+@pytest.mark.parametrize(("a", "b"), [("train", "test"), ("val", "test"), ("train", "val")])
+def test_splits_are_disjoint(a, b):
+    first = robotenv.suite("v1", a)
+    second = robotenv.suite("v1", b)
+    assert MASTER_SEEDS[("v1", a)] != MASTER_SEEDS[("v1", b)]
+    unnamed = {sc.replace(name="x") for sc in first}
+    assert not any(sc.replace(name="x") in unnamed for sc in second)
     # not even one leader curve is shared between the splits
-    train_leaders = {lead for sc in train for lead in sc.leaders}
-    assert not any(lead in train_leaders for sc in test for lead in sc.leaders)
+    first_leaders = {lead for sc in first for lead in sc.leaders}
+    assert not any(lead in first_leaders for sc in second for lead in sc.leaders)
+
+
+def test_val_split_is_larger():
+    assert len(robotenv.suite("v1", "val")) == 64 == len(suite_names("v1", "val"))
+    assert parse_suite_name("suite:v1/val/63") == ("v1", "val", 63)
+    with pytest.raises(ValueError, match=r"has scenarios 0\.\.63, got 64"):
+        parse_suite_name("suite:v1/val/64")
 
 
 def test_scenarios_are_valid_and_feasible(split):
