@@ -210,6 +210,19 @@ class MPCWeights:
     nearest its leader, where the leader will leave it, instead of trailing the moved
     reference; 0 keeps the detour over the whole zone."""
 
+    arc_follow: float = 0.5
+    """Time scale [s] over which an arc round an obstacle's zone (:meth:`NMPCProblem._passages`)
+    follows the leader's angle round the centre, i.e. the point of the edge nearest the leader,
+    instead of moving round at an even pace; near the centre, where that angle swings, the arc
+    keeps the even pace. 0 keeps the even pace everywhere."""
+
+    arc_crowd: float = 10.0
+    """Weight of the other robots near an arc round an obstacle's zone when its side is chosen
+    (:meth:`NMPCProblem._passages`): ``arc_crowd * sum_k sum_j max(0, d - |p_k - q_jk|)^2`` is
+    added to the arc's summed squared distance from the leader (``d`` the proximity term's
+    distance, ``q_jk`` robot ``j``'s leader, moved onto the zone's edge where inside), so a
+    robot goes round the side its neighbours leave free; 0 ignores them."""
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
@@ -230,7 +243,8 @@ class MPCWeights:
 
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
-                           right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0)
+                           right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
+                           arc_follow=0.0, arc_crowd=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -338,6 +352,44 @@ def _path_directions(pos: np.ndarray, lead: np.ndarray, moved: np.ndarray) -> np
     return out
 
 
+def _follow_angle(th: np.ndarray, rel: np.ndarray, R: float, steps: float) -> np.ndarray:
+    """Offsets ``(L,)`` [rad] that turn an evenly paced arc ``th`` towards the leader's angle.
+
+    ``rel (L, 2)`` is the leader's position relative to the obstacle's centre at the arc's
+    steps (the first and last on the zone's edge). Minimizes ``sum w_k (d_k - e_k)^2 +
+    steps^2 sum (d_{k+1} - d_k)^2`` with ``d`` zero at both ends, ``e_k`` the leader's angle
+    less ``th_k`` (wrapped to (-pi, pi]) and ``w_k = (r_k / R) max(cos e_k, 0)``: the
+    second-order weight of the squared distance ``|p(th) - rel_k|^2 / R^2`` from the edge
+    point ``p(th)`` to the leader at radius ``r_k``, so the arc follows the leader's angle where
+    the leader is far from the centre (a slow lobe into the zone and back) and keeps the even
+    pace near the centre (a path straight through it) or where the leader is on the far side.
+    ``steps`` is the smoothing length in steps at ``r = R``.
+    """
+    L = len(th)
+    if L < 3:
+        return np.zeros(L)
+    e = np.angle(np.exp(1j * (np.arctan2(rel[:, 1], rel[:, 0]) - th)))
+    w = np.hypot(rel[:, 0], rel[:, 1]) / R * np.maximum(np.cos(e), 0.0)
+    lam = steps * steps
+    # tridiagonal system over the inner points 1..L-2 (Thomas algorithm)
+    diag = w[1:-1] + 2.0 * lam
+    rhs = w[1:-1] * e[1:-1]
+    m = L - 2
+    cp = np.empty(m)
+    dp = np.empty(m)
+    cp[0] = -lam / diag[0]
+    dp[0] = rhs[0] / diag[0]
+    for k in range(1, m):
+        den = diag[k] + lam * cp[k - 1]
+        cp[k] = -lam / den
+        dp[k] = (rhs[k] + lam * dp[k - 1]) / den
+    d = np.zeros(L)
+    d[m] = dp[m - 1]
+    for k in range(m - 2, -1, -1):
+        d[k + 1] = dp[k] - cp[k] * d[k + 2]
+    return d
+
+
 class NMPCProblem:
     """``B`` NMPC sub-problems evaluated together over batches of candidate plans.
 
@@ -410,10 +462,13 @@ class NMPCProblem:
         self._table: tuple | None = None
         self._times = scenario.dt * np.arange(1, horizon + 1, dtype=np.float64)
         self.prm = self.packed()
-        self._arc_sides: dict[tuple[int, int, int], tuple[float, int]] = {}
+        self._arc_sides: dict[tuple[int, int, int], tuple[float, int, np.ndarray | None]] = {}
         """The arc chosen for each passage (robot, obstacle, entry step): +1 counter-clockwise,
-        -1 clockwise, and the step the leader leaves (see :meth:`_passages`)."""
+        -1 clockwise, the step the leader leaves and the offsets of ``MPCWeights.arc_follow``
+        from the step before the leader enters to the step it leaves (see :meth:`_passages`)."""
         self._arc_clock: int | None = None
+        self._span_tab: tuple | None = None
+        self._span_cache: dict[tuple[int, int], tuple] = {}
         self._lead_tab: tuple | None = None
         # per-step state, set by update()
         self.x0 = np.array(scenario.starts, dtype=np.float64)
@@ -751,38 +806,37 @@ class NMPCProblem:
                 cen = cen_all[m]
             R = obst[m, 0, 2] + zone
             for i in np.flatnonzero(need[m]):
-                rel = lead[i] - cen  # (T, 2)
-                d = np.hypot(rel[:, 0], rel[:, 1])
-                ins = d < R
-                k = W + 1
-                while k < W + 1 + N:
-                    if not ins[k]:
-                        k += 1
-                        continue
-                    a = k
-                    while a > 0 and ins[a - 1]:
-                        a -= 1
-                    b = k
-                    while b < T and ins[b]:
-                        b += 1
-                    k = b
-                    if a == 0 or b == T:
+                if self._motion.static:
+                    # the passages of a static zone are fixed for the episode (the leaders'
+                    # table): found once, then only looked up
+                    rel_all, spans = self._static_spans(tab, int(i), m, obst[m, 0, :2], R)
+                    rel = rel_all[j0 : j0 + T]
+                    lo_t, hi_t = j0 + W + 1, j0 + W + 1 + N
+                    found = [(a_t - j0, b_t - j0, sp) for a_t, b_t, sp in spans
+                             if a_t < hi_t and b_t > lo_t]
+                else:
+                    rel = lead[i] - cen  # (T, 2)
+                    found = self._window_spans(rel, lead[i], R, W + 1, W + 1 + N)
+                for a, b, sp in found:
+                    if a <= 0 or b >= T:
                         continue  # the window cuts this passage: the lateral detour
-                    th_in = math.atan2(rel[a - 1, 1], rel[a - 1, 0])
-                    th_out = math.atan2(rel[b, 1], rel[b, 0])
-                    ccw = (th_out - th_in) % (2 * math.pi)
-                    seg = np.hypot(*np.diff(lead[i, a - 1 : b + 1], axis=0).T)
-                    cum = np.concatenate([[0.0], np.cumsum(seg)])
-                    frac_s = cum / max(cum[-1], 1e-12)  # index 0 <-> step a - 1
+                    th_in, th_out, ccw, frac_s = sp
                     key = (int(i), m, now - W + a)
                     if key not in self._arc_sides:
                         # the arc that keeps the robot nearer its leader over the passage; a
                         # tie (a path through the centre): the robot's side of the chord
                         cost = []
+                        crowd = self._crowd(lead, cen, i, a, b, R)
                         for sweep in (ccw, ccw - 2 * math.pi):
                             th = th_in + sweep * frac_s
-                            cost.append(np.sum((R * np.cos(th) - rel[a - 1 : b + 1, 0]) ** 2
-                                               + (R * np.sin(th) - rel[a - 1 : b + 1, 1]) ** 2))
+                            px, py = R * np.cos(th), R * np.sin(th)
+                            c_k = np.sum((px - rel[a - 1 : b + 1, 0]) ** 2
+                                         + (py - rel[a - 1 : b + 1, 1]) ** 2)
+                            if crowd is not None:
+                                d = np.hypot(px[None] - crowd[..., 0], py[None] - crowd[..., 1])
+                                c_k += self.weights.arc_crowd * np.sum(
+                                    np.maximum(self.prm[K.P_D_PROX] - d, 0.0) ** 2)
+                            cost.append(c_k)
                         if abs(cost[0] - cost[1]) > ARC_TIE * max(cost):
                             use_ccw = cost[0] < cost[1]
                         else:
@@ -792,10 +846,18 @@ class NMPCProblem:
                             xy = cen[b, 1] + R * math.sin(th_out)
                             cross = (xx - ex) * (x0[i, 1] - ey) - (xy - ey) * (x0[i, 0] - ex)
                             use_ccw = cross < 0  # the ccw arc lies right of the chord
-                        self._arc_sides[key] = (1.0 if use_ccw else -1.0, now - W + b)
-                    sweep = ccw if self._arc_sides[key][0] > 0 else ccw - 2 * math.pi
+                        follow = None
+                        if self.weights.arc_follow > 0:
+                            sweep = ccw if use_ccw else ccw - 2 * math.pi
+                            follow = _follow_angle(th_in + sweep * frac_s, rel[a - 1 : b + 1],
+                                                   R, self.weights.arc_follow / dt)
+                        self._arc_sides[key] = (1.0 if use_ccw else -1.0, now - W + b, follow)
+                    side, _, follow = self._arc_sides[key]
+                    sweep = ccw if side > 0 else ccw - 2 * math.pi
                     lo, hi = max(a, W + 1), min(b, W + 1 + N)
                     th = th_in + sweep * frac_s[lo - a + 1 : hi - a + 1]
+                    if follow is not None:
+                        th = th + follow[lo - a + 1 : hi - a + 1]
                     cols = np.arange(lo, hi) - (W + 1)
                     # on the edge of the robot's own soft zone at that step: narrower where
                     # its leader comes out of the hard zone (hug), the full R where the
@@ -805,6 +867,85 @@ class NMPCProblem:
                     ax[i, cols] = cen[lo:hi, 0] + r_k * np.cos(th)
                     ay[i, cols] = cen[lo:hi, 1] + r_k * np.sin(th)
         return res
+
+    @staticmethod
+    def _span_data(rel: np.ndarray, lead: np.ndarray, a: int, b: int) -> tuple:
+        """``(th_in, th_out, ccw sweep, progress (b - a + 2,))`` of the passage ``[a, b)``.
+
+        ``rel``: the leader relative to the centre, ``lead`` the leader, both ``(T, 2)``; the
+        angles are those of the steps just outside (``a - 1`` and ``b``), the progress is the
+        fraction of the leader's path length from step ``a - 1`` on.
+        """
+        th_in = math.atan2(rel[a - 1, 1], rel[a - 1, 0])
+        th_out = math.atan2(rel[b, 1], rel[b, 0])
+        ccw = (th_out - th_in) % (2 * math.pi)
+        seg = np.hypot(*np.diff(lead[a - 1 : b + 1], axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        return th_in, th_out, ccw, cum / max(cum[-1], 1e-12)  # index 0 <-> step a - 1
+
+    def _window_spans(self, rel: np.ndarray, lead: np.ndarray, R: float, k0: int,
+                      k1: int) -> list:
+        """``[(a, b, data)]``: the passages of ``rel (T, 2)`` that have a step in ``[k0, k1)``.
+
+        A passage ``[a, b)`` runs through the zone of radius ``R``; ``data`` is from
+        :meth:`_span_data`, or ``None`` where the window cuts it (``a == 0`` or ``b == T``).
+        """
+        T = rel.shape[0]
+        ins = np.hypot(rel[:, 0], rel[:, 1]) < R
+        out = []
+        k = k0
+        while k < k1:
+            if not ins[k]:
+                k += 1
+                continue
+            a = k
+            while a > 0 and ins[a - 1]:
+                a -= 1
+            b = k
+            while b < T and ins[b]:
+                b += 1
+            k = b
+            out.append((a, b, None if a == 0 or b == T else self._span_data(rel, lead, a, b)))
+        return out
+
+    def _static_spans(self, tab: tuple, i: int, m: int, centre: np.ndarray,
+                      R: float) -> tuple:
+        """``(rel (S, 2), [(a, b, data)])``: leader ``i``'s passages through a static zone.
+
+        ``rel`` is the leader relative to obstacle ``m``'s centre over the whole table of
+        :meth:`_leader_path`, the passages are in table steps (``data`` as in
+        :meth:`_window_spans`); computed once per table.
+        """
+        if self._span_tab is not tab:
+            self._span_tab, self._span_cache = tab, {}
+        hit = self._span_cache.get((i, m))
+        if hit is None:
+            lead = tab[2][i]
+            rel = lead - centre
+            ins = np.hypot(rel[:, 0], rel[:, 1]) < R
+            S = len(ins)
+            edge = np.flatnonzero(np.diff(np.concatenate([[0], ins.astype(np.int8), [0]])))
+            spans = [(int(a), int(b),
+                      None if a == 0 or b == S else self._span_data(rel, lead, int(a), int(b)))
+                     for a, b in zip(edge[::2], edge[1::2], strict=True)]
+            hit = self._span_cache[(i, m)] = (rel, spans)
+        return hit
+
+    def _crowd(self, lead: np.ndarray, cen: np.ndarray, i: int, a: int, b: int,
+               R: float) -> np.ndarray | None:
+        """``(n - 1, b - a + 2, 2)`` where the other robots are expected over a passage.
+
+        Relative to the obstacle's centre, at window steps ``a - 1 .. b``: each other robot's
+        leader, moved radially onto the zone's edge (radius ``R``) where it is inside (its
+        robot goes round too). ``None`` without other robots or with ``arc_crowd = 0``.
+        """
+        if self.weights.arc_crowd <= 0 or lead.shape[0] < 2:
+            return None
+        others = np.delete(np.arange(lead.shape[0]), i)
+        q = lead[others, a - 1 : b + 1] - cen[None, a - 1 : b + 1]
+        r = np.hypot(q[..., 0], q[..., 1])
+        scale = np.where(r < R, R / np.maximum(r, 1e-9), 1.0)
+        return q * scale[..., None]
 
     def _leader_path(self, now: int, phases: np.ndarray) -> tuple:
         """``(phases, first step, (n, S, 2))``: the leaders' positions from ``now - W`` on.

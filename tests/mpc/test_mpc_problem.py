@@ -525,13 +525,14 @@ def test_far_obstacles_and_pairs_skipped_exactly():
     np.testing.assert_allclose(G[0], hard, rtol=1e-9, atol=1e-12)
 
 
-def _circle_world(obstacle_x: float, horizon: int = 10):
+def _circle_world(obstacle_x: float, horizon: int = 10, **weights):
     """A leader on the unit circle (ccw, 0.1 m/s, at angle 0 at t = 7.5 s) and one obstacle
     of radius 0.1 at (obstacle_x, 0) on or just inside its path."""
     sc = Scenario(leaders=(Lissajous(w0=0.1, ax=1.0, ay=1.0, ratio=1.0, phase=-0.75),),
                   starts=((0.0, -1.0, 0.0),), obstacles=(Obstacle(obstacle_x, 0.0, 0.1),),
                   max_steps=200)
-    prob = NMPCProblem(sc, [(0,)], horizon=horizon, weights=MPCWeights(detour=1.0))
+    prob = NMPCProblem(sc, [(0,)], horizon=horizon,
+                       weights=MPCWeights(detour=1.0, **weights))
     R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
     return sc, prob, R, np.array([-0.75])
 
@@ -540,8 +541,8 @@ def test_detour_arc_goes_round_the_zone_at_the_leaders_pace():
     """The leader passes 0.1 m outside the obstacle's centre: over its whole passage the moved
     reference runs on the zone's edge, on the outer arc (through the deepest point's side),
     its angle round the centre moving with the leader's progress, from where the leader
-    enters to where it leaves."""
-    sc, prob, R, ph = _circle_world(0.9)
+    enters to where it leaves (``arc_follow = 0``: the even pace)."""
+    sc, prob, R, ph = _circle_world(0.9, arc_follow=0.0)
     c = np.array([0.9, 0.0])
     # the leader enters at cos(th) = (1.81 - R^2) / 1.8 and leaves symmetrically
     th = math.acos((1.81 - R * R) / 1.8)
@@ -590,3 +591,99 @@ def test_detour_arc_through_the_centre_takes_the_robots_side_and_keeps_it(robot_
     prob.detour(prob._reference(0.0, ph), np.array([[0.0, -1.0, 0.0]]), prob.obst, time=0.0,
                 phases=ph)
     assert prob._arc_sides == {}
+
+
+def _arc_angles(prob, sc, ph, c, times, x0=None):
+    """Angle round ``c`` of the first moved reference point of robot 0 at each time (NaN where
+    its reference is not moved), and the leader's angle."""
+    arc, lead = [], []
+    for t in times:
+        ref = prob._reference(t, ph)
+        pose = np.column_stack([ref[:, 0, :2], np.zeros(len(ref))]) if x0 is None else x0
+        out = prob.detour(ref, pose, prob.obst, time=t, phases=ph)
+        moved = not np.array_equal(out[0, 0, :2], ref[0, 0, :2])
+        rel, rl = out[0, 0, :2] - c, ref[0, 0, :2] - c
+        arc.append(math.atan2(rel[1], rel[0]) if moved else math.nan)
+        lead.append(math.atan2(rl[1], rl[0]))
+    return np.array(arc), np.array(lead)
+
+
+def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
+    """A leader that runs into the zone, turns and comes back out next to where it entered
+    (the tip of a thin ellipse): with ``arc_follow`` the arc stays nearer the leader over the
+    passage than at the even pace, on the zone's edge, and still starts and ends where the
+    leader crosses the edge."""
+    sc = Scenario(leaders=(Lissajous(w0=0.05, ax=1.0, ay=0.02, ratio=1.0, phase=-1.5),),
+                  starts=((0.6, 0.0, 0.0),), obstacles=(Obstacle(0.85, 0.12, 0.1),),
+                  max_steps=700)
+    c = np.array([0.85, 0.12])
+    ph = np.array([-1.5])
+    times = np.arange(5.0, 55.0, 0.1)
+    lead_pos = reference(sc.leaders, times[:, None] + sc.dt)[0][:, 0]
+    gap = {}
+    for follow in (0.0, 0.5):
+        prob = NMPCProblem(sc, [(0,)], horizon=10,
+                           weights=MPCWeights(detour=1.0, arc_follow=follow))
+        R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
+        arc, lead = _arc_angles(prob, sc, ph, c, times)
+        on = ~np.isnan(arc)
+        assert on.sum() > 200
+        first, last = np.flatnonzero(on)[[0, -1]]
+        # the ends stay where the leader crosses the edge (within a step's progress)
+        assert abs(np.angle(np.exp(1j * (arc[first] - lead[first - 1])))) < 0.05
+        assert abs(np.angle(np.exp(1j * (arc[last] - lead[last + 1])))) < 0.05
+        pts = c + R * np.column_stack([np.cos(arc[on]), np.sin(arc[on])])
+        gap[follow] = float(np.mean(np.sum((pts - lead_pos[on]) ** 2, axis=1)))
+        ref = prob._reference(30.0, ph)
+        out = prob.detour(ref, np.array([[0.6, 0.0, 0.0]]), prob.obst, time=30.0, phases=ph)
+        np.testing.assert_allclose(np.hypot(*(out[0, :, :2] - c).T), R, atol=1e-12)
+    assert gap[0.5] < 0.7 * gap[0.0]
+
+
+def test_detour_arc_goes_round_the_side_other_robots_leave_free():
+    """Robot 0's leader passes just outside the obstacle's centre; robot 1's leader waits
+    beside the outer arc. Without ``arc_crowd`` robot 0 goes round the outer arc (nearer its
+    leader), with it round the inner one, away from robot 1."""
+    leaders = (Lissajous(w0=0.1, ax=1.0, ay=1.0, ratio=1.0, phase=-0.75),
+               Lissajous(w0=1e-4, ax=1e-3, ay=1e-3, ratio=1.0, cx=1.25, cy=0.0))
+    sc = Scenario(leaders=leaders, starts=((0.0, -1.0, 0.0), (1.25, 0.0, 0.0)),
+                  obstacles=(Obstacle(0.9, 0.0, 0.1),), max_steps=200)
+    c = np.array([0.9, 0.0])
+    ph = np.array([-0.75, 0.0])
+    x0 = np.array([[0.0, -1.0, 0.0], [1.25, 0.0, 0.0]])
+    outer = {}
+    for crowd in (0.0, 10.0):
+        prob = NMPCProblem(sc, [(0,), (1,)], horizon=10,
+                           weights=MPCWeights(detour=1.0, arc_crowd=crowd))
+        arc, _ = _arc_angles(prob, sc, ph, c, np.arange(4.0, 11.0, 0.5), x0=x0)
+        arc = arc[~np.isnan(arc)]
+        assert len(arc) >= 8
+        outer[crowd] = bool(np.all(np.cos(arc) > 0))
+        assert outer[crowd] or np.all(np.cos(arc) < 0.5)
+    assert outer == {0.0: True, 10.0: False}
+
+
+def test_detour_static_lookup_equals_the_window_scan():
+    """The passages through static zones are looked up from a table made once per episode;
+    the result is bit for bit that of scanning the leaders' window every step (the route of
+    moving obstacles)."""
+    sc = Scenario(leaders=(Lissajous(w0=0.1, ax=1.0, ay=1.0, ratio=1.0),
+                           Lissajous(w0=0.08, ax=1.2, ay=0.8, ratio=1.0, phase=1.0),
+                           Lissajous(w0=0.05, ax=1.0, ay=1.0, ratio=2.0, phase=2.0)),
+                  starts=((1.0, -0.4, 1.57), (0.65, 0.67, 2.3), (-0.4, -0.75, 0.0)),
+                  obstacles=(Obstacle(0.9, 0.05, 0.1), Obstacle(0.0, 0.8, 0.1),
+                             Obstacle(-0.95, 0.0, 0.08)), max_steps=300)
+    rng = np.random.default_rng(3)
+    ph = np.array([lead.phase for lead in sc.leaders]) + rng.normal(0.0, 0.2, sc.n_robots)
+    probs = [NMPCProblem(sc, [(i,) for i in range(sc.n_robots)], horizon=10) for _ in "ab"]
+    probs[1]._motion.static = False  # scan the window, with the obstacles' centres from states
+    arcs = 0
+    for step in range(sc.max_steps):
+        t = step * sc.dt
+        ref = probs[0]._reference(t, ph)
+        x0 = np.column_stack([ref[:, 0, :2] + rng.normal(0.0, 0.1, (sc.n_robots, 2)),
+                              np.zeros(sc.n_robots)])
+        a, b = (p.detour(ref, x0, p.hug(ref, p.obst), time=t, phases=ph) for p in probs)
+        np.testing.assert_array_equal(a, b)
+        arcs = max(arcs, len(probs[0]._arc_sides))
+    assert arcs >= 2
