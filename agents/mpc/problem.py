@@ -216,13 +216,6 @@ class MPCWeights:
     instead of moving round at an even pace; near the centre, where that angle swings, the arc
     keeps the even pace. 0 keeps the even pace everywhere."""
 
-    arc_crowd: float = 10.0
-    """Weight of the other robots near an arc round an obstacle's zone when its side is chosen
-    (:meth:`NMPCProblem._passages`): ``arc_crowd * sum_k sum_j max(0, d - |p_k - q_jk|)^2`` is
-    added to the arc's summed squared distance from the leader (``d`` the proximity term's
-    distance, ``q_jk`` robot ``j``'s leader, moved onto the zone's edge where inside), so a
-    robot goes round the side its neighbours leave free; 0 ignores them."""
-
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
@@ -244,7 +237,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, arc_crowd=0.0)
+                           arc_follow=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -826,17 +819,10 @@ class NMPCProblem:
                         # the arc that keeps the robot nearer its leader over the passage; a
                         # tie (a path through the centre): the robot's side of the chord
                         cost = []
-                        crowd = self._crowd(lead, cen, i, a, b, R)
                         for sweep in (ccw, ccw - 2 * math.pi):
                             th = th_in + sweep * frac_s
-                            px, py = R * np.cos(th), R * np.sin(th)
-                            c_k = np.sum((px - rel[a - 1 : b + 1, 0]) ** 2
-                                         + (py - rel[a - 1 : b + 1, 1]) ** 2)
-                            if crowd is not None:
-                                d = np.hypot(px[None] - crowd[..., 0], py[None] - crowd[..., 1])
-                                c_k += self.weights.arc_crowd * np.sum(
-                                    np.maximum(self.prm[K.P_D_PROX] - d, 0.0) ** 2)
-                            cost.append(c_k)
+                            cost.append(np.sum((R * np.cos(th) - rel[a - 1 : b + 1, 0]) ** 2
+                                               + (R * np.sin(th) - rel[a - 1 : b + 1, 1]) ** 2))
                         if abs(cost[0] - cost[1]) > ARC_TIE * max(cost):
                             use_ccw = cost[0] < cost[1]
                         else:
@@ -930,22 +916,6 @@ class NMPCProblem:
                      for a, b in zip(edge[::2], edge[1::2], strict=True)]
             hit = self._span_cache[(i, m)] = (rel, spans)
         return hit
-
-    def _crowd(self, lead: np.ndarray, cen: np.ndarray, i: int, a: int, b: int,
-               R: float) -> np.ndarray | None:
-        """``(n - 1, b - a + 2, 2)`` where the other robots are expected over a passage.
-
-        Relative to the obstacle's centre, at window steps ``a - 1 .. b``: each other robot's
-        leader, moved radially onto the zone's edge (radius ``R``) where it is inside (its
-        robot goes round too). ``None`` without other robots or with ``arc_crowd = 0``.
-        """
-        if self.weights.arc_crowd <= 0 or lead.shape[0] < 2:
-            return None
-        others = np.delete(np.arange(lead.shape[0]), i)
-        q = lead[others, a - 1 : b + 1] - cen[None, a - 1 : b + 1]
-        r = np.hypot(q[..., 0], q[..., 1])
-        scale = np.where(r < R, R / np.maximum(r, 1e-9), 1.0)
-        return q * scale[..., None]
 
     def _leader_path(self, now: int, phases: np.ndarray) -> tuple:
         """``(phases, first step, (n, S, 2))``: the leaders' positions from ``now - W`` on.

@@ -640,29 +640,6 @@ def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
     assert gap[0.5] < 0.7 * gap[0.0]
 
 
-def test_detour_arc_goes_round_the_side_other_robots_leave_free():
-    """Robot 0's leader passes just outside the obstacle's centre; robot 1's leader waits
-    beside the outer arc. Without ``arc_crowd`` robot 0 goes round the outer arc (nearer its
-    leader), with it round the inner one, away from robot 1."""
-    leaders = (Lissajous(w0=0.1, ax=1.0, ay=1.0, ratio=1.0, phase=-0.75),
-               Lissajous(w0=1e-4, ax=1e-3, ay=1e-3, ratio=1.0, cx=1.25, cy=0.0))
-    sc = Scenario(leaders=leaders, starts=((0.0, -1.0, 0.0), (1.25, 0.0, 0.0)),
-                  obstacles=(Obstacle(0.9, 0.0, 0.1),), max_steps=200)
-    c = np.array([0.9, 0.0])
-    ph = np.array([-0.75, 0.0])
-    x0 = np.array([[0.0, -1.0, 0.0], [1.25, 0.0, 0.0]])
-    outer = {}
-    for crowd in (0.0, 10.0):
-        prob = NMPCProblem(sc, [(0,), (1,)], horizon=10,
-                           weights=MPCWeights(detour=1.0, arc_crowd=crowd))
-        arc, _ = _arc_angles(prob, sc, ph, c, np.arange(4.0, 11.0, 0.5), x0=x0)
-        arc = arc[~np.isnan(arc)]
-        assert len(arc) >= 8
-        outer[crowd] = bool(np.all(np.cos(arc) > 0))
-        assert outer[crowd] or np.all(np.cos(arc) < 0.5)
-    assert outer == {0.0: True, 10.0: False}
-
-
 def test_detour_static_lookup_equals_the_window_scan():
     """The passages through static zones are looked up from a table made once per episode;
     the result is bit for bit that of scanning the leaders' window every step (the route of
