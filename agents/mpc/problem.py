@@ -660,7 +660,8 @@ class NMPCProblem:
 
         * on an arc (with ``time`` and ``phases``, when the leader's whole passage through the
           zone is in view, :meth:`_passages`): round the edge from where the leader enters to
-          where it leaves, on one side chosen once per passage, at the leader's pace. This goes
+          where it leaves, on one side chosen once per passage, at the leader's pace and
+          turned towards the leader's angle round the centre (``arc_follow``). This goes
           round whatever the leader's path does in the zone (straight through the centre, a
           lobe that enters and turns back, a slow arc along the inside of the edge);
         * else sideways, in the frame of the leader's direction ``d`` with the lateral axis
@@ -758,7 +759,11 @@ class NMPCProblem:
         reference goes round the edge of its own soft zone instead (narrowed by :meth:`hug`
         while the leader comes out of the hard zone), from the point where the leader enters
         to the point where it leaves, at the leader's pace: the angle round the centre
-        moves in proportion to the leader's distance travelled in the zone. Of the two arcs
+        moves in proportion to the leader's distance travelled in the zone, turned towards
+        the leader's own angle round the centre by :func:`_follow_angle`
+        (``MPCWeights.arc_follow``; at an even pace the arc of a slow lobe that enters the
+        zone and leaves it next to where it came in hardly moves, and its robot stood still
+        for over 3 s while its leader went round inside the zone). Of the two arcs
         (counter-clockwise and clockwise) the one whose points stay nearer the leader's over
         the passage (summed squared distance) is taken; when the two sums are within
         :data:`ARC_TIE` of each other (a path through the centre), the one on the robot's side
