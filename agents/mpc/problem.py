@@ -363,24 +363,25 @@ def _follow_angle(th: np.ndarray, rel: np.ndarray, R: float, steps: float) -> np
         return np.zeros(L)
     e = np.angle(np.exp(1j * (np.arctan2(rel[:, 1], rel[:, 0]) - th)))
     w = np.hypot(rel[:, 0], rel[:, 1]) / R * np.maximum(np.cos(e), 0.0)
-    lam = steps * steps
-    # tridiagonal system over the inner points 1..L-2 (Thomas algorithm)
-    diag = w[1:-1] + 2.0 * lam
-    rhs = w[1:-1] * e[1:-1]
+    lam = float(steps * steps)
+    # tridiagonal system over the inner points 1..L-2 (Thomas algorithm, on Python floats:
+    # once per passage, a few hundred steps)
+    diag = (w[1:-1] + 2.0 * lam).tolist()
+    rhs = (w[1:-1] * e[1:-1]).tolist()
     m = L - 2
-    cp = np.empty(m)
-    dp = np.empty(m)
+    cp = [0.0] * m
+    dp = [0.0] * m
     cp[0] = -lam / diag[0]
     dp[0] = rhs[0] / diag[0]
     for k in range(1, m):
         den = diag[k] + lam * cp[k - 1]
         cp[k] = -lam / den
         dp[k] = (rhs[k] + lam * dp[k - 1]) / den
-    d = np.zeros(L)
+    d = [0.0] * L
     d[m] = dp[m - 1]
     for k in range(m - 2, -1, -1):
         d[k + 1] = dp[k] - cp[k] * d[k + 2]
-    return d
+    return np.array(d)
 
 
 class NMPCProblem:
