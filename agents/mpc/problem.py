@@ -351,18 +351,26 @@ def _follow_angle(th: np.ndarray, rel: np.ndarray, R: float, steps: float) -> np
     ``rel (L, 2)`` is the leader's position relative to the obstacle's centre at the arc's
     steps (the first and last on the zone's edge). Minimizes ``sum w_k (d_k - e_k)^2 +
     steps^2 sum (d_{k+1} - d_k)^2`` with ``d`` zero at both ends, ``e_k`` the leader's angle
-    less ``th_k`` (wrapped to (-pi, pi]) and ``w_k = (r_k / R) max(cos e_k, 0)``: the
+    less ``th_k`` (wrapped to (-pi, pi]) and ``w_k = (r_k / R) max(cos e_k, 0) s_k``: the
     second-order weight of the squared distance ``|p(th) - rel_k|^2 / R^2`` from the edge
-    point ``p(th)`` to the leader at radius ``r_k``, so the arc follows the leader's angle where
-    the leader is far from the centre (a slow lobe into the zone and back) and keeps the even
-    pace near the centre (a path straight through it) or where the leader is on the far side.
-    ``steps`` is the smoothing length in steps at ``r = R``.
+    point ``p(th)`` to the leader at radius ``r_k``, times the share ``s_k`` of the leader's
+    motion that goes round the centre. So the arc follows the leader's angle where the leader
+    goes round inside the zone (a slow lobe into the zone and back), and keeps the even pace
+    where the leader runs in or out radially (following its fixed angle would hold the arc,
+    and the robot, still), near the centre, or where the leader is on the far side. ``steps``
+    is the smoothing length in steps at ``r = R``.
     """
     L = len(th)
     if L < 3:
         return np.zeros(L)
     e = np.angle(np.exp(1j * (np.arctan2(rel[:, 1], rel[:, 0]) - th)))
-    w = np.hypot(rel[:, 0], rel[:, 1]) / R * np.maximum(np.cos(e), 0.0)
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    # the share of the leader's motion that goes round the centre: a leader that runs
+    # radially in or out keeps its angle, and following it would hold the arc still
+    dl = np.gradient(rel, axis=0)
+    tang = np.abs(rel[:, 0] * dl[:, 1] - rel[:, 1] * dl[:, 0]) / np.maximum(
+        r * np.hypot(dl[:, 0], dl[:, 1]), 1e-12)
+    w = r / R * np.maximum(np.cos(e), 0.0) * np.clip(tang, 0.0, 1.0)
     lam = float(steps * steps)
     # tridiagonal system over the inner points 1..L-2 (Thomas algorithm, on Python floats:
     # once per passage, a few hundred steps)

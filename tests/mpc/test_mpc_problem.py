@@ -664,3 +664,24 @@ def test_detour_static_lookup_equals_the_window_scan():
         np.testing.assert_array_equal(a, b)
         arcs = max(arcs, len(probs[0]._arc_sides))
     assert arcs >= 2
+
+
+def test_follow_angle_keeps_the_even_pace_for_radial_motion():
+    """A leader running straight in to the centre and out the other side keeps its angle (and
+    jumps at the centre): the arc keeps its even pace there (offsets 0), while a leader that
+    goes round inside the zone pulls the arc towards its angle, with the ends fixed."""
+    from agents.mpc.problem import _follow_angle
+
+    R, L = 0.25, 81
+    s = np.linspace(-R, R, L)
+    radial = np.column_stack([s, np.zeros(L)])  # in from the left, out to the right
+    th = np.pi - np.pi * np.linspace(0.0, 1.0, L)  # even pace over the top
+    np.testing.assert_allclose(_follow_angle(th, radial, R, 5.0), 0.0, atol=1e-9)
+    ang = np.linspace(np.pi, np.pi / 2, L)  # going round at 0.6 R, a quarter turn
+    inside = 0.6 * R * np.column_stack([np.cos(ang), np.sin(ang)])
+    inside[0], inside[-1] = R * np.array([-1.0, 0.0]), R * np.array([0.0, 1.0])
+    held = np.full(L, np.pi)  # an arc held at the entry angle
+    d = _follow_angle(held, inside, R, 5.0)
+    assert d[0] == 0.0 and d[-1] == 0.0
+    mid = L // 2
+    assert -0.25 * np.pi < d[mid] < -0.1  # towards the leader's angle (clockwise)
