@@ -210,11 +210,12 @@ class MPCWeights:
     nearest its leader, where the leader will leave it, instead of trailing the moved
     reference; 0 keeps the detour over the whole zone."""
 
-    arc_follow: float = 0.5
+    arc_follow: float = 0.0
     """Time scale [s] over which an arc round an obstacle's zone (:meth:`NMPCProblem._passages`)
     follows the leader's angle round the centre, i.e. the point of the edge nearest the leader,
     instead of moving round at an even pace; near the centre, where that angle swings, the arc
-    keeps the even pace. 0 keeps the even pace everywhere."""
+    keeps the even pace. 0 (the default) keeps the even pace everywhere; 0.5 s is measured
+    in ``docs/variants.md``."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
