@@ -225,7 +225,8 @@ class MPCController(Controller):
         averages by more than
         :data:`RANK_HYSTERESIS` (relative), by swaps of robots adjacent in rank, and never for a
         pair in a head-on encounter (closer than the right-hand range, leaders coming towards
-        each other): a swap there made both robots back off at ``paper``'s first crossing.
+        each other): a swap there made both robots back off at ``paper``'s first crossing,
+        except for the robots :meth:`_head_on_free` names (none here; PSO-NMPC: the stuck).
         Robots that follow each other or run side by side may swap, so that two leaders closer
         than the safety distance for a long time share the deviation by turns; the other
         pairs swap even while one pair is head-on (dense 5-6 robot encounters).
@@ -249,19 +250,25 @@ class MPCController(Controller):
             head = prob.lead_dir  # the leaders' directions, not the detoured ones
             w = self.weights
             near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
+            free = self._head_on_free(world)
             seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
             changed = True
             while changed:
                 changed = False
                 for k in range(len(seq) - 1):
                     a, b = seq[k], seq[k + 1]
-                    if ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4 and not near[a, b]:
+                    if ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4 and (
+                            not near[a, b] or free[b]):
                         seq[k], seq[k + 1] = b, a
                         changed = True
             if seq != list(np.argsort(-r, kind="stable")):
                 ranks = np.empty(len(ema))
                 ranks[np.array(seq)] = np.arange(len(ema) - 1, -1, -1, dtype=np.float64)
                 self._set_ranks(ranks)
+
+    def _head_on_free(self, world) -> np.ndarray:
+        """``(n,)`` bool: robots that may take right of way inside a head-on encounter too."""
+        return np.zeros(self.scenario.n_robots, dtype=bool)
 
     def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:
         """Safe fallback when the solve found nothing feasible (or returned non-finite plans).

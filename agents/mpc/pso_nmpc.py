@@ -25,6 +25,14 @@ right of way 0.082 m); TV(omega) 54 rad/s and mean abs(du) 0.0033 m/s against 83
 under the right-hand rule, where both robots hesitate and deviate. ``"right-hand"`` (both robots
 avoid each other and keep right) is still available and passes head-on without deadlock too.
 
+Two rules keep prioritized planning from locking up in dense encounters. A robot that gives
+way in a head-on encounter and cannot (pinned between the other robot and an obstacle, or
+pushed back along the other's path) takes right of way once it has fallen far behind its
+leader (``stuck_error``), although the roles otherwise hold during head-on encounters. And a
+robot of right of way checks its hard distance to the robots that give way to it at where
+they are, not along their broadcast plans (``hold_yielding``): against the plans, the two
+stopped and started by turns for seconds without passing.
+
 Stale information (env disturbances ``delay_steps`` / ``drop_prob``): if robot ``i``'s
 information on ``j`` is ``a`` steps old, ``i`` predicts ``j`` from the pose it received (the one
 of ``a`` steps ago) with the plan ``j`` broadcast ``a`` steps before the usual one, rolled out
@@ -50,15 +58,21 @@ from typing import Any
 import numpy as np
 
 from agents.mpc import _kernels as K
-from agents.mpc.controller import MPCController, pso_options
+from agents.mpc.controller import MPCController, check_float, pso_options
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
-__all__ = ["KEEP_PLANS", "PSONMPC", "PaperPSONMPC"]
+__all__ = ["KEEP_PLANS", "PSONMPC", "PaperPSONMPC", "STUCK_ERROR"]
 
 KEEP_PLANS = 64
 """Broadcast plans kept for robots whose information arrives late [steps]."""
+
+STUCK_ERROR = 0.15
+"""Running mean squared tracking error [m^2] (about 0.39 m RMS over the last second) beyond
+which a robot that gives way in a head-on encounter may take right of way
+(:meth:`PSONMPC._head_on_free`). At ``paper``'s crossings the yielding robot reaches at most
+0.12 (seeds 0, 11-20), so they keep the paper's roles; stuck robots pass it within seconds."""
 
 
 class PSONMPC(MPCController):
@@ -87,6 +101,12 @@ class PSONMPC(MPCController):
         warm_spread: std of that cloud as a fraction of the box width.
         backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.PSO`` object).
         seed: seed of the controller's random generator.
+        stuck_error: with ``priority="error"``, the running mean squared error [m^2] beyond
+            which a robot giving way may take right of way also in a head-on encounter
+            (:meth:`_head_on_free`); ``None``: never.
+        hold_yielding: under ``"priority"``, a robot checks its hard distance to the robots
+            that give way to it at where they are, not along their plans
+            (:meth:`_hold_yielding`).
     """
 
     name = "pso"
@@ -110,6 +130,8 @@ class PSONMPC(MPCController):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        stuck_error: float | None = STUCK_ERROR,
+        hold_yielding: bool = True,
     ):
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
@@ -121,6 +143,11 @@ class PSONMPC(MPCController):
             c2=c2, velocity_clamp=velocity_clamp, warm_fraction=warm_fraction,
             warm_spread=warm_spread,
         )
+        self.stuck_error = (None if stuck_error is None
+                            else check_float("stuck_error", stuck_error, 0.0))
+        if not isinstance(hold_yielding, bool):
+            raise ValueError(f"hold_yielding must be a bool, got {hold_yielding!r}")
+        self.hold_yielding = hold_yielding
         self.solver = SwarmPSO(self.problem, opts, backend=backend)
         self._objw = np.ones((self.scenario.n_robots, 1))
 
@@ -142,6 +169,8 @@ class PSONMPC(MPCController):
         # the passing sides from what each robot knows: its predictions of the others one step
         # ahead (its own shifted plan on the diagonal), not their true current poses
         prob.set_sides(prob.fixed[:, :, 0])
+        if self.hold_yielding and self.coordination == "priority":
+            prob.fixed = self._hold_yielding(prob.fixed)
         seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
 
         sol = self.solver.solve(seeds, self._objw, self._rng)
@@ -155,6 +184,37 @@ class PSONMPC(MPCController):
         if np.any(sol.G > 0):
             rec["status"] = "infeasible"
         return plans, rec
+
+    def _hold_yielding(self, fixed: np.ndarray) -> np.ndarray:
+        """``fixed`` with every robot that gives way held, in the rows of robots it gives way to.
+
+        Sub-problem ``i`` sees robot ``j`` of lower rank where ``i`` predicts it one step
+        ahead, held there over the horizon, instead of along ``j``'s broadcast plan. Robot
+        ``i`` has no soft term against ``j`` (``j`` gives way), so this changes only its hard
+        distance: with the plan, a yielding robot that had planned to move on (against ``i``'s
+        previous, hesitant plan) made ``i`` hesitate in turn, and the two stopped and started
+        by turns for seconds without passing. ``j``'s own hard distance against ``i``'s
+        broadcast still holds.
+        """
+        fx = np.array(fixed)  # (B = n, n, N, 2): sub-problem i controls robot i
+        r = np.asarray(self.priority)
+        ii, jj = np.nonzero(r[None, :] < r[:, None])  # j gives way to i
+        fx[ii, jj] = fx[ii, jj, :1]
+        return fx
+
+    def _head_on_free(self, world) -> np.ndarray:
+        """Robots giving way that are stuck: their running mean squared error > stuck_error.
+
+        The head-on rule of :meth:`~agents.mpc.controller.MPCController._situation_ranks`
+        keeps the roles while two robots meet head-on, so that a swap does not make both back
+        off. A robot that gives way and cannot (pinned between the other robot and an
+        obstacle, or pushed back along the other's path) falls behind its leader for as long
+        as the encounter lasts; once its running mean squared error passes ``stuck_error`` it
+        may take right of way in the encounter too, by the usual margin over the other's.
+        """
+        if self.stuck_error is None:
+            return np.zeros(self.scenario.n_robots, dtype=bool)
+        return self._ema > self.stuck_error
 
     def _stale_predictions(self) -> np.ndarray:
         """``(n, n, N, 2)``: robot ``i``'s prediction of robot ``j`` from what it received."""

@@ -263,29 +263,83 @@ def test_situation_priority_gives_way_to_the_robot_that_tracked_worse():
     assert ctrl.problem.pair[0, 1, 0] == 0.0 and ctrl.problem.pair[1, 0, 0] == 1.0
 
 
-def test_situation_priority_does_not_swap_during_an_encounter():
-    """At ``paper``'s crossing (leaders head-on) the roles hold while the robots are close."""
+def _paper_crossing(sc, gap):
+    """World at ``paper``'s crossing: robot 1 on its leader, robot 0 ``gap`` m beside it."""
     import math
 
     from robotenv.leaders import reference
 
-    sc = robotenv.get_scenario("paper")
-    ctrl = PSONMPC(sc, seed=0)
     t = math.pi / (2 * sc.leaders[0].w0)  # the leaders meet, coming towards each other
     lead, vel, _ = reference(sc.leaders, t)
     assert vel[0] @ vel[1] < 0
+    p1 = (*lead[1], 0.0)
+    p0 = (lead[1][0] + gap, lead[1][1], 0.0)
+    return _world_at(sc, [p0, p1], t), np.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1])
+
+
+def test_situation_priority_does_not_swap_during_an_encounter():
+    """At ``paper``'s crossing (leaders head-on) the roles hold while the robots are close
+    (``stuck_error=None``: however far the robot giving way falls behind)."""
+    sc = robotenv.get_scenario("paper")
+    ctrl = PSONMPC(sc, seed=0, stuck_error=None)
     # robot 0 is 0.5 m off its leader, robot 1 on its own; 0.4 m apart: no swap; apart: swap
     for gap, swapped in ((0.4, False), (1.5, True)):
         ctrl.reset(0)
-        p1 = (*lead[1], 0.0)
-        p0 = (lead[1][0] + gap, lead[1][1], 0.0)
-        assert np.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1]) > 0.2
-        world = _world_at(sc, [p0, p1], t)
+        world, off = _paper_crossing(sc, gap)
+        assert off > 0.2
         ctrl.problem.update(world)
         for _ in range(30):
             ctrl._situation_ranks(world)
         assert (ctrl.priority == (1.0, 0.0)) is swapped
         assert ctrl.problem.priority == ctrl.priority
+
+
+def test_situation_priority_swaps_a_stuck_robot_during_an_encounter():
+    """By default a robot giving way in a head-on encounter takes right of way once its
+    running mean squared error passes ``STUCK_ERROR``, not before."""
+    from agents.mpc.pso_nmpc import STUCK_ERROR
+
+    sc = robotenv.get_scenario("paper")
+    ctrl = PSONMPC(sc, seed=0)
+    assert ctrl.stuck_error == STUCK_ERROR
+    world, off = _paper_crossing(sc, 0.4)
+    assert off**2 > STUCK_ERROR
+    ctrl.problem.update(world)
+    seen = []  # (running mean after the step, swapped)
+    for _ in range(40):
+        ctrl._situation_ranks(world)
+        seen.append((ctrl._ema[0], ctrl.priority == (1.0, 0.0)))
+        if seen[-1][1]:
+            break
+    assert seen[-1][1] and ctrl.problem.priority == (1.0, 0.0)
+    assert seen[-1][0] > STUCK_ERROR and all(e <= STUCK_ERROR for e, _ in seen[:-1])
+    assert len(seen) >= 10  # it gave way for about a second first
+
+
+def test_right_of_way_holds_the_robots_giving_way_for_its_hard_distance():
+    """``hold_yielding``: sub-problem ``i`` sees every robot that gives way to it at its first
+    predicted position over the whole horizon; the other rows keep the plans."""
+    sc = robotenv.get_scenario("ring-3")
+    ctrl = PSONMPC(sc, seed=0, priority=(0.0, 2.0, 1.0))
+    rng = np.random.default_rng(0)
+    fixed = rng.normal(size=(3, 3, ctrl.horizon, 2))
+    out = ctrl._hold_yielding(fixed)
+    for i in range(3):
+        for j in range(3):
+            if ctrl.priority[j] < ctrl.priority[i]:  # j gives way to i
+                np.testing.assert_array_equal(out[i, j], np.repeat(fixed[i, j, :1], 10, 0))
+            else:
+                np.testing.assert_array_equal(out[i, j], fixed[i, j])
+
+
+@pytest.mark.parametrize(("option", "value", "match"), [
+    ("stuck_error", -0.1, r"stuck_error must be in \[0.0, inf\], got -0.1"),
+    ("stuck_error", "big", "stuck_error must be a number"),
+    ("hold_yielding", 1, "hold_yielding must be a bool, got 1"),
+])
+def test_pso_refuses_bad_coordination_options(option, value, match):
+    with pytest.raises(ValueError, match=match):
+        PSONMPC("paper-fast", **{option: value})
 
 
 def test_another_horizon_without_its_move_blocks_says_what_to_give():

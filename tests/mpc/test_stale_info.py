@@ -41,7 +41,8 @@ def test_read_world_uses_observed_values():
 
 def _episode(options, steps, scenario="paper-fast", record=False):
     env = robotenv.parallel_env(scenario=scenario)
-    ctrl = agents.make("pso", scenario, seed=0)
+    # hold_yielding off: the predictions as broadcast, also in the rows of robots of right of way
+    ctrl = agents.make("pso", scenario, seed=0, hold_yielding=False)
     obs, infos = env.reset(seed=0, options=options)
     ctrl.reset(seed=0)
     plans, fixed, worlds = [], [], []
