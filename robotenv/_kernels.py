@@ -176,6 +176,7 @@ def batch_step(
     robot,
     weights,
     n_obs_slots,
+    n_robot_slots,
     pose,
     wheels,
     obs,
@@ -219,6 +220,9 @@ def batch_step(
         robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
         weights: ``[tracking, effort, proximity, collision]``.
         n_obs_slots: obstacles in the observation.
+        n_robot_slots: other robots in the observation, nearest first, 7 values per slot
+            (with the present flag); -1: every other robot in agent order, 6 values each
+            (``Scenario.n_robot_obs = None``).
         pose: ``(E, n, 3)`` state, updated in place.
         wheels: ``(E, n, 2)`` state, the applied wheels (set to 0 when not ``do_step``).
         obs: ``(E, n, obs_size)`` float32 observations.
@@ -253,6 +257,8 @@ def batch_step(
     trig = np.empty((n, 2))
     clr = np.empty(m)
     order = np.empty(m, dtype=np.int64)
+    rd = np.empty(max(n - 1, 0))  # distances to the other robots, in agent order
+    rorder = np.empty(max(n - 1, 0), dtype=np.int64)
     obs_c = obs_c0
     obs_v = obs_v0
     if moving:  # written below: not the caller's arrays
@@ -318,11 +324,14 @@ def batch_step(
             err2 = ex * ex + ey * ey
             # nearest robot
             dmin = np.inf
+            jj = 0
             for j in range(n):
                 if j != i:
                     dx = pose[k, j, 0] - x
                     dy = pose[k, j, 1] - y
                     dd = math.sqrt(dx * dx + dy * dy)
+                    rd[jj] = dd
+                    jj += 1
                     if dd < dmin:
                         dmin = dd
             # obstacles
@@ -360,15 +369,39 @@ def batch_step(
                 obs[k, i, p] = lt[i, LEADER_COLS + 2 * kk] - x
                 obs[k, i, p + _U(1)] = lt[i, LEADER_COLS + 2 * kk + 1] - y
                 p += _U(2)
-            for j in range(n):
-                if j != i:
+            if n_robot_slots < 0:  # every other robot, in agent order
+                for j in range(n):
+                    if j != i:
+                        obs[k, i, p] = pose[k, j, 0] - x
+                        obs[k, i, p + _U(1)] = pose[k, j, 1] - y
+                        obs[k, i, p + _U(2)] = trig[j, 0]
+                        obs[k, i, p + _U(3)] = trig[j, 1]
+                        obs[k, i, p + _U(4)] = vel[j, 0] * trig[j, 0]
+                        obs[k, i, p + _U(5)] = vel[j, 0] * trig[j, 1]
+                        p += _U(6)
+            else:  # the nearest ones by centre distance (stable: ties in agent order)
+                n_rs = min(n_robot_slots, n - 1)
+                if n_rs > 0:
+                    if n - 1 <= _SMALL_SORT:
+                        _insertion_argsort(rd, rorder)
+                    else:
+                        rorder[:] = np.argsort(rd, kind="mergesort")
+                for s in range(n_rs):
+                    jo = rorder[s]  # index among the others: skip i
+                    if jo >= i:
+                        jo += 1
+                    j = _U(jo)
                     obs[k, i, p] = pose[k, j, 0] - x
                     obs[k, i, p + _U(1)] = pose[k, j, 1] - y
                     obs[k, i, p + _U(2)] = trig[j, 0]
                     obs[k, i, p + _U(3)] = trig[j, 1]
                     obs[k, i, p + _U(4)] = vel[j, 0] * trig[j, 0]
                     obs[k, i, p + _U(5)] = vel[j, 0] * trig[j, 1]
-                    p += _U(6)
+                    obs[k, i, p + _U(6)] = 1.0
+                    p += _U(7)
+                for _ in range(7 * (n_robot_slots - n_rs)):  # the empty robot slots
+                    obs[k, i, p] = 0.0
+                    p += _U(1)
             # nearest obstacles by clearance (selection; m is small)
             n_slots = min(n_obs_slots, m)
             if n_slots > 0:
@@ -411,7 +444,20 @@ def batch_step(
 
 @njit(cache=True)
 def env_step_kernel(
-    pose, req, do_step, t, lead, look_t, obs_c, obs_v, obs_r, robot, weights, n_obs_slots, obs_size
+    pose,
+    req,
+    do_step,
+    t,
+    lead,
+    look_t,
+    obs_c,
+    obs_v,
+    obs_r,
+    robot,
+    weights,
+    n_obs_slots,
+    n_robot_slots,
+    obs_size,
 ):
     """Advance (if ``do_step``) and observe.
 
@@ -428,6 +474,7 @@ def env_step_kernel(
         robot: ``[wheel_base, radius, vmax, omax, dt, safety_distance, obstacle_margin]``.
         weights: ``[tracking, effort, proximity, collision]``.
         n_obs_slots: obstacles in the observation.
+        n_robot_slots: other robots in the observation (-1: all, see :func:`batch_step`).
         obs_size: observation length.
 
     Returns:
@@ -478,6 +525,7 @@ def env_step_kernel(
         robot,
         weights,
         n_obs_slots,
+        n_robot_slots,
         p3,
         wheels,
         obs,
@@ -519,6 +567,7 @@ def vec_step_kernel(  # noqa: D417 (the arguments are batch_step's)
     robot,
     weights,
     n_obs_slots,
+    n_robot_slots,
     pose,
     wheels,
     obs,
@@ -554,6 +603,7 @@ def vec_step_kernel(  # noqa: D417 (the arguments are batch_step's)
         robot,
         weights,
         n_obs_slots,
+        n_robot_slots,
         pose,
         wheels,
         obs,
@@ -588,6 +638,7 @@ def vec_step_kernel_threaded(  # noqa: D417 (the other arguments are batch_step'
     robot,
     weights,
     n_obs_slots,
+    n_robot_slots,
     pose,
     wheels,
     obs,
@@ -634,6 +685,7 @@ def vec_step_kernel_threaded(  # noqa: D417 (the other arguments are batch_step'
                 robot,
                 weights,
                 n_obs_slots,
+                n_robot_slots,
                 pose,
                 wheels,
                 obs,

@@ -261,16 +261,27 @@ class DisturbanceChannel:
         f[:, sl["pose"]] = np.column_stack([own[:, :2], np.cos(own[:, 2]), np.sin(own[:, 2])])
         f[:, sl["leader_rel"]] -= shift
         f[:, sl["lookahead"]] -= np.tile(shift, L.shapes["lookahead"][0])
-        if n > 1:
+        slots = self.scenario.n_robot_obs
+        if n > 1 and slots != 0:
             idx = self._others_idx
+            if slots is not None:  # the kernel's choice: the nearest by the true distance
+                d = pose[idx, :2] - pose[:, None, :2]
+                near = np.argsort(np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]),
+                                  axis=1, kind="stable")
+                idx = np.take_along_axis(idx, near, axis=1)[:, :slots]
             rows = np.arange(n)[:, None]
-            oj = others[rows, idx]  # (n, n-1, 3)
+            oj = others[rows, idx]  # (n, n-1 or the slots in use, 3)
             vj = self._held_vel[rows, idx]
             th = self._held_pose[rows, idx, 2]
             blk = np.stack([oj[..., 0] - own[:, None, 0], oj[..., 1] - own[:, None, 1],
                             np.cos(oj[..., 2]), np.sin(oj[..., 2]),
                             vj[..., 0] * np.cos(th), vj[..., 0] * np.sin(th)], axis=-1)
-            f[:, sl["others"]] = blk.reshape(n, -1)
+            if slots is None:
+                f[:, sl["others"]] = blk.reshape(n, -1)
+            else:  # present flags and padding stay as the kernel wrote them
+                ot = f[:, sl["others"]].reshape(n, slots, 7)
+                ot[:, : blk.shape[1], :6] = blk
+                f[:, sl["others"]] = ot.reshape(n, -1)
         m, width = L.shapes["obstacles"]
         if m:
             # per slot dx, dy, vx, vy, radius, present: shift the offsets, padding stays zero
@@ -324,7 +335,9 @@ class RobotTrackingEnv(ParallelEnv):
     ## Observation Space
     Per agent a float32 ``Box`` of length ``ObservationLayout(scenario).size`` (37 for the paper
     scenario); the named layout is documented in :mod:`robotenv.observations` and
-    :meth:`decode_observation` splits a vector into its fields.
+    :meth:`decode_observation` splits a vector into its fields. ``Scenario.n_robot_obs = R``
+    replaces the block of every other robot by the R nearest ones (padded, with a present
+    flag), so that scenarios with different numbers of robots give vectors of one size.
 
     ## Rewards
     ``reward_i = -(w_track * |e_i|^2 + w_effort * |u_i|^2 + w_prox * prox_i + w_coll * coll_i)``
@@ -348,7 +361,8 @@ class RobotTrackingEnv(ParallelEnv):
     [m/s]), additive actuation noise, the physical wheel-speed limit, and the motion with the
     true wheel base ``wheel_base_factor * robot.wheel_base``. The observation is computed from
     the *observed* values: the own pose plus noise (every field relative to the own position
-    shifts with it; the nearest obstacles are still chosen by the true distance), and for each
+    shifts with it; the nearest obstacles, and with ``n_robot_obs`` the nearest robots, are still
+    chosen by the true distance), and for each
     other robot the last received pose and velocity plus noise. A message about robot ``j``
     carries its state of ``delay_steps`` steps ago (the start state before that) and is lost
     with probability ``drop_prob`` per step and (observer, robot) pair; the last received one
@@ -435,6 +449,8 @@ class RobotTrackingEnv(ParallelEnv):
         self._obs_v = np.zeros_like(self._obs_c)
         self._obs_r = self._motion.radius
         self._look_t = sc.lookahead_dt * np.arange(1, sc.n_lookahead + 1)
+        self._robot_slots = -1 if sc.n_robot_obs is None else int(sc.n_robot_obs)
+        """The kernel's ``n_robot_slots`` (-1: every other robot, in agent order)."""
         rb = sc.robot
         self._robot_row = np.array(
             [
@@ -627,6 +643,7 @@ class RobotTrackingEnv(ParallelEnv):
             robot_row,
             self._weight_row,
             sc.n_obstacle_obs,
+            self._robot_slots,
             self.layout.size,
         )
         self._pose = pose

@@ -8,7 +8,8 @@ velocities, and the nearest obstacles with their velocities.
 With :class:`~robotenv.scenario.Disturbances` on, every field is computed from what the robot
 observes (its noisy own pose; the last received, noisy poses of the others), not the truth.
 
-For robot ``i`` with ``n`` robots, ``K = scenario.n_lookahead`` and ``M = scenario.n_obstacle_obs``:
+For robot ``i`` with ``n`` robots, ``K = scenario.n_lookahead``, ``M = scenario.n_obstacle_obs``
+and ``R = scenario.n_robot_obs``:
 
 =====================  ==========  =============================================================
 field                  size        meaning [unit]
@@ -22,9 +23,13 @@ field                  size        meaning [unit]
 ``leader_vel``         2           own leader's velocity [m/s]
 ``lookahead``          2K          leader position at ``t + k * lookahead_dt`` (k = 1..K)
                                    minus own position [m]
-``others``             6(n-1)      for every other robot j (in agent order, skipping i):
-                                   x_j - x, y_j - y [m], cos, sin of theta_j, velocity
-                                   vx_j, vy_j [m/s]
+``others``             6(n-1)      ``R = None`` (default): for every other robot j (in agent
+                                   order, skipping i): x_j - x, y_j - y [m], cos, sin of
+                                   theta_j, velocity vx_j, vy_j [m/s]
+                       or 7R       ``R`` an int: the R nearest other robots by centre distance
+                                   (nearest first, ties in agent order), each the six values
+                                   above and present (1) or padding (0, with every field 0);
+                                   the same size for any number of robots
 ``obstacles``          6M          nearest obstacles by clearance (at their current centres):
                                    centre minus own position (dx, dy) [m], the obstacle's
                                    velocity (vx, vy) [m/s] (0 for static ones), radius [m],
@@ -49,12 +54,13 @@ class ObservationLayout:
     Example:
         >>> layout = ObservationLayout(scenario)
         >>> fields = layout.decode(obs)           # dict of named arrays
-        >>> fields["others"].shape                # (n - 1, 6)
+        >>> fields["others"].shape                # (n - 1, 6), or (R, 7) with n_robot_obs = R
         >>> fields["obstacles"].shape             # (M, 6): dx, dy, vx, vy, radius, present
     """
 
     def __init__(self, scenario: Scenario):
         n, k, m = scenario.n_robots, scenario.n_lookahead, scenario.n_obstacle_obs
+        r = scenario.n_robot_obs
         self.shapes: dict[str, tuple[int, ...]] = {
             "pose": (4,),
             "velocity": (2,),
@@ -63,7 +69,7 @@ class ObservationLayout:
             "leader_rel": (2,),
             "leader_vel": (2,),
             "lookahead": (k, 2),
-            "others": (n - 1, 6),
+            "others": (n - 1, 6) if r is None else (r, 7),
             "obstacles": (m, 6),
         }
         self.slices: dict[str, slice] = {}

@@ -73,7 +73,8 @@ MAX_STEPS = 10**7
 MAX_RECORD_BYTES = 4 * 2**30
 """Largest estimated episode record accepted [bytes] (see :func:`record_bytes`)."""
 MAX_SLOTS = 1000
-"""Upper bound of ``n_lookahead`` and ``n_obstacle_obs`` (each costs observation entries)."""
+"""Upper bound of ``n_lookahead``, ``n_obstacle_obs`` and ``n_robot_obs`` (each costs observation
+entries)."""
 
 
 def record_bytes(n_robots: int, max_steps: int) -> int:
@@ -472,6 +473,9 @@ class Scenario:
     """Reward weights."""
     n_obstacle_obs: int = 2
     """Number of nearest obstacles in each observation (padded when fewer)."""
+    n_robot_obs: int | None = None
+    """Number of nearest other robots in each observation, padded when fewer (``None``: every
+    other robot in agent order, without a present flag; see :mod:`robotenv.observations`)."""
     n_lookahead: int = 3
     """Number of future reference points in each observation."""
     lookahead_dt: float = 0.5
@@ -534,6 +538,12 @@ class Scenario:
         _check_int("Scenario", "max_steps", self.max_steps, 1)
         _check_int("Scenario", "n_obstacle_obs", self.n_obstacle_obs, 0, MAX_SLOTS)
         _check_int("Scenario", "n_lookahead", self.n_lookahead, 0, MAX_SLOTS)
+        if self.n_robot_obs is not None and not (
+            is_int(self.n_robot_obs) and 0 <= self.n_robot_obs <= MAX_SLOTS
+        ):
+            rule = f"None (every other robot) or an int in [0, {MAX_SLOTS}]"
+            expected = f"an integer in [0, {MAX_SLOTS}] (leave the key out for every robot)"
+            raise FieldError("Scenario", "n_robot_obs", rule, expected, self.n_robot_obs)
         _check_nonneg("Scenario", "obstacle_margin", self.obstacle_margin)
         _check_finite("Scenario", "safety_distance", self.safety_distance)
         if self.safety_distance < 2 * self.robot.radius:
@@ -603,6 +613,8 @@ class Scenario:
         }
         d["robot"] = dataclasses.asdict(self.robot)
         d["weights"] = dataclasses.asdict(self.weights)
+        if self.n_robot_obs is None:  # TOML has no null: absent means None (files stay as before)
+            del d["n_robot_obs"]
         if self.disturbances != Disturbances():  # files of undisturbed scenarios stay as before
             d["disturbances"] = dataclasses.asdict(self.disturbances)
         d["robots"] = [
@@ -749,6 +761,7 @@ FILE_DEFAULTS: dict[str, str] = {
     "obstacle_margin": "0.05 m",
     "weights": "RewardWeights(): tracking 1, effort 0.01, proximity 1, collision 10",
     "n_obstacle_obs": "2",
+    "n_robot_obs": "every other robot, in agent order (no present flag)",
     "n_lookahead": "3",
     "lookahead_dt": "0.5 s",
     "disturbances": "Disturbances(): all off",

@@ -321,6 +321,7 @@ class VectorRobotEnv:
             robot_row,
             env._weight_row,
             self.scenario.n_obstacle_obs,
+            env._robot_slots,
             self._pose,
             self._wheels,
             *self._out,

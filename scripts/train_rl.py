@@ -44,7 +44,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     d = TrainConfig()
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--algo", choices=ALGOS, default=d.algo)
-    p.add_argument("--scenario", default=d.scenario, help="preset name or .toml path")
+    p.add_argument(
+        "--scenario",
+        default=d.scenario,
+        help="preset, suite name or .toml path; several at once for one policy: a suite split "
+        "(suite:v1/train) or a comma-separated list (needs --n-robot-obs when their numbers "
+        "of robots differ)",
+    )
+    p.add_argument(
+        "--n-robot-obs",
+        type=int,
+        default=d.n_robot_obs,
+        help="observe the K nearest other robots in padded slots (Scenario.n_robot_obs) in "
+        "every training scenario (default: each scenario's own layout)",
+    )
+    p.add_argument(
+        "--n-obstacle-obs",
+        type=int,
+        default=d.n_obstacle_obs,
+        help="obstacle slots of every training scenario (default: each scenario's own)",
+    )
     p.add_argument("--timesteps", type=int, default=d.timesteps, help="robot steps in total")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--out", default=d.out, help="output folder")
@@ -146,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
             reward=a.reward,
             shaping=shaping,
             observation=a.observation,
+            n_robot_obs=a.n_robot_obs,
+            n_obstacle_obs=a.n_obstacle_obs,
             collision_mode=a.collision_mode,
             route=a.route,
             hyperparams=dict(a.hp),
@@ -163,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         if a.eval_episodes < 0:
             raise ValueError(f"--eval-episodes must be >= 0, got {a.eval_episodes}")
+        if a.eval_episodes and len(config.scenarios) > 1:
+            raise ValueError(
+                "--eval-episodes evaluates one scenario; for several use scripts/evaluate.py "
+                "--suite VERSION:SPLIT --model PATH"
+            )
         check_output_dir(config.out)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -170,14 +196,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from agents.rl.train import train
 
+    scenarios = config.scenarios
     print(
-        f"training {config.name}: {config.timesteps} timesteps, {config.n_envs} env copies, "
-        f"reward={config.reward}, randomize={config.randomize}, route={config.route}"
+        f"training {config.name}: {config.timesteps} timesteps, {config.n_envs} env copies"
+        + (f" of each of {len(scenarios)} scenarios" if len(scenarios) > 1 else "")
+        + f", reward={config.reward}, randomize={config.randomize}, route={config.route}"
     )
     if config.algo == "ppo":
-        import robotenv
-
-        n_rob = robotenv.get_scenario(config.scenario).n_robots
+        n_rob = sum(sc.n_robots for sc in scenarios)
         rollout = config.n_envs * n_rob * int(config.algo_kwargs["n_steps"])
         if config.timesteps % rollout:
             print(
@@ -210,12 +236,12 @@ def main(argv: list[str] | None = None) -> int:
         import agents
         from agents.rl.evaluation import rollout, summarize
 
-        ctrl = agents.make(config.algo, config.scenario, model=str(result.model_path))
+        ctrl = agents.make(config.algo, scenarios[0], model=str(result.model_path))
         seeds = range(a.eval_episodes)
         for label, opts in (("nominal start", {}), ("randomized start", config.reset_options)):
             if label == "randomized start" and not opts:
                 continue
-            s = summarize(rollout(ctrl, config.scenario, seeds, reset_options=opts))
+            s = summarize(rollout(ctrl, scenarios[0], seeds, reset_options=opts))
             print(
                 f"evaluation ({label}, {s['episodes']} episodes): "
                 f"steady-state RMSE {s['steady_rmse']:.4f} m, "

@@ -11,13 +11,18 @@ field               size        meaning
 leader_rel          2           own leader minus own position [m]
 leader_vel          2           own leader's velocity [m/s]
 lookahead           2K          future leader points minus own position [m]
-others              4(n-1)      per other robot: relative position [m], velocity [m/s]
+others              4(n-1)      per other robot (or per slot, 4R with ``n_robot_obs = R``):
+                                relative position [m], velocity [m/s] (0: padding)
 obstacles           2M          nearest obstacles' centres minus own position [m] (0: padding)
 obstacle_vel        2M          nearest obstacles' velocities [m/s] (0: static or padding)
 ==================  ==========  ===============================================================
 
 The same function serves training (:class:`BodyFrameWrapper`) and the controllers
 (:class:`agents.rl.policy.RLPolicy`), so both see the same vectors.
+
+:class:`ObservationAdapter` re-lays an observation out for a policy trained with other slot
+counts (``Scenario.n_robot_obs``, ``n_obstacle_obs``): a policy trained on the nearest robots of
+several scenarios then acts in any scenario's env, whatever its own layout.
 """
 
 from __future__ import annotations
@@ -30,7 +35,13 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from robotenv.observations import ObservationLayout
 
-__all__ = ["OBSERVATIONS", "BodyFrameWrapper", "add_body_frame", "feature_size"]
+__all__ = [
+    "OBSERVATIONS",
+    "BodyFrameWrapper",
+    "ObservationAdapter",
+    "add_body_frame",
+    "feature_size",
+]
 
 OBSERVATIONS = ("env", "body")
 """``"env"``: the env's vector as is; ``"body"``: with :func:`add_body_frame`'s fields."""
@@ -62,7 +73,7 @@ def add_body_frame(obs: np.ndarray, layout: ObservationLayout) -> np.ndarray:
     f = layout.decode(obs)
     lead = obs.shape[:-1]
     c, s = f["pose"][..., 2], f["pose"][..., 3]
-    others = f["others"]  # (..., n-1, 6): dx, dy, cos, sin, vx, vy
+    others = f["others"]  # (..., n-1, 6) dx, dy, cos, sin, vx, vy (or (..., R, 7): + present)
     vecs = np.concatenate(
         [
             f["leader_rel"][..., None, :],
@@ -107,3 +118,85 @@ class BodyFrameWrapper(BaseParallelWrapper):
     def step(self, actions: dict[str, Any]):  # noqa: D102
         obs, rewards, terms, truncs, infos = self.env.step(actions)
         return self._convert(obs), rewards, terms, truncs, infos
+
+
+class ObservationAdapter:
+    """Observations of one layout as another layout of the same scenario would give them.
+
+    ``source`` is the env's layout, ``target`` the policy's: the same scenario with other
+    ``n_robot_obs`` / ``n_obstacle_obs``. The other robots: every other robot (``None``) becomes
+    the R nearest by centre distance, padded, as the env's kernel lays them out (ties in agent
+    order; the distances here come from the float32 offsets, the env's from float64 poses, so
+    robots equidistant to within float32 rounding may swap slots); R' slots become the first R.
+    The obstacles: the first M of the source's M' slots (both are nearest first), padded.
+    What the source does not hold is refused (``ValueError``): more robot or obstacle slots
+    than it has when the scenario has more robots or obstacles than it shows, or every robot
+    in agent order from slots.
+
+    Args:
+        source: the layout of the observations given to :meth:`__call__`.
+        target: the layout to produce.
+        scenario: the scenario (its numbers of robots and obstacles).
+    """
+
+    def __init__(self, source: ObservationLayout, target: ObservationLayout, scenario: Any):
+        self.source, self.target = source, target
+        for name, shape in target.shapes.items():
+            if name not in ("others", "obstacles") and source.shapes[name] != shape:
+                raise ValueError(
+                    f"observation field {name!r} has shape {source.shapes[name]} in the env, "
+                    f"{shape} in the policy: only the robot and obstacle slots can be adapted"
+                )
+        n_others = scenario.n_robots - 1
+        (rs, ws), (rt, wt) = source.shapes["others"], target.shapes["others"]
+        if wt == 6 and (ws != 6 or rs != rt):
+            raise ValueError(
+                "the policy takes every other robot in agent order (n_robot_obs = None); the "
+                f"env gives {rs} nearest-robot slots: build the env with n_robot_obs = None"
+            )
+        if wt == 7 and ws == 7 and rt > rs and n_others > rs:
+            raise ValueError(
+                f"the policy takes the {rt} nearest robots, the env shows {rs} of "
+                f"{n_others}: build the env with n_robot_obs >= {min(rt, n_others)}"
+            )
+        (ms, _), (mt, _) = source.shapes["obstacles"], target.shapes["obstacles"]
+        n_obst = len(scenario.obstacles)
+        if mt > ms and n_obst > ms:
+            raise ValueError(
+                f"the policy takes the {mt} nearest obstacles, the env shows {ms} of {n_obst}: "
+                f"build the env with n_obstacle_obs >= {min(mt, n_obst)}"
+            )
+        self.identity = source.shapes == target.shapes
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """``(..., source.size)`` -> ``(..., target.size)`` float32."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.identity:
+            return obs
+        f = self.source.decode(obs)
+        lead = obs.shape[:-1]
+        fields = {k: v for k, v in f.items() if k not in ("others", "obstacles")}
+        rt, wt = self.target.shapes["others"]
+        oth = f["others"]
+        if wt == 7:
+            if oth.shape[-1] == 6:  # every other robot, in agent order: sort by distance
+                d = np.hypot(oth[..., 0].astype(np.float64), oth[..., 1].astype(np.float64))
+                order = np.argsort(d, axis=-1, kind="stable")
+                oth = np.take_along_axis(oth, order[..., None], axis=-2)
+                oth = np.concatenate([oth, np.ones((*oth.shape[:-1], 1), np.float32)], axis=-1)
+            oth = _fit_slots(oth, rt)
+        fields["others"] = oth
+        fields["obstacles"] = _fit_slots(f["obstacles"], self.target.shapes["obstacles"][0])
+        out = np.empty((*lead, self.target.size), dtype=np.float32)
+        for name, sl in self.target.slices.items():
+            out[..., sl] = fields[name].reshape(*lead, -1)
+        return out
+
+
+def _fit_slots(rows: np.ndarray, k: int) -> np.ndarray:
+    """The first ``k`` slots of ``rows (..., r, w)``, padded with zero rows up to ``k``."""
+    r = rows.shape[-2]
+    if r >= k:
+        return rows[..., :k, :]
+    pad = np.zeros((*rows.shape[:-2], k - r, rows.shape[-1]), dtype=rows.dtype)
+    return np.concatenate([rows, pad], axis=-2)

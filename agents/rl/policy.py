@@ -22,8 +22,9 @@ import numpy as np
 
 from agents.base import Controller, StepResult
 from agents.rl._deps import require
-from agents.rl.features import OBSERVATIONS, add_body_frame, feature_size
+from agents.rl.features import OBSERVATIONS, ObservationAdapter, add_body_frame, feature_size
 from robotenv.dynamics import saturate
+from robotenv.observations import ObservationLayout
 from robotenv.scenario import Scenario
 
 __all__ = ["PPOPolicy", "RLPolicy", "SACPolicy", "TD3Policy", "model_paths"]
@@ -54,7 +55,9 @@ class RLPolicy(Controller):
 
     Args:
         scenario: the scenario the controller acts in (its observation size must match the
-            model's).
+            model's, after re-laying out the robot and obstacle slots to the counts the run's
+            JSON records, ``config.n_robot_obs`` / ``n_obstacle_obs``: see
+            :class:`~agents.rl.features.ObservationAdapter`).
         model: path of the saved model (``.zip``; the suffix may be left out).
         seed: unused by a deterministic policy; accepted for the common interface.
         vecnormalize: path of the ``VecNormalize`` statistics; default ``<model>.vecnormalize.pkl``
@@ -112,14 +115,25 @@ class RLPolicy(Controller):
             json.loads(json_path.read_text()) if json_path.is_file() else {}
         )
         obs_shape = self.model.observation_space.shape
+        config = self.metadata.get("config", {})
+        # the slot counts the policy was trained with (train's n_robot_obs, n_obstacle_obs):
+        # the env's observations are re-laid out to them
+        override = {
+            k: config[k] for k in ("n_robot_obs", "n_obstacle_obs") if config.get(k) is not None
+        }
+        self.policy_layout = (
+            ObservationLayout(self.scenario.replace(**override)) if override else self.layout
+        )
+        """The layout of the observations the policy was trained on."""
+        self._adapt = ObservationAdapter(self.layout, self.policy_layout, self.scenario)
         # the policy's input: from the run's config, else told apart by its length
-        observation = self.metadata.get("config", {}).get("observation")
+        observation = config.get("observation")
         if observation is None:
             observation = next(
                 (o for o in OBSERVATIONS if (feature_size(self.layout, o),) == obs_shape), "env"
             )
         self.observation = observation
-        expected = (feature_size(self.layout, observation),)
+        expected = (feature_size(self.policy_layout, observation),)
         if obs_shape != expected:
             raise ValueError(
                 f"model {str(zip_path)!r} takes observations of shape {obs_shape}, scenario "
@@ -163,8 +177,9 @@ class RLPolicy(Controller):
         t0 = time.perf_counter()
         self.check_inputs(observations, infos)
         obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
+        obs = self._adapt(obs)
         if self.observation == "body":
-            obs = add_body_frame(obs, self.layout)
+            obs = add_body_frame(obs, self.policy_layout)
         if self._normalizer is not None:
             obs = self._normalizer.normalize_obs(obs).astype(np.float32)
         actions, _ = self.model.predict(obs, deterministic=self.deterministic)

@@ -36,7 +36,8 @@ from typing import Any, NamedTuple
 from agents.rl._deps import require, versions
 from agents.rl.policy import model_paths
 from agents.rl.rewards import ShapedReward
-from robotenv.scenario import get_scenario
+from robotenv.observations import ObservationLayout
+from robotenv.scenario import Scenario, get_scenario
 
 __all__ = [
     "ALGOS",
@@ -49,6 +50,7 @@ __all__ = [
     "model_paths",
     "plot_learning_curve",
     "train",
+    "training_scenarios",
 ]
 
 ALGOS = ("ppo", "sac", "td3")
@@ -190,7 +192,9 @@ class TrainConfig:
     algo: str = "ppo"
     """``"ppo"``, ``"sac"`` or ``"td3"``."""
     scenario: str = "paper-fast"
-    """Preset name or TOML path."""
+    """Preset name, suite name or TOML path; or several scenarios trained at once by one
+    policy: a suite split (``"suite:v1/train"``) or a comma-separated list of names (see
+    :func:`training_scenarios`)."""
     timesteps: int = 7_000_000
     """SB3 timesteps: one per robot per env step (the default takes ~25 min on 2 cores)."""
     seed: int = 0
@@ -215,6 +219,11 @@ class TrainConfig:
     """Weights of the shaped reward."""
     observation: str = "body"
     """Policy input: ``"env"`` (the env's vector) or ``"body"`` (plus body-frame features)."""
+    n_robot_obs: int | None = None
+    """Set ``Scenario.n_robot_obs`` (the nearest other robots, in padded slots) of every training
+    scenario (``None``: each scenario's own); several scenarios need one observation size."""
+    n_obstacle_obs: int | None = None
+    """Set ``Scenario.n_obstacle_obs`` of every training scenario (``None``: each one's own)."""
     collision_mode: str = "terminate"
     """Env collision mode during training."""
     route: str = "vector"
@@ -305,12 +314,26 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.hyperparams must be a dict, got {self.hyperparams!r}")
         _check_device(self.device)
         check_hyperparams(self.algo, self.hyperparams)
-        get_scenario(self.scenario)  # fails on an unknown preset or file
+        scenarios = self.scenarios  # fails on an unknown name, a bad override, mixed sizes
+        if len(scenarios) > 1 and self.route != "vector":
+            raise ValueError(
+                f"TrainConfig.route must be 'vector' to train on several scenarios "
+                f"({len(scenarios)} in {self.scenario!r}), got {self.route!r}"
+            )
+
+    @property
+    def scenarios(self) -> list[Scenario]:
+        """The training scenarios, with the observation override applied."""
+        return training_scenarios(
+            self.scenario, n_robot_obs=self.n_robot_obs, n_obstacle_obs=self.n_obstacle_obs
+        )
 
     @property
     def name(self) -> str:
         """File stem of the outputs (the scenario name made safe: it stays inside ``out``)."""
-        return f"{self.algo}_{safe_stem(get_scenario(self.scenario).name)}_s{self.seed}"
+        scenarios = self.scenarios
+        label = scenarios[0].name if len(scenarios) == 1 else self.scenario
+        return f"{self.algo}_{safe_stem(label)}_s{self.seed}"
 
     @property
     def reset_options(self) -> dict[str, float]:
@@ -337,6 +360,60 @@ class TrainConfig:
         return d
 
 
+_SPLIT = re.compile(r"suite:([^/,]+)/([^/,]+)")
+
+
+def training_scenarios(
+    spec: str, *, n_robot_obs: int | None = None, n_obstacle_obs: int | None = None
+) -> list[Scenario]:
+    """The scenarios of ``spec``, each with the given observation slot counts.
+
+    ``spec`` is one name (preset, ``"suite:v1/train/3"``, TOML path), a whole suite split
+    (``"suite:v1/train"``) or a comma-separated list of those. With more than one scenario
+    their observations (and action limits) must have one size, which ``n_robot_obs`` gives
+    scenarios with different numbers of robots; ``ValueError`` otherwise, naming the sizes.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"TrainConfig.scenario must be a non-empty string, got {spec!r}")
+    from robotenv.suite import suite
+
+    out: list[Scenario] = []
+    for item in (x.strip() for x in spec.split(",")):
+        if not item:
+            raise ValueError(f"TrainConfig.scenario: an empty name in {spec!r}")
+        m = _SPLIT.fullmatch(item)
+        out.extend(suite(m.group(1), split=m.group(2)) if m else [get_scenario(item)])
+    change: dict[str, Any] = {}
+    if n_robot_obs is not None:
+        change["n_robot_obs"] = n_robot_obs
+    if n_obstacle_obs is not None:
+        change["n_obstacle_obs"] = n_obstacle_obs
+    if change:
+        try:
+            out = [sc.replace(**change) for sc in out]
+        except ValueError as exc:
+            raise ValueError(f"TrainConfig.n_robot_obs / n_obstacle_obs: {exc}") from None
+    sizes = {sc.name: ObservationLayout(sc).size for sc in out}
+    if len(set(sizes.values())) > 1:
+        by_size: dict[int, list[str]] = {}
+        for name, size in sizes.items():
+            by_size.setdefault(size, []).append(name)
+        shown = "; ".join(f"{size}: {', '.join(names[:3])}{' ...' if len(names) > 3 else ''}"
+                          for size, names in sorted(by_size.items()))
+        raise ValueError(
+            f"TrainConfig.scenario {spec!r}: the scenarios give observations of different sizes "
+            f"({shown}); set n_robot_obs (e.g. 3: the nearest robots in padded slots) and "
+            "n_obstacle_obs so that they match"
+        )
+    vmax = {sc.robot.max_wheel_speed for sc in out}
+    if len(vmax) > 1:
+        raise ValueError(
+            f"TrainConfig.scenario {spec!r}: the robots' max_wheel_speed differs between the "
+            f"scenarios ({sorted(vmax)}): one policy needs one action space"
+        )
+    return out
+
+
 class TrainResult(NamedTuple):
     """Paths and timings of a finished run."""
 
@@ -355,7 +432,8 @@ class TrainResult(NamedTuple):
     steps_per_second: float
     """``timesteps / wall_time``."""
     env_steps_per_second: float
-    """Parallel-env steps per second (``steps_per_second / n_robots``)."""
+    """Parallel-env steps per second (``steps_per_second / n_robots``; with several scenarios
+    ``n_robots`` is their mean)."""
     interrupted: str | None = None
     """``"SIGINT"`` or ``"SIGTERM"`` if a signal stopped the run (the model was saved)."""
 
@@ -492,7 +570,9 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     from agents.rl.vec_env import make_vec_env
 
     torch.set_num_threads(config.n_threads)
-    sc = get_scenario(config.scenario)
+    scenarios = config.scenarios
+    sc = scenarios[0]
+    many = len(scenarios) > 1
     out = Path(config.out)
     run_dir = out / config.name
     if run_dir.resolve().parent != out.resolve():
@@ -501,7 +581,7 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     model_path, vn_path, json_path = model_paths(out / config.name)
     shaping = config.shaping if config.reward == "shaped" else None
     env = make_vec_env(
-        sc,
+        scenarios,
         config.n_envs,
         seed=config.seed,
         reset_options=config.reset_options,
@@ -529,13 +609,14 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     best_dir = run_dir / "best"
     if config.eval_freq:
         eval_env = make_vec_env(
-            sc,
+            scenarios,
             1,
             seed=config.seed + 10_000,
             reset_options=config.reset_options,
             shaping=shaping,
             observation=config.observation,
             collision_mode=config.collision_mode,
+            **({"route": "vector"} if many else {}),
         )
         if config.normalize:
             eval_env = VecNormalize(
@@ -544,7 +625,11 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
         callbacks.append(
             MetricsEvalCallback(
                 eval_env,
-                n_eval_episodes=config.n_eval_episodes,
+                # several scenarios: every robot of every scenario once (SB3 spreads the
+                # episodes over the slots, and a smaller count would leave some out)
+                n_eval_episodes=max(config.n_eval_episodes, eval_env.num_envs)
+                if many
+                else config.n_eval_episodes,
                 eval_freq=max(config.eval_freq // env.num_envs, 1),
                 best_model_save_path=str(best_dir),
                 log_path=str(run_dir),
@@ -595,13 +680,17 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
         wall_time=wall,
         timesteps=done,
         steps_per_second=sps,
-        env_steps_per_second=sps / sc.n_robots,
+        env_steps_per_second=sps * len(scenarios) / sum(s.n_robots for s in scenarios),
         interrupted=interrupted,
     )
     meta = {
         "config": config.to_dict(),
-        "scenario": sc.to_dict(),
-        "n_robots": sc.n_robots,
+        **(
+            {"scenarios": [s.name for s in scenarios],
+             "n_robots": [s.n_robots for s in scenarios]}
+            if many
+            else {"scenario": sc.to_dict(), "n_robots": sc.n_robots}
+        ),
         "num_envs": env.num_envs,
         "versions": versions(),
         "wall_time_s": wall,

@@ -425,7 +425,7 @@ def _make_supersuit(
 
 
 def make_vec_env(
-    scenario: str | Scenario | None = "paper-fast",
+    scenario: str | Scenario | Sequence[str | Scenario] | None = "paper-fast",
     n_envs: int = 4,
     *,
     seed: int | None = None,
@@ -441,9 +441,14 @@ def make_vec_env(
     """Build the parameter-sharing vector env (see the module docstring for the two routes).
 
     Args:
-        scenario: preset name, TOML path or Scenario.
-        n_envs: copies of the parallel env; the vector has ``n_envs * n_robots`` slots.
-        seed: seed of the first reset (copy ``k`` gets ``seed + k``); ``None`` for entropy.
+        scenario: preset name, TOML path or Scenario; or a list of them (``"vector"`` route
+            only): one :class:`~agents.rl.vector.VectorVecEnv` of ``n_envs`` worlds per
+            scenario, concatenated by :class:`~agents.rl.vector.ConcatVecEnv` (their
+            observations must have one size: see ``Scenario.n_robot_obs``).
+        n_envs: copies of the parallel env (per scenario); the vector has
+            ``n_envs * n_robots`` slots (summed over the scenarios).
+        seed: seed of the first reset (copy ``k`` gets ``seed + k``, counting the copies of
+            all the scenarios in order); ``None`` for entropy.
         reset_options: env reset options applied at every reset (randomized starts).
         shaping: training reward, or ``None`` for the env's reward.
         observation: ``"env"`` or ``"body"`` (see :mod:`agents.rl.features`).
@@ -461,6 +466,34 @@ def make_vec_env(
     """
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+    if isinstance(scenario, (list, tuple)):
+        if not scenario:
+            raise ValueError("scenario: an empty list of scenarios")
+        if len(scenario) > 1 and route != "vector":
+            raise ValueError(
+                f"several scenarios train on the 'vector' route only, got route={route!r}"
+            )
+        if len(scenario) > 1:
+            from agents.rl.vector import ConcatVecEnv, VectorVecEnv
+
+            venv = ConcatVecEnv([
+                VectorVecEnv(
+                    get_scenario(s),
+                    n_envs,
+                    reset_options=reset_options,
+                    shaping=shaping,
+                    observation=observation,
+                    collision_mode=collision_mode,
+                    settle_time=settle_time,
+                )
+                for s in scenario
+            ])
+            venv.seed(seed)
+            if monitor:
+                vec_monitor = require("stable_baselines3.common.vec_env").VecMonitor
+                venv = vec_monitor(venv, filename=monitor_file, info_keywords=EPISODE_METRICS)
+            return venv
+        scenario = scenario[0]
     sc = get_scenario(scenario)
     if route in ("vector", "robotenv"):
         if route == "vector":

@@ -29,7 +29,7 @@ from agents.rl.rewards import ShapedReward
 from robotenv.scenario import Scenario, get_scenario
 from robotenv.vector import VectorRobotEnv
 
-__all__ = ["VectorVecEnv"]
+__all__ = ["ConcatVecEnv", "VectorVecEnv"]
 
 VecEnv = require("stable_baselines3.common.vec_env.base_vec_env").VecEnv
 
@@ -233,3 +233,119 @@ class VectorVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:  # noqa: D102
         return [False for _ in self._slots(indices)]
+
+
+class ConcatVecEnv(VecEnv):
+    """Several SB3 ``VecEnv`` with the same spaces as one: the slots of all, in order.
+
+    Trains one parameter-shared policy on several scenarios at once (one
+    :class:`VectorVecEnv` per scenario): slot ``offset_j + s`` is slot ``s`` of part ``j``.
+    Each part keeps its own episode lengths and automatic resets (a part's ``dones`` and
+    ``TimeLimit.truncated`` are its own), so scenarios of different lengths mix freely.
+    SuperSuit's ``concat_vec_envs_v1`` concatenates copies of one env and reports truncations
+    as plain ``dones`` through its SB3 wrapper; this keeps SB3's infos as the parts give them.
+
+    Args:
+        parts: the vector envs (at least one), with equal observation and action spaces.
+    """
+
+    def __init__(self, parts: Sequence[Any]):
+        parts = list(parts)
+        if not parts:
+            raise ValueError("ConcatVecEnv needs at least one vector env")
+        first = parts[0]
+        for j, p in enumerate(parts[1:], start=1):
+            if p.observation_space != first.observation_space:
+                raise ValueError(
+                    f"ConcatVecEnv: part {j} observes {p.observation_space}, part 0 "
+                    f"{first.observation_space}; give every scenario the same observation "
+                    "size (Scenario.n_robot_obs, n_obstacle_obs)"
+                )
+            if p.action_space != first.action_space:
+                raise ValueError(
+                    f"ConcatVecEnv: part {j} acts in {p.action_space}, part 0 in "
+                    f"{first.action_space} (the robots' wheel-speed limits differ)"
+                )
+        self.parts = parts
+        sizes = [p.num_envs for p in parts]
+        self._bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        super().__init__(int(self._bounds[-1]), first.observation_space, first.action_space)
+        self._actions: np.ndarray | None = None
+
+    def _split(self, j: int) -> slice:
+        return slice(int(self._bounds[j]), int(self._bounds[j + 1]))
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed part ``j`` with ``seed`` plus the number of worlds of the parts before it.
+
+        Every world of every part gets its own seed (as in one :class:`VectorVecEnv`, world
+        ``k`` of all the parts' worlds gets ``seed + k``).
+        """
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        out: list[int | None] = []
+        worlds = 0
+        for p in self.parts:
+            out.extend(p.seed(seed + worlds))
+            worlds += getattr(p, "n_copies", p.num_envs)
+        return out
+
+    def reset(self) -> np.ndarray:  # noqa: D102
+        for j, p in enumerate(self.parts):
+            opts = self._options[self._split(j)]
+            if any(opts):
+                p.set_options(opts)
+        obs = np.concatenate([p.reset() for p in self.parts])
+        self.reset_infos = [info for p in self.parts for info in p.reset_infos]
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:  # noqa: D102
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):  # noqa: D102
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        acts, self._actions = self._actions, None
+        results = [p.step(acts[self._split(j)]) for j, p in enumerate(self.parts)]
+        obs = np.concatenate([r[0] for r in results])
+        rewards = np.concatenate([r[1] for r in results])
+        dones = np.concatenate([r[2] for r in results])
+        infos = [info for r in results for info in r[3]]
+        return obs, rewards, dones, infos
+
+    def close(self) -> None:  # noqa: D102
+        for p in self.parts:
+            p.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:  # noqa: D102
+        return [None for _ in range(self.num_envs)]
+
+    def _where(self, indices: Any) -> list[tuple[int, int]]:
+        """(part, slot within the part) of each of ``indices``."""
+        out = []
+        for i in self._get_indices(indices):
+            j = int(np.searchsorted(self._bounds, i, side="right")) - 1
+            out.append((j, int(i - self._bounds[j])))
+        return out
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:  # noqa: D102
+        return [self.parts[j].get_attr(attr_name, s)[0] for j, s in self._where(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:  # noqa: D102
+        for j, s in self._where(indices):
+            self.parts[j].set_attr(attr_name, value, s)
+
+    def env_method(  # noqa: D102
+        self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
+    ) -> list[Any]:
+        return [
+            self.parts[j].env_method(method_name, *method_args, indices=s, **method_kwargs)[0]
+            for j, s in self._where(indices)
+        ]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:  # noqa: D102
+        return [
+            self.parts[j].env_is_wrapped(wrapper_class, s)[0] for j, s in self._where(indices)
+        ]

@@ -19,9 +19,13 @@ from pettingzoo.test import (
 import robotenv
 
 
-@pytest.mark.parametrize("scenario", ["paper-fast", "single", "ring-3"])
+@pytest.mark.parametrize("scenario", ["paper-fast", "single", "ring-3", "ring-4@R2"])
 def test_parallel_api(scenario):
-    parallel_api_test(robotenv.parallel_env(scenario=scenario), num_cycles=400)
+    name, _, slots = scenario.partition("@R")  # "@R2": the two nearest robots in fixed slots
+    sc = robotenv.get_scenario(name)
+    if slots:
+        sc = sc.replace(n_robot_obs=int(slots))
+    parallel_api_test(robotenv.parallel_env(scenario=sc), num_cycles=400)
 
 
 def test_aec_api():

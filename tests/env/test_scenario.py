@@ -48,6 +48,17 @@ def test_paper_preset_choices():
     assert fast.obstacles == sc.obstacles and fast.starts == sc.starts
 
 
+@pytest.mark.parametrize("slots", [None, 0, 3])
+def test_n_robot_obs_toml_round_trip(slots, tmp_path):
+    sc = get_scenario("ring-4").replace(n_robot_obs=slots)
+    path = tmp_path / "sc.toml"
+    sc.save(path)
+    assert load_scenario(path) == sc and sc.n_robot_obs == slots
+    # the default writes no key: files and scenario hashes of earlier scenarios stay the same
+    assert ("n_robot_obs" in sc.to_toml()) == (slots is not None)
+    assert sc.replace(n_robot_obs=None).to_toml() == get_scenario("ring-4").to_toml()
+
+
 def test_number_of_robots_is_a_parameter():
     env = robotenv.parallel_env(scenario="ring-4")
     obs, _ = env.reset(seed=0)
@@ -76,6 +87,11 @@ BAD = [
     (lambda: get_scenario("paper").replace(safety_distance=0.1), r"safety_distance must be >="),
     (lambda: get_scenario("no-such-preset"), r"unknown scenario 'no-such-preset'.*paper-fast"),
     (lambda: Scenario(leaders=()), r"at least one leader"),
+    (lambda: get_scenario("paper").replace(n_robot_obs=-1),
+     r"Scenario.n_robot_obs must be None \(every other robot\) or an int in \[0, 1000\], got -1"),
+    (lambda: get_scenario("paper").replace(n_robot_obs=2.0), r"Scenario.n_robot_obs must be None"),
+    (lambda: get_scenario("paper").replace(n_robot_obs=True), r"Scenario.n_robot_obs must be None"),
+    (lambda: get_scenario("paper").replace(n_robot_obs=1001), r"Scenario.n_robot_obs must be None"),
 ]
 
 
@@ -104,6 +120,11 @@ ROBOT = "[[robots]]\nstart = [0, 0, 0]\nleader = { w0 = 0.2 }\n"
         ("[[robots]]\nleader = { w0 = 1 }\n", r"robots\[0\].start is missing"),
         ("[[obstacles]]\nx = 0\ny = 0\n" + ROBOT, r"obstacles\[0\]: missing key\(s\) \['radius'\]"),
         ("dt = = 1\n", r"not valid TOML"),
+        (
+            "n_robot_obs = -2\n" + ROBOT,
+            r"bad.toml: n_robot_obs: expected an integer in \[0, 1000\] \(leave the key out",
+        ),
+        ("n_robot_obs = 1.5\n" + ROBOT, r"bad.toml: n_robot_obs: expected an integer"),
     ],
 )
 def test_malformed_toml(tmp_path, text, match):

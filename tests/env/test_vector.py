@@ -24,6 +24,14 @@ SAME_PHASES = {"start_noise": 0.1, "heading_noise": 0.5}  # worlds share the lea
 ACTUATION_ONLY = {**NOISE, "actuation_noise": 0.03, "wheel_accel_limit": 3.0}
 SENSING_ONLY = {**NOISE, "others_noise": 0.02, "drop_prob": 0.3, "delay_steps": 1}
 MOVING = "suite:v1/train/2"  # a line and a Lissajous obstacle, 3 robots
+CROWD = "suite:v1/train/13"  # 6 robots, 6 obstacles (one moving)
+
+
+def case_scenario(name):
+    """A test case's scenario; ``"<name>@R<k>"``: with ``n_robot_obs = k``."""
+    base, _, slots = name.partition("@R")
+    sc = tight_scenario() if base == "tight" else robotenv.get_scenario(base)
+    return sc.replace(n_robot_obs=int(slots)) if slots else sc
 
 
 def tight_scenario():
@@ -76,10 +84,15 @@ def _assert_world_equals(vinfo, k, single_infos, agents):
         ("tight", "terminate", 300, SAME_PHASES),
         (MOVING, "continue", 250, SAME_PHASES),
         ("paper-fast", "continue", 130, None),
+        # the nearest robots in fixed slots: all sorted, a selection, padding, sensing
+        (MOVING + "@R2", "continue", 250, NOISE),
+        (CROWD + "@R3", "terminate", 200, NOISE),
+        ("tight@R3", "terminate", 200, DISTURBED),
+        (CROWD + "@R3", "continue", 150, SENSING_ONLY),
     ],
 )
 def test_every_world_is_the_single_env_bit_for_bit(scenario, mode, steps, options):
-    sc = tight_scenario() if scenario == "tight" else robotenv.get_scenario(scenario)
+    sc = case_scenario(scenario)
     sc = sc.replace(max_steps=min(sc.max_steps, 120))
     if scenario == MOVING:
         assert any(not o.is_static for o in sc.obstacles)
@@ -333,11 +346,10 @@ def _all_arrays(out):
 @pytest.mark.parametrize(
     "scenario, mode, options",
     [("tight", "terminate", NOISE), (MOVING, "continue", SAME_PHASES),
-     ("paper-fast", "continue", DISTURBED)],
+     ("paper-fast", "continue", DISTURBED), (CROWD + "@R3", "continue", NOISE)],
 )
 def test_threads_give_the_bits_of_one_thread(scenario, mode, options):
-    sc = tight_scenario() if scenario == "tight" else robotenv.get_scenario(scenario)
-    sc = sc.replace(max_steps=40)
+    sc = case_scenario(scenario).replace(max_steps=40)
     E = 70  # over the threaded kernel's minimum, with automatic resets of a few worlds
     one = vector_env(E, scenario=sc, collision_mode=mode)
     two = vector_env(E, scenario=sc, collision_mode=mode, num_threads=2)
