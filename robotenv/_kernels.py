@@ -259,6 +259,7 @@ def batch_step(
     order = np.empty(m, dtype=np.int64)
     rd = np.empty(max(n - 1, 0))  # distances to the other robots, in agent order
     rorder = np.empty(max(n - 1, 0), dtype=np.int64)
+    slots_on = n_robot_slots >= 0
     obs_c = obs_c0
     obs_v = obs_v0
     if moving:  # written below: not the caller's arrays
@@ -330,8 +331,9 @@ def batch_step(
                     dx = pose[k, j, 0] - x
                     dy = pose[k, j, 1] - y
                     dd = math.sqrt(dx * dx + dy * dy)
-                    rd[jj] = dd
-                    jj += 1
+                    if slots_on:
+                        rd[jj] = dd
+                        jj += 1
                     if dd < dmin:
                         dmin = dd
             # obstacles
