@@ -59,8 +59,9 @@ EPISODE_METRICS = (
 )
 """Per-robot episode metrics: tracking RMSE over the episode and from ``settle_time`` on
 (default 10 % of the episode; NaN if the episode ended earlier) [m], 1 if the episode ended in
-a contact, smallest distance to another robot and smallest obstacle clearance seen [m], return
-in the env's own reward, length in steps."""
+a contact or the robot touched something during it (``collision_mode="continue"``), smallest
+distance to another robot and smallest obstacle clearance seen [m], return in the env's own
+reward, length in steps."""
 
 ROUTES = ("vector", "robotenv", "supersuit")
 RESET_OPTIONS = ("start_noise", "heading_noise", "phase_noise")
@@ -136,6 +137,7 @@ class _EpisodeStats:
         self.min_robot = np.full(n, np.inf)
         self.min_obstacle = np.full(n, np.inf)
         self.env_return = np.zeros(n)
+        self.contact = np.zeros(n, dtype=bool)
 
     def add(self, agents: Sequence[str], rewards: dict, infos: dict) -> None:
         self.steps += 1
@@ -150,13 +152,14 @@ class _EpisodeStats:
             self.min_robot[i] = min(self.min_robot[i], info["robot_distance"])
             self.min_obstacle[i] = min(self.min_obstacle[i], info["obstacle_clearance"])
             self.env_return[i] += info.get("env_reward", rewards[a])
+            self.contact[i] |= bool(info["robot_collision"] or info["obstacle_collision"])
 
     def summary(self, i: int, collided: bool) -> dict[str, float]:
         steady = math.sqrt(self.sq_steady[i] / self.n_steady) if self.n_steady else float("nan")
         return {
             "ep_tracking_rmse": math.sqrt(self.sq[i] / max(self.steps, 1)),
             "ep_steady_rmse": steady,
-            "ep_collision": float(collided),
+            "ep_collision": float(collided or self.contact[i]),
             "ep_min_robot_distance": float(self.min_robot[i]),
             "ep_min_obstacle_clearance": float(self.min_obstacle[i]),
             "ep_env_return": float(self.env_return[i]),

@@ -46,6 +46,7 @@ class _BatchStats:
         self.min_robot = np.full((e, n), np.inf)
         self.min_obstacle = np.full((e, n), np.inf)
         self.env_return = np.zeros((e, n))
+        self.contact = np.zeros((e, n), dtype=bool)
 
     def clear(self, idx: Any) -> None:
         self.steps[idx] = 0
@@ -55,6 +56,7 @@ class _BatchStats:
         self.min_robot[idx] = np.inf
         self.min_obstacle[idx] = np.inf
         self.env_return[idx] = 0.0
+        self.contact[idx] = False
 
     def add(self, infos: dict[str, Any], env_reward: np.ndarray) -> None:
         self.steps += 1
@@ -67,6 +69,7 @@ class _BatchStats:
         np.minimum(self.min_robot, infos["robot_distance"], out=self.min_robot)
         np.minimum(self.min_obstacle, infos["obstacle_clearance"], out=self.min_obstacle)
         self.env_return += env_reward
+        self.contact |= infos["robot_collision"] | infos["obstacle_collision"]
 
     def summary(self, k: int, i: int, collided: bool) -> dict[str, float]:
         n_steady = int(self.n_steady[k])
@@ -75,7 +78,7 @@ class _BatchStats:
         return {
             "ep_tracking_rmse": math.sqrt(self.sq[k, i] / max(steps, 1)),
             "ep_steady_rmse": steady,
-            "ep_collision": float(collided),
+            "ep_collision": float(collided or self.contact[k, i]),
             "ep_min_robot_distance": float(self.min_robot[k, i]),
             "ep_min_obstacle_clearance": float(self.min_obstacle[k, i]),
             "ep_env_return": float(self.env_return[k, i]),
