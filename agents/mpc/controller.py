@@ -113,6 +113,9 @@ class MPCController(Controller):
     name = "mpc"
     variant = "default"
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
+    head_on_swaps = False
+    """Whether ``priority="error"`` may swap the ranks of a pair in a head-on encounter (see
+    :meth:`_situation_ranks`); the centralized MOPSO-NMPC does."""
 
     def __init__(
         self,
@@ -228,7 +231,8 @@ class MPCController(Controller):
         each other): a swap there made both robots back off at ``paper``'s first crossing.
         Robots that follow each other or run side by side may swap, so that two leaders closer
         than the safety distance for a long time share the deviation by turns; the other
-        pairs swap even while one pair is head-on (dense 5-6 robot encounters).
+        pairs swap even while one pair is head-on (dense 5-6 robot encounters). With
+        :attr:`head_on_swaps` the head-on pairs swap too.
         """
         prob = self.problem
         lp = prob._leaders
@@ -255,7 +259,8 @@ class MPCController(Controller):
                 changed = False
                 for k in range(len(seq) - 1):
                     a, b = seq[k], seq[k + 1]
-                    if ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4 and not near[a, b]:
+                    if (ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4
+                            and (self.head_on_swaps or not near[a, b])):
                         seq[k], seq[k + 1] = b, a
                         changed = True
             if seq != list(np.argsort(-r, kind="stable")):

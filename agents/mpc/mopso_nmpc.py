@@ -10,7 +10,10 @@ proximity and right-hand terms in robot ``i``'s objective only against robots of
 (by default from the situation, ``priority="error"``: the robot that has tracked worse so far
 has right of way; ``priority=None``: the higher index), so that the front holds the solutions in
 which the robot of right of way continues and the other yields; ``"right-hand"`` is the
-symmetric rule.
+symmetric rule. Unlike PSO-NMPC, the situation's ranks also swap between two robots that meet
+head-on (``head_on_swaps``): a robot that gives way to an oncoming one and is pinned between it
+and an obstacle falls behind, and one centralized solve re-plans both robots at once when the
+order turns, so the other one steps aside instead.
 
 Decision rules (``decision=``):
 
@@ -135,6 +138,7 @@ class MOPSONMPC(MPCController):
     """
 
     name = "mopso"
+    head_on_swaps = True  # see the module docstring
 
     def __init__(
         self,
