@@ -113,9 +113,9 @@ class MPCController(Controller):
     name = "mpc"
     variant = "default"
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
-    head_on_swaps = False
-    """Whether ``priority="error"`` may swap the ranks of a pair in a head-on encounter (see
-    :meth:`_situation_ranks`); the centralized MOPSO-NMPC does."""
+    head_on_swap_error = math.inf
+    """Running tracking error [m] above which ``priority="error"`` may also swap the ranks of
+    a pair in a head-on encounter (see :meth:`_situation_ranks`); ``inf``: never."""
 
     def __init__(
         self,
@@ -226,13 +226,15 @@ class MPCController(Controller):
         about a second, also in the middle of an encounter) and the deviations are shared
         instead of piling up on the lowest index. The order changes only when it contradicts the
         averages by more than
-        :data:`RANK_HYSTERESIS` (relative), by swaps of robots adjacent in rank, and never for a
+        :data:`RANK_HYSTERESIS` (relative), by swaps of robots adjacent in rank, and not for a
         pair in a head-on encounter (closer than the right-hand range, leaders coming towards
         each other): a swap there made both robots back off at ``paper``'s first crossing.
         Robots that follow each other or run side by side may swap, so that two leaders closer
         than the safety distance for a long time share the deviation by turns; the other
-        pairs swap even while one pair is head-on (dense 5-6 robot encounters). With
-        :attr:`head_on_swaps` the head-on pairs swap too.
+        pairs swap even while one pair is head-on (dense 5-6 robot encounters). A head-on
+        pair swaps only once the yielding robot's average exceeds :attr:`head_on_swap_error`
+        squared (a robot pinned behind the other one, e.g. against an obstacle; never by
+        default).
         """
         prob = self.problem
         lp = prob._leaders
@@ -260,7 +262,7 @@ class MPCController(Controller):
                 for k in range(len(seq) - 1):
                     a, b = seq[k], seq[k + 1]
                     if (ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4
-                            and (self.head_on_swaps or not near[a, b])):
+                            and (not near[a, b] or ema[b] > self.head_on_swap_error ** 2)):
                         seq[k], seq[k + 1] = b, a
                         changed = True
             if seq != list(np.argsort(-r, kind="stable")):

@@ -288,6 +288,36 @@ def test_situation_priority_does_not_swap_during_an_encounter():
         assert ctrl.problem.priority == ctrl.priority
 
 
+def test_mopso_head_on_pair_swaps_once_the_yielding_robot_is_far_behind():
+    """mopso (centralized) lets a head-on pair swap, but only once the yielding robot's running
+    error exceeds ``head_on_swap_error``; PSO-NMPC keeps the order."""
+    import math
+
+    from robotenv.leaders import reference
+
+    sc = robotenv.get_scenario("paper")
+    t = math.pi / (2 * sc.leaders[0].w0)  # the leaders meet, coming towards each other
+    lead, _, _ = reference(sc.leaders, t)
+    p1 = (*lead[1], 0.0)
+    p0 = (lead[1][0] + 0.4, lead[1][1], 0.0)  # 0.4 m from robot 1: head-on and close
+    off = math.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1])  # robot 0's error
+    assert MOPSONMPC.head_on_swap_error < off
+    world = _world_at(sc, [p0, p1], t)
+    for ctrl, threshold, swapped in (
+        (MOPSONMPC(sc, seed=0, n_particles=4, iterations=1), None, True),
+        (MOPSONMPC(sc, seed=0, n_particles=4, iterations=1), off + 0.01, False),
+        (PSONMPC(sc, seed=0), None, False),
+    ):
+        if threshold is not None:
+            ctrl.head_on_swap_error = threshold
+        ctrl.reset(0)
+        ctrl.problem.update(world)
+        for _ in range(60):
+            ctrl._situation_ranks(world)
+        assert math.sqrt(ctrl._ema[0]) > MOPSONMPC.head_on_swap_error
+        assert (ctrl.priority == (1.0, 0.0)) is swapped
+
+
 def test_another_horizon_without_its_move_blocks_says_what_to_give():
     """mopso's default blocks (2, 3, 5, 10) are for its 2 s horizon: a shorter horizon alone
     is refused with the fix in the message, and works with blocks of its own."""
