@@ -115,7 +115,8 @@ class MPCController(Controller):
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
     head_on_swap_error = math.inf
     """Running tracking error [m] above which ``priority="error"`` may also swap the ranks of
-    a pair in a head-on encounter (see :meth:`_situation_ranks`); ``inf``: never."""
+    a pair in a head-on encounter whose yielding robot is next to an obstacle (see
+    :meth:`_situation_ranks`); ``inf``: never."""
 
     def __init__(
         self,
@@ -232,9 +233,10 @@ class MPCController(Controller):
         Robots that follow each other or run side by side may swap, so that two leaders closer
         than the safety distance for a long time share the deviation by turns; the other
         pairs swap even while one pair is head-on (dense 5-6 robot encounters). A head-on
-        pair swaps only once the yielding robot's average exceeds :attr:`head_on_swap_error`
-        squared (a robot pinned behind the other one, e.g. against an obstacle; never by
-        default).
+        pair swaps only if the yielding robot is pinned, with no room to step aside -- within
+        the soft distance ``d = safety_distance + proximity_buffer`` of an obstacle's soft
+        zone, or a third robot within ``2 d`` -- and its average is above
+        :attr:`head_on_swap_error` squared (never by default).
         """
         prob = self.problem
         lp = prob._leaders
@@ -255,6 +257,20 @@ class MPCController(Controller):
             head = prob.lead_dir  # the leaders' directions, not the detoured ones
             w = self.weights
             near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
+            n = len(ema)
+            pinned = np.zeros((n, n), dtype=bool)  # [a, b]: b has no room to give way to a
+            if math.isfinite(self.head_on_swap_error):
+                room = self.scenario.safety_distance + w.proximity_buffer
+                crowd = gap < 2 * room  # a third robot this close takes the room
+                np.fill_diagonal(crowd, False)
+                by = crowd.sum(axis=1)[None, :] - crowd.T  # [a, b]: such robots other than a
+                blocked = by > 0
+                if len(prob.obst):
+                    o = prob.obst[:, 0]  # (M, 3): centres after one step, contact radii
+                    air = (np.linalg.norm(world.pose[:, None, :2] - o[None, :, :2], axis=-1)
+                           - o[None, :, 2] - prob.prm[K.P_R_OBS])  # to each soft zone
+                    blocked |= (air.min(axis=1) < room)[None, :]
+                pinned = blocked & (ema > self.head_on_swap_error ** 2)[None, :]
             seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
             changed = True
             while changed:
@@ -262,7 +278,7 @@ class MPCController(Controller):
                 for k in range(len(seq) - 1):
                     a, b = seq[k], seq[k + 1]
                     if (ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4
-                            and (not near[a, b] or ema[b] > self.head_on_swap_error ** 2)):
+                            and (not near[a, b] or pinned[a, b])):
                         seq[k], seq[k + 1] = b, a
                         changed = True
             if seq != list(np.argsort(-r, kind="stable")):

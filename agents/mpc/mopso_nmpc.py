@@ -11,12 +11,12 @@ proximity and right-hand terms in robot ``i``'s objective only against robots of
 has right of way; ``priority=None``: the higher index), so that the front holds the solutions in
 which the robot of right of way continues and the other yields; ``"right-hand"`` is the
 symmetric rule. Unlike PSO-NMPC, the situation's ranks also swap between two robots that meet
-head-on, once the yielding robot's running error exceeds ``head_on_swap_error`` (0.25 m): a
-robot that gives way to an oncoming one and is pinned between it and an obstacle only falls
-further behind, and one centralized solve re-plans both robots at once when the order turns, so
-the other one steps aside instead. Below that error the order of a head-on pair holds (an
-ordinary give-way detour stays under it; swapping at once made the two robots of ``paper``
-swap back and forth every 0.7 s at the crossing and both back off).
+head-on when the yielding robot is pinned, with no room to step aside (next to an obstacle's
+zone, or a third robot close by) and a running error above ``head_on_swap_error`` (0.25 m). It
+only falls further behind there, and one centralized solve re-plans both robots at once when the
+order turns, so the other one steps aside instead. Elsewhere the order of a head-on pair holds:
+a give-way detour in the open (``paper``'s crossing) reaches running errors of 0.2-0.4 m, and
+swapping there made both robots back off.
 
 Decision rules (``decision=``):
 

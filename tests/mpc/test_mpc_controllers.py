@@ -288,34 +288,56 @@ def test_situation_priority_does_not_swap_during_an_encounter():
         assert ctrl.problem.priority == ctrl.priority
 
 
-def test_mopso_head_on_pair_swaps_once_the_yielding_robot_is_far_behind():
-    """mopso (centralized) lets a head-on pair swap, but only once the yielding robot's running
-    error exceeds ``head_on_swap_error``; PSO-NMPC keeps the order."""
+def test_mopso_head_on_pair_swaps_when_the_yielding_robot_is_pinned():
+    """mopso (centralized) lets a head-on pair swap, but only while the yielding robot is next
+    to an obstacle (no room to step aside) and its running error exceeds
+    ``head_on_swap_error``; in the open, and for PSO-NMPC, the order holds."""
     import math
 
     from robotenv.leaders import reference
+    from robotenv.scenario import Obstacle
 
-    sc = robotenv.get_scenario("paper")
-    t = math.pi / (2 * sc.leaders[0].w0)  # the leaders meet, coming towards each other
-    lead, _, _ = reference(sc.leaders, t)
+    paper = robotenv.get_scenario("paper")
+    t = math.pi / (2 * paper.leaders[0].w0)  # the leaders meet, coming towards each other
+    lead, _, _ = reference(paper.leaders, t)
     p1 = (*lead[1], 0.0)
     p0 = (lead[1][0] + 0.4, lead[1][1], 0.0)  # 0.4 m from robot 1: head-on and close
     off = math.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1])  # robot 0's error
     assert MOPSONMPC.head_on_swap_error < off
-    world = _world_at(sc, [p0, p1], t)
-    for ctrl, threshold, swapped in (
-        (MOPSONMPC(sc, seed=0, n_particles=4, iterations=1), None, True),
-        (MOPSONMPC(sc, seed=0, n_particles=4, iterations=1), off + 0.01, False),
-        (PSONMPC(sc, seed=0), None, False),
+    rock = Obstacle(x=p0[0] + 0.35, y=p0[1], radius=0.1)  # 0.09 m from its soft zone
+    pinned = paper.replace(obstacles=(rock,))
+    small = {"seed": 0, "n_particles": 4, "iterations": 1}
+    for sc, ctrl, threshold, swapped in (
+        (pinned, MOPSONMPC(pinned, **small), None, True),
+        (pinned, MOPSONMPC(pinned, **small), off + 0.01, False),  # not far enough behind
+        (paper, MOPSONMPC(paper, **small), None, False),  # room to step aside
+        (pinned, PSONMPC(pinned, seed=0), None, False),
     ):
         if threshold is not None:
             ctrl.head_on_swap_error = threshold
+        world = _world_at(sc, [p0, p1], t)
         ctrl.reset(0)
         ctrl.problem.update(world)
         for _ in range(60):
             ctrl._situation_ranks(world)
         assert math.sqrt(ctrl._ema[0]) > MOPSONMPC.head_on_swap_error
         assert (ctrl.priority == (1.0, 0.0)) is swapped
+
+
+def test_mopso_head_on_pair_swaps_when_a_third_robot_takes_the_room():
+    """A third robot within twice the soft distance of the yielding robot pins it too (ring-3
+    at t = 0: leader 0 comes towards leaders 1 and 2)."""
+    sc = robotenv.get_scenario("ring-3")
+    robot0 = (-0.1, 0.87, 0.0)  # 0.4 m from robot 1 (on its leader), 1.4 m off its own
+    for robot2, priority in (((-0.1, 0.37, 0.0), (1.0, 0.0, 2.0)),  # 0.5 m from robot 0
+                             ((-0.5, -0.866, 0.0), (0.0, 1.0, 2.0))):  # on its leader, far
+        world = _world_at(sc, [robot0, (-0.5, 0.866, 0.0), robot2], 0.0)
+        for ctrl, expected in ((MOPSONMPC(sc, seed=0, n_particles=4, iterations=1), priority),
+                               (PSONMPC(sc, seed=0), (0.0, 1.0, 2.0))):
+            ctrl.problem.update(world)
+            for _ in range(60):
+                ctrl._situation_ranks(world)
+            assert ctrl.priority == expected
 
 
 def test_another_horizon_without_its_move_blocks_says_what_to_give():
