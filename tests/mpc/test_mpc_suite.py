@@ -29,16 +29,13 @@ def test_train_scenarios_without_contact_or_long_standstill(name, k):
     print(f"{name} train/{k}: settled RMSE per robot {rmse.round(3)}")
 
 
-# the arc detour (merged after these tests) keeps a mopso robot on the zone's edge: train/26
-# measured 0.212 m, train/15 0.413 m (the mopso regression on train noted in
-# docs/robustness.md); kept as known failures, not hidden
-ARC_REGRESSION = pytest.mark.xfail(
-    reason="mopso with the arc detour: worst settled RMSE above 0.2 m here", strict=False
-)
+# with the arc detour train/26 measured 0.212 m and train/15 0.413 m (a robot giving way to
+# an oncoming one, pinned against an obstacle's zone); since a pinned head-on pair may swap
+# ranks (MOPSONMPC.head_on_swap_error) they hold again
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("k", [0, 21, 24, pytest.param(26, marks=ARC_REGRESSION)])
+@pytest.mark.parametrize("k", [0, 21, 24, 26])
 def test_mopso_2_s_horizon_does_not_wait_at_obstacles(k):
     """Where the 1 s horizon of ``mopso`` failed on ``train`` (seed 0): a robot waiting at an
     obstacle's edge while its leader went on (standstills as ``metrics.standstills`` counts
@@ -49,7 +46,7 @@ def test_mopso_2_s_horizon_does_not_wait_at_obstacles(k):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("k", [14, pytest.param(15, marks=ARC_REGRESSION)])
+@pytest.mark.parametrize("k", [14, 15])
 def test_mopso_inertia_tracks_with_many_robots(k):
     """Where ``mopso`` at Coello's inertia 0.4 tracked too loosely (seed 0, worst settled RMSE
     train/14 (5 robots) 0.224 m, train/15 (6 robots) 0.441 m): with the inertia that grows with
