@@ -10,7 +10,13 @@ proximity and right-hand terms in robot ``i``'s objective only against robots of
 (by default from the situation, ``priority="error"``: the robot that has tracked worse so far
 has right of way; ``priority=None``: the higher index), so that the front holds the solutions in
 which the robot of right of way continues and the other yields; ``"right-hand"`` is the
-symmetric rule.
+symmetric rule. Unlike PSO-NMPC, the situation's ranks also swap between two robots that meet
+head-on when the yielding robot is pinned, with no room to step aside (next to an obstacle's
+zone, or a third robot close by) and a running error above ``head_on_swap_error`` (0.25 m). It
+only falls further behind there, and one centralized solve re-plans both robots at once when the
+order turns, so the other one steps aside instead. Elsewhere the order of a head-on pair holds:
+a give-way detour in the open (``paper``'s crossing) reaches running errors of 0.2-0.4 m, and
+swapping there made both robots back off.
 
 Decision rules (``decision=``):
 
@@ -135,6 +141,7 @@ class MOPSONMPC(MPCController):
     """
 
     name = "mopso"
+    head_on_swap_error = 0.25  # [m], see the module docstring
 
     def __init__(
         self,
