@@ -469,6 +469,8 @@ def make_vec_env(
     """
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+    kw = dict(reset_options=reset_options, shaping=shaping, observation=observation,
+              collision_mode=collision_mode, settle_time=settle_time)
     if isinstance(scenario, (list, tuple)):
         if not scenario:
             raise ValueError("scenario: an empty list of scenarios")
@@ -476,54 +478,22 @@ def make_vec_env(
             raise ValueError(
                 f"several scenarios train on the 'vector' route only, got route={route!r}"
             )
-        if len(scenario) > 1:
-            from agents.rl.vector import ConcatVecEnv, VectorVecEnv
+        if len(scenario) == 1:
+            scenario = scenario[0]
+    if isinstance(scenario, (list, tuple)):
+        from agents.rl.vector import ConcatVecEnv, VectorVecEnv
 
-            venv = ConcatVecEnv([
-                VectorVecEnv(
-                    get_scenario(s),
-                    n_envs,
-                    reset_options=reset_options,
-                    shaping=shaping,
-                    observation=observation,
-                    collision_mode=collision_mode,
-                    settle_time=settle_time,
-                )
-                for s in scenario
-            ])
-            venv.seed(seed)
-            if monitor:
-                vec_monitor = require("stable_baselines3.common.vec_env").VecMonitor
-                venv = vec_monitor(venv, filename=monitor_file, info_keywords=EPISODE_METRICS)
-            return venv
-        scenario = scenario[0]
-    sc = get_scenario(scenario)
-    if route in ("vector", "robotenv"):
+        venv = ConcatVecEnv([VectorVecEnv(get_scenario(s), n_envs, **kw) for s in scenario])
+        venv.seed(seed)
+    elif route in ("vector", "robotenv"):
         if route == "vector":
             from agents.rl.vector import VectorVecEnv as cls
         else:
             cls = ParallelVecEnv
-        venv = cls(
-            sc,
-            n_envs,
-            reset_options=reset_options,
-            shaping=shaping,
-            observation=observation,
-            collision_mode=collision_mode,
-            settle_time=settle_time,
-        )
+        venv = cls(get_scenario(scenario), n_envs, **kw)
         venv.seed(seed)
     else:
-        venv = _make_supersuit(
-            sc,
-            n_envs,
-            seed=seed,
-            reset_options=reset_options,
-            shaping=shaping,
-            observation=observation,
-            collision_mode=collision_mode,
-            settle_time=settle_time,
-        )
+        venv = _make_supersuit(get_scenario(scenario), n_envs, seed=seed, **kw)
     if monitor:
         vec_monitor = require("stable_baselines3.common.vec_env").VecMonitor
         venv = vec_monitor(venv, filename=monitor_file, info_keywords=EPISODE_METRICS)
