@@ -113,10 +113,6 @@ class MPCController(Controller):
     name = "mpc"
     variant = "default"
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
-    head_on_swap_error = math.inf
-    """Running tracking error [m] above which ``priority="error"`` may also swap the ranks of
-    a pair in a head-on encounter whose yielding robot is next to an obstacle (see
-    :meth:`_situation_ranks`); ``inf``: never."""
 
     def __init__(
         self,
@@ -233,11 +229,8 @@ class MPCController(Controller):
         Robots that follow each other or run side by side may swap, so that two leaders closer
         than the safety distance for a long time share the deviation by turns; the other
         pairs swap even while one pair is head-on (dense 5-6 robot encounters). A head-on
-        pair swaps only if the yielding robot is pinned, with no room to step aside -- within
-        the soft distance ``d = safety_distance + proximity_buffer`` of an obstacle's soft
-        zone, or a third robot within ``2 d`` -- and its average is above
-        :attr:`head_on_swap_error` squared (never by default), or if it is one that
-        :meth:`_head_on_free` names (none here; PSO-NMPC: a yielding robot that is stuck).
+        pair swaps only where :meth:`_head_on_free` says so (never here; PSO-NMPC: a yielding
+        robot that is stuck; MOPSO-NMPC: one that is pinned and behind).
         """
         prob = self.problem
         lp = prob._leaders
@@ -258,21 +251,7 @@ class MPCController(Controller):
             head = prob.lead_dir  # the leaders' directions, not the detoured ones
             w = self.weights
             near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
-            n = len(ema)
-            pinned = np.zeros((n, n), dtype=bool)  # [a, b]: b has no room to give way to a
-            if math.isfinite(self.head_on_swap_error):
-                room = self.scenario.safety_distance + w.proximity_buffer
-                crowd = gap < 2 * room  # a third robot this close takes the room
-                np.fill_diagonal(crowd, False)
-                by = crowd.sum(axis=1)[None, :] - crowd.T  # [a, b]: such robots other than a
-                blocked = by > 0
-                if len(prob.obst):
-                    o = prob.obst[:, 0]  # (M, 3): centres after one step, contact radii
-                    air = (np.linalg.norm(world.pose[:, None, :2] - o[None, :, :2], axis=-1)
-                           - o[None, :, 2] - prob.prm[K.P_R_OBS])  # to each soft zone
-                    blocked |= (air.min(axis=1) < room)[None, :]
-                pinned = blocked & (ema > self.head_on_swap_error ** 2)[None, :]
-            pinned |= self._head_on_free(world)[None, :]  # subclasses: e.g. PSO-NMPC's stuck
+            pinned = self._head_on_free(world, gap)  # [a, b]: b may swap with a
             seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
             changed = True
             while changed:
@@ -288,9 +267,13 @@ class MPCController(Controller):
                 ranks[np.array(seq)] = np.arange(len(ema) - 1, -1, -1, dtype=np.float64)
                 self._set_ranks(ranks)
 
-    def _head_on_free(self, world) -> np.ndarray:
-        """``(n,)`` bool: robots that may take right of way inside a head-on encounter too."""
-        return np.zeros(self.scenario.n_robots, dtype=bool)
+    def _head_on_free(self, world, gap: np.ndarray) -> np.ndarray:
+        """``(n, n)`` bool: ``[a, b]`` if ``b`` may take right of way from ``a`` when head-on.
+
+        ``gap``: the robots' ``(n, n)`` distances. None here.
+        """
+        n = self.scenario.n_robots
+        return np.zeros((n, n), dtype=bool)
 
     def _safest(self, plans: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, bool]:
         """Safe fallback when the solve found nothing feasible (or returned non-finite plans).

@@ -83,11 +83,13 @@ this within the time budget.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_choice, check_float, check_int
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmMOPSO
@@ -141,7 +143,9 @@ class MOPSONMPC(MPCController):
     """
 
     name = "mopso"
-    head_on_swap_error = 0.25  # [m], see the module docstring
+    head_on_swap_error = 0.25
+    """Running tracking error [m] above which a pinned robot giving way in a head-on
+    encounter may take right of way (:meth:`_head_on_free`; ``inf``: never)."""
 
     def __init__(
         self,
@@ -300,6 +304,28 @@ class MOPSONMPC(MPCController):
             return int(np.argmin(F @ self.objective_weights))
         return pareto.weighted(F, self.objective_weights)
 
+    def _head_on_free(self, world, gap: np.ndarray) -> np.ndarray:
+        """``[a, b]``: ``b`` is pinned and behind, so it may take right of way from ``a``.
+
+        Pinned: within ``d = safety_distance + proximity_buffer`` of an obstacle's soft zone,
+        or a third robot (not ``a``) within ``2 d``; behind: running error above
+        :attr:`head_on_swap_error` (see the module docstring).
+        """
+        n = self.scenario.n_robots
+        if not math.isfinite(self.head_on_swap_error):
+            return np.zeros((n, n), dtype=bool)
+        prob, w = self.problem, self.weights
+        room = self.scenario.safety_distance + w.proximity_buffer
+        crowd = gap < 2 * room  # a third robot this close takes the room
+        np.fill_diagonal(crowd, False)
+        by = crowd.sum(axis=1)[None, :] - crowd.T  # [a, b]: such robots other than a
+        blocked = by > 0
+        if len(prob.obst):
+            o = prob.obst[:, 0]  # (M, 3): centres after one step, contact radii
+            air = (np.linalg.norm(world.pose[:, None, :2] - o[None, :, :2], axis=-1)
+                   - o[None, :, 2] - prob.prm[K.P_R_OBS])  # to each soft zone
+            blocked |= (air.min(axis=1) < room)[None, :]
+        return blocked & (self._ema > self.head_on_swap_error ** 2)[None, :]
 
 
 class PaperMOPSONMPC(MOPSONMPC):

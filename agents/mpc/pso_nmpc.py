@@ -202,8 +202,8 @@ class PSONMPC(MPCController):
         fx[ii, jj] = fx[ii, jj, :1]
         return fx
 
-    def _head_on_free(self, world) -> np.ndarray:
-        """Robots giving way that are stuck: their running mean squared error > stuck_error.
+    def _head_on_free(self, world, gap: np.ndarray) -> np.ndarray:
+        """``[a, b]``: ``b`` is stuck, its running mean squared error > stuck_error (any ``a``).
 
         The head-on rule of :meth:`~agents.mpc.controller.MPCController._situation_ranks`
         keeps the roles while two robots meet head-on, so that a swap does not make both back
@@ -212,9 +212,10 @@ class PSONMPC(MPCController):
         as the encounter lasts; once its running mean squared error passes ``stuck_error`` it
         may take right of way in the encounter too, by the usual margin over the other's.
         """
+        n = self.scenario.n_robots
         if self.stuck_error is None:
-            return np.zeros(self.scenario.n_robots, dtype=bool)
-        return self._ema > self.stuck_error
+            return np.zeros((n, n), dtype=bool)
+        return np.broadcast_to((self._ema > self.stuck_error)[None, :], (n, n))
 
     def _stale_predictions(self) -> np.ndarray:
         """``(n, n, N, 2)``: robot ``i``'s prediction of robot ``j`` from what it received."""
