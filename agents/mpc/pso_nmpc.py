@@ -72,7 +72,8 @@ STUCK_ERROR = 0.15
 """Running mean squared tracking error [m^2] (about 0.39 m RMS over the last second) beyond
 which a robot that gives way in a head-on encounter may take right of way
 (:meth:`PSONMPC._head_on_free`). At ``paper``'s crossings the yielding robot reaches at most
-0.12 (seeds 0, 11-20), so they keep the paper's roles; stuck robots pass it within seconds."""
+0.12 on seeds 0 and 11-20, where the roles hold; on the reported seeds it fired at one crossing
+(``docs/robustness.md``). Stuck robots pass it within seconds."""
 
 
 class PSONMPC(MPCController):
