@@ -210,16 +210,6 @@ class MPCWeights:
     nearest its leader, where the leader will leave it, instead of trailing the moved
     reference; 0 keeps the detour over the whole zone."""
 
-    arc_rim: float = 0.0
-    """Depth of the rim of an obstacle's soft zone, as a fraction of its radius ``R``, in which
-    an arc round the zone (:meth:`NMPCProblem._passages`) takes its leader's own angle round
-    the centre: with the leader at radius ``r``, the arc's angle moves from its even pace to
-    the leader's by ``smoothstep((r / R - 1 + arc_rim) / arc_rim)`` of the way (and its
-    radius out to the leader's, where the leader is outside the robot's own soft zone), so a
-    leader that runs along inside the edge is not trailed or led by the even pace; deeper in
-    the zone, where the leader's angle swings, the arc keeps the even pace. 0 keeps the even
-    pace everywhere."""
-
     arc_follow: float = 0.0
     """Time scale [s] over which an arc round an obstacle's zone (:meth:`NMPCProblem._passages`)
     follows the leader's angle round the centre, i.e. the point of the edge nearest the leader,
@@ -234,8 +224,6 @@ class MPCWeights:
                 raise ValueError(f"MPCWeights.{f.name} must be a finite number, got {v!r}")
             if v < 0:
                 raise ValueError(f"MPCWeights.{f.name} must be >= 0, got {v!r}")
-        if self.arc_rim > 1:
-            raise ValueError(f"MPCWeights.arc_rim must be in [0, 1], got {self.arc_rim!r}")
         for name in ("right_hand_range", "yield_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
@@ -250,7 +238,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, arc_rim=0.0)
+                           arc_follow=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -876,17 +864,6 @@ class NMPCProblem:
                     # its leader comes out of the hard zone (hug), the full R where the
                     # leader enters and leaves, so the arc meets the leader's path there
                     r_k = obst[m, cols, 2] + (obst[m, cols, 3 + i] if hugged else zone)
-                    rim = self.weights.arc_rim
-                    if rim > 0:
-                        # in the zone's rim the arc takes the leader's angle (and its radius,
-                        # where the leader is outside the robot's own zone)
-                        lr = rel[lo:hi]
-                        r_l = np.hypot(lr[:, 0], lr[:, 1])
-                        x = np.clip((r_l / R - 1.0 + rim) / rim, 0.0, 1.0)
-                        wl = x * x * (3.0 - 2.0 * x)
-                        turn = np.arctan2(lr[:, 1], lr[:, 0]) - th
-                        th = th + wl * np.angle(np.exp(1j * turn))
-                        r_k = r_k + wl * np.maximum(r_l - r_k, 0.0)
                     on[i, cols] = True
                     ax[i, cols] = cen[lo:hi, 0] + r_k * np.cos(th)
                     ay[i, cols] = cen[lo:hi, 1] + r_k * np.sin(th)

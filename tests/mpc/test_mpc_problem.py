@@ -244,8 +244,6 @@ def test_detour_off_and_bounds():
     np.testing.assert_array_equal(off.ref, off._reference(0.0, world.phases))
     with pytest.raises(ValueError, match=r"MPCWeights.detour must be in \[0, 1\], got 1.5"):
         MPCWeights(detour=1.5)
-    with pytest.raises(ValueError, match=r"MPCWeights.arc_rim must be in \[0, 1\], got 1.2"):
-        MPCWeights(arc_rim=1.2)
 
 
 def test_proximity_and_right_hand_rule():
@@ -640,42 +638,6 @@ def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
         out = prob.detour(ref, np.array([[0.6, 0.0, 0.0]]), prob.obst, time=30.0, phases=ph)
         np.testing.assert_allclose(np.hypot(*(out[0, :, :2] - c).T), R, atol=1e-12)
     assert gap[0.5] < 0.7 * gap[0.0]
-
-
-@pytest.mark.parametrize("obstacle_x", [0.9, 1.17])
-def test_detour_arc_takes_the_leaders_angle_in_the_rim(obstacle_x):
-    """``arc_rim``: where the leader runs in the outer part of the zone the arc's angle round
-    the centre moves from the even pace towards the leader's, by the smoothstep of its depth in
-    the rim; where the leader is deeper than the rim the arc is the even-paced one; the moved
-    points stay on the zone's edge (the leader is inside it)."""
-    c = np.array([obstacle_x, 0.0])
-    times = np.arange(0.0, 15.0, 0.1)
-    res = {}
-    for rim in (0.0, 0.5):
-        sc, prob, R, ph = _circle_world(obstacle_x, arc_rim=rim)
-        out_pts, lead_pts = [], []
-        for t in times:
-            ref = prob._reference(t, ph)
-            out = prob.detour(ref, np.array([[0.0, -1.0, 0.0]]), prob.obst, time=t, phases=ph)
-            out_pts.append(out[0, 0, :2])
-            lead_pts.append(ref[0, 0, :2])
-        res[rim] = np.array(out_pts) - c, np.array(lead_pts) - c
-    (even, lead), (rim_pts, lead2) = res[0.0], res[0.5]
-    np.testing.assert_array_equal(lead, lead2)
-    r_lead = np.hypot(lead[:, 0], lead[:, 1])
-    moved = ~np.all(even == lead, axis=1)
-    assert moved.sum() > 20
-    np.testing.assert_allclose(np.hypot(*rim_pts[moved].T), R, atol=1e-12)
-    x = np.clip((r_lead / R - 0.5) / 0.5, 0.0, 1.0)
-    wl = x * x * (3 - 2 * x)
-    a_even = np.arctan2(even[:, 1], even[:, 0])
-    a_lead = np.arctan2(lead[:, 1], lead[:, 0])
-    want = a_even + wl * np.angle(np.exp(1j * (a_lead - a_even)))
-    got = np.arctan2(rim_pts[:, 1], rim_pts[:, 0])
-    np.testing.assert_allclose(np.angle(np.exp(1j * (got - want)))[moved], 0.0, atol=1e-9)
-    assert (moved & (wl > 0.1)).sum() > 5  # the rim was exercised
-    deep = moved & (r_lead < 0.5 * R)
-    np.testing.assert_allclose(rim_pts[deep], even[deep], atol=1e-12)
 
 
 def test_detour_static_lookup_equals_the_window_scan():
