@@ -38,20 +38,29 @@ def main(argv: list[str]) -> int:
     env.reset(seed=0)
     env.step({a: env.action_space(a).sample() * 0.0 for a in env.agents})
     cpu = {"collect_rollouts": 0.0, "train": 0.0}
-    originals = {name: getattr(PPO, name) for name in cpu}
+    depth = {name: 0 for name in cpu}
 
-    def timed(name):
+    def timed(name, original):
         def wrapper(self, *args, **kwargs):
+            depth[name] += 1  # LeanPPO.train may call PPO.train: count the time once
             t0 = time.process_time()
             try:
-                return originals[name](self, *args, **kwargs)
+                return original(self, *args, **kwargs)
             finally:
-                cpu[name] += time.process_time() - t0
+                depth[name] -= 1
+                if depth[name] == 0:
+                    cpu[name] += time.process_time() - t0
 
         return wrapper
 
     for name in cpu:
-        setattr(PPO, name, timed(name))
+        setattr(PPO, name, timed(name, getattr(PPO, name)))
+    try:
+        from agents.rl.lean_ppo import LeanPPO
+    except ImportError:  # a tree from before the lean update
+        pass
+    else:  # it overrides PPO.train (and inherits the timed collect_rollouts)
+        LeanPPO.train = timed("train", vars(LeanPPO)["train"])
     with tempfile.TemporaryDirectory() as out:
         res = train(TrainConfig(out=out, **spec))
     per_k = 1000.0 / max(res.timesteps, 1)

@@ -34,13 +34,15 @@ route), e.g. the commit issue 15 was filed at::
     git worktree remove /tmp/base303
 
 The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) as it
-trained before ``TrainConfig.check_distributions`` and ``fused_optimizer`` (``torch.distributions``'
-argument checks on, Adam's per-tensor loop) and with both defaults (checks off, fused Adam),
-and the ``"vector"`` route (the default) with Adam's loop and fused, same ``n_envs`` and
-everything else equal. A last row runs the vector route with ``--ppo-wide``
-times more worlds and as many times fewer ``n_steps``: the same samples per update
-(``n_envs * n_robots * n_steps``) and every other hyperparameter equal, but fewer, wider
-policy calls per rollout (``n_steps`` changes, so this is not the default).
+trained before ``TrainConfig.check_distributions``, ``fused_optimizer`` and ``lean_update``
+(``torch.distributions``' argument checks on, Adam's per-tensor loop, SB3's own ``PPO.train``)
+and with the defaults (checks off, fused Adam, the lean update: the same numbers as SB3's), and
+the ``"vector"`` route (the default) with Adam's loop and fused, with SB3's update and the lean
+one, same ``n_envs`` and everything else equal. The last two rows run the vector route with
+``--ppo-wide`` times more worlds and as many times fewer ``n_steps``, with either update: the
+same samples per update (``n_envs * n_robots * n_steps``) and every other hyperparameter
+equal, but fewer, wider policy calls per rollout (``n_steps`` changes, so this is not the
+default).
 """
 
 from __future__ import annotations
@@ -198,23 +200,32 @@ def _ppo_table(args: argparse.Namespace) -> None:
         )
     n = args.ppo_n_envs
     head = f"n_envs={n}, n_steps={n_steps}"
-    runs[f"route robotenv, {head}, checks on, Adam loop"] = (
+    sb3 = {"lean_update": False}
+    runs[f"route robotenv, {head}, checks on, Adam loop, SB3 update"] = (
         here,
-        {"route": "robotenv", "n_envs": n, "check_distributions": True, "fused_optimizer": False},
+        {"route": "robotenv", "n_envs": n, "check_distributions": True, "fused_optimizer": False,
+         **sb3},
     )
-    runs[f"route robotenv, {head}, checks off, Adam fused"] = (
+    runs[f"route robotenv, {head}, checks off, Adam fused, lean"] = (
         here, {"route": "robotenv", "n_envs": n}
     )
-    runs[f"route vector, {head}, checks off, Adam loop"] = (
-        here, {"route": "vector", "n_envs": n, "fused_optimizer": False}
+    runs[f"route vector, {head}, checks off, Adam loop, SB3 update"] = (
+        here, {"route": "vector", "n_envs": n, "fused_optimizer": False, **sb3}
     )
-    runs[f"route vector, {head}, checks off, Adam fused"] = (here, {"route": "vector", "n_envs": n})
+    runs[f"route vector, {head}, checks off, Adam fused, SB3 update"] = (
+        here, {"route": "vector", "n_envs": n, **sb3}
+    )
+    runs[f"route vector, {head}, checks off, Adam fused, lean"] = (
+        here, {"route": "vector", "n_envs": n}
+    )
     if wide > 1 and n_steps % wide == 0:
         wide_steps = n_steps // wide
-        runs[f"route vector, n_envs={n * wide}, n_steps={wide_steps}, checks off, Adam fused"] = (
-            here,
-            {"route": "vector", "n_envs": n * wide, "hyperparams": {"n_steps": wide_steps}},
+        wide_head = f"n_envs={n * wide}, n_steps={wide_steps}"
+        wide_spec = {"route": "vector", "n_envs": n * wide, "hyperparams": {"n_steps": wide_steps}}
+        runs[f"route vector, {wide_head}, checks off, Adam fused, SB3 update"] = (
+            here, {**wide_spec, **sb3}
         )
+        runs[f"route vector, {wide_head}, checks off, Adam fused, lean"] = (here, wide_spec)
     rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
     load0 = os.getloadavg()[0]
     for rep in range(args.ppo_repeats):
@@ -238,7 +249,7 @@ def _ppo_table(args: argparse.Namespace) -> None:
     cpu = {k: cpu_roll[k] + cpu_upd[k] for k in keys}
     for key in keys:
         print(
-            f"  {key:70s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
+            f"  {key:78s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
             f"{med[key] / med[per_copy]:5.2f}x   "
             f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s, "
             f"CPU {cpu[ref] / cpu[key]:4.2f}x",

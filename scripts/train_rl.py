@@ -128,6 +128,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="PPO: torch's fused Adam (the same update; last-bit rounding may differ)",
     )
     p.add_argument(
+        "--lean-update",
+        action=argparse.BooleanOptionalAction,
+        default=d.lean_update,
+        help="PPO: the lean update (SB3's PPO.train bit for bit, less overhead)",
+    )
+    p.add_argument(
         "--progress-bar",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -179,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
             n_threads=a.threads,
             check_distributions=a.check_distributions,
             fused_optimizer=a.fused_optimizer,
+            lean_update=a.lean_update,
             progress_bar=progress_bar,
             verbose=a.verbose,
         )

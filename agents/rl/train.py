@@ -257,6 +257,11 @@ class TrainConfig:
     per-tensor loop: the same update with the same settings in one call per step, about a
     tenth less update time here. Rounding may differ in the last bits, so runs are not bit
     for bit those made with ``False`` (they stay deterministic for a seed)."""
+    lean_update: bool = True
+    """PPO: update with :class:`~agents.rl.lean_ppo.LeanPPO`, SB3's ``PPO.train`` bit for bit
+    (the same parameters, optimizer state and logs) with less Python per minibatch: the buffer
+    as tensors once per update, the Gaussian's log-probability written out. ``False`` runs SB3's
+    own ``PPO.train``. Saved models are plain SB3 PPO models either way."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -304,6 +309,10 @@ class TrainConfig:
             raise ValueError(
                 "TrainConfig.fused_optimizer must be True or False, "
                 f"got {self.fused_optimizer!r}"
+            )
+        if not isinstance(self.lean_update, bool):
+            raise ValueError(
+                f"TrainConfig.lean_update must be True or False, got {self.lean_update!r}"
             )
         if not isinstance(self.check_distributions, bool):
             raise ValueError(
@@ -438,8 +447,12 @@ class TrainResult(NamedTuple):
     """``"SIGINT"`` or ``"SIGTERM"`` if a signal stopped the run (the model was saved)."""
 
 
-def _algo_class(algo: str) -> Any:
+def _algo_class(algo: str, lean_update: bool = False) -> Any:
     sb3 = require("stable_baselines3")
+    if algo == "ppo" and lean_update:
+        from agents.rl.lean_ppo import LeanPPO
+
+        return LeanPPO
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
 
 
@@ -480,7 +493,7 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
         noise = require("stable_baselines3.common.noise").NormalActionNoise
         vmax = float(env.action_space.high[0])
         kw["action_noise"] = noise(np.zeros(2), 0.1 * vmax * np.ones(2))
-    cls = _algo_class(config.algo)
+    cls = _algo_class(config.algo, lean_update=config.lean_update)
     model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )

@@ -1,0 +1,168 @@
+"""The lean PPO update gives SB3's ``PPO.train`` bit for bit: parameters, Adam state, logs."""
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
+from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
+
+from agents.rl.lean_ppo import LeanPPO, lean_update_supported  # noqa: E402
+from agents.rl.rewards import ShapedReward  # noqa: E402
+from agents.rl.train import TrainConfig, _make_model, _use_fused_adam  # noqa: E402
+from agents.rl.vec_env import make_vec_env  # noqa: E402
+from robotenv import get_scenario  # noqa: E402
+
+UPDATES = 3
+
+
+class _Rows(KVWriter):
+    """Keeps the ``train/`` values of every logger dump."""
+
+    def __init__(self):
+        self.rows = []
+
+    def write(self, key_values, key_excluded, step=0):
+        row = {k: v for k, v in key_values.items() if k.startswith("train/")}
+        if row:
+            self.rows.append(row)
+
+
+def _run(cls, hyperparams, fused):
+    """``UPDATES`` rollouts and updates of ``cls`` on the vector route from seed 0."""
+    venv = make_vec_env(
+        get_scenario("paper-fast").replace(max_steps=40),
+        3,
+        seed=0,
+        route="vector",
+        shaping=ShapedReward(),
+        observation="body",
+        reset_options={"start_noise": 0.1, "heading_noise": 0.3, "phase_noise": 0.3},
+    )
+    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
+    model = cls("MlpPolicy", venv, seed=0, device="cpu", **hyperparams)
+    if fused:
+        _use_fused_adam(model.policy)
+    rows = _Rows()
+    model.set_logger(Logger(folder=None, output_formats=[rows]))
+    model.learn(UPDATES * model.n_steps * venv.num_envs)
+    venv.close()
+    # learn dumps the logger after each rollout, so the last update's values are still pending
+    last = {k: v for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
+    return model, [*rows.rows, last]
+
+
+CASES = {
+    # the defaults of TrainConfig: separate pi / vf MLPs on one features extractor, target_kl
+    "defaults": (
+        {
+            "n_steps": 32,
+            "batch_size": 64,
+            "n_epochs": 4,
+            "target_kl": 0.03,
+            "max_grad_norm": 0.5,
+            "policy_kwargs": {"net_arch": [32, 32], "log_std_init": -1.6},
+        },
+        True,
+    ),
+    # two features extractors, uneven nets, ReLU; a batch that leaves a short last minibatch,
+    # value clipping, a clip-range schedule, entropy bonus, no advantage normalization, the
+    # per-tensor Adam loop
+    "separate extractors, vf clip, schedules": (
+        {
+            "n_steps": 20,
+            "batch_size": 25,
+            "n_epochs": 3,
+            "clip_range": lambda p: 0.1 + 0.2 * p,
+            "clip_range_vf": 0.3,
+            "ent_coef": 0.01,
+            "vf_coef": 0.7,
+            "normalize_advantage": False,
+            "target_kl": None,
+            "max_grad_norm": 0.3,
+            "policy_kwargs": {
+                "net_arch": {"pi": [24], "vf": [16, 8]},
+                "activation_fn": torch.nn.ReLU,
+                "share_features_extractor": False,
+            },
+        },
+        False,
+    ),
+    # a target_kl so small that every update stops early (inside the first or second epoch)
+    "early stop": (
+        {
+            "n_steps": 32,
+            "batch_size": 32,
+            "n_epochs": 5,
+            "learning_rate": 3e-3,
+            "target_kl": 1e-4,
+            "policy_kwargs": {"net_arch": [16]},
+        },
+        True,
+    ),
+}
+
+
+@pytest.mark.filterwarnings("ignore:You have specified a mini-batch size")  # the short one
+@pytest.mark.parametrize("case", list(CASES))
+def test_lean_update_is_sb3s_bit_for_bit(case):
+    hyperparams, fused = CASES[case]
+    ref, ref_rows = _run(PPO, hyperparams, fused)
+    lean, lean_rows = _run(LeanPPO, hyperparams, fused)
+    assert lean_update_supported(lean)
+    assert lean._n_updates == ref._n_updates
+    if case == "early stop":
+        assert ref._n_updates < UPDATES * hyperparams["n_epochs"]
+    else:
+        assert ref._n_updates == UPDATES * hyperparams["n_epochs"]
+    # the rollouts of updates 2 and 3 start from the updated policies: equal data all along
+    a, b = ref.policy.state_dict(), lean.policy.state_dict()
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    sa, sb = ref.policy.optimizer.state_dict(), lean.policy.optimizer.state_dict()
+    for idx, state in sa["state"].items():
+        for name, value in state.items():
+            assert torch.equal(value, sb["state"][idx][name]), (idx, name)
+    assert len(ref_rows) == len(lean_rows) == UPDATES
+    for r, q in zip(ref_rows, lean_rows, strict=True):
+        assert r.keys() == q.keys() and "train/approx_kl" in r
+        assert r == q
+    # the buffer is left as SB3's get() leaves it (flattened), for whatever reads it next
+    assert lean.rollout_buffer.generator_ready
+    assert lean.rollout_buffer.observations.shape == ref.rollout_buffer.observations.shape
+
+
+def test_unsupported_setups_run_sb3s_update():
+    """A discrete action space is not the lean path's Gaussian: SB3's own train runs."""
+    gym = pytest.importorskip("gymnasium")
+    from stable_baselines3.common.env_util import make_vec_env as sb3_vec_env
+
+    def fit(cls):
+        env = sb3_vec_env("CartPole-v1", n_envs=2, seed=0)
+        model = cls("MlpPolicy", env, n_steps=16, batch_size=16, n_epochs=2, seed=0,
+                    device="cpu", policy_kwargs={"net_arch": [8]})
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        model.learn(64)
+        return model
+
+    assert isinstance(gym.make("CartPole-v1").action_space, gym.spaces.Discrete)
+    ref, lean = fit(PPO), fit(LeanPPO)
+    assert not lean_update_supported(lean)
+    for key, value in ref.policy.state_dict().items():
+        assert torch.equal(value, lean.policy.state_dict()[key]), key
+
+
+def test_train_config_picks_the_update(tmp_path):
+    venv = make_vec_env("paper-fast", 1, seed=0, route="vector", monitor=False)
+    for lean in (True, False):
+        config = TrainConfig(out=str(tmp_path), lean_update=lean, eval_freq=0)
+        model = _make_model(config, venv)
+        assert type(model) is (LeanPPO if lean else PPO)
+    sac = _make_model(TrainConfig(algo="sac", out=str(tmp_path), eval_freq=0), venv)
+    assert not isinstance(sac, PPO)
+    venv.close()
+    with pytest.raises(ValueError, match="lean_update"):
+        TrainConfig(lean_update=1)
