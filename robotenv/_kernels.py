@@ -144,6 +144,21 @@ def leader_terms(t, lead, k, look_t, lt):
 
 
 @njit(cache=True, inline="always")
+def _write_robot(obs, k, i, p, pose, j, x, y, trig, vel):
+    """Write other robot ``j``'s six values into robot ``i``'s observation of world ``k`` at ``p``.
+
+    Relative position, heading (cos, sin) and velocity, as in both robot layouts of
+    :func:`batch_step` (agent order and nearest-K slots).
+    """
+    obs[k, i, p] = pose[k, j, 0] - x
+    obs[k, i, p + _U(1)] = pose[k, j, 1] - y
+    obs[k, i, p + _U(2)] = trig[j, 0]
+    obs[k, i, p + _U(3)] = trig[j, 1]
+    obs[k, i, p + _U(4)] = vel[j, 0] * trig[j, 0]
+    obs[k, i, p + _U(5)] = vel[j, 0] * trig[j, 1]
+
+
+@njit(cache=True, inline="always")
 def _same_leaders(k, prev, t_bits, lead_bits):
     """World ``k`` has the time and leader phases of world ``prev``, bit for bit.
 
@@ -374,12 +389,7 @@ def batch_step(
             if n_robot_slots < 0:  # every other robot, in agent order
                 for j in range(n):
                     if j != i:
-                        obs[k, i, p] = pose[k, j, 0] - x
-                        obs[k, i, p + _U(1)] = pose[k, j, 1] - y
-                        obs[k, i, p + _U(2)] = trig[j, 0]
-                        obs[k, i, p + _U(3)] = trig[j, 1]
-                        obs[k, i, p + _U(4)] = vel[j, 0] * trig[j, 0]
-                        obs[k, i, p + _U(5)] = vel[j, 0] * trig[j, 1]
+                        _write_robot(obs, k, i, p, pose, j, x, y, trig, vel)
                         p += _U(6)
             else:  # the nearest ones by centre distance (stable: ties in agent order)
                 n_rs = min(n_robot_slots, n - 1)
@@ -392,13 +402,7 @@ def batch_step(
                     jo = rorder[s]  # index among the others: skip i
                     if jo >= i:
                         jo += 1
-                    j = _U(jo)
-                    obs[k, i, p] = pose[k, j, 0] - x
-                    obs[k, i, p + _U(1)] = pose[k, j, 1] - y
-                    obs[k, i, p + _U(2)] = trig[j, 0]
-                    obs[k, i, p + _U(3)] = trig[j, 1]
-                    obs[k, i, p + _U(4)] = vel[j, 0] * trig[j, 0]
-                    obs[k, i, p + _U(5)] = vel[j, 0] * trig[j, 1]
+                    _write_robot(obs, k, i, p, pose, _U(jo), x, y, trig, vel)
                     obs[k, i, p + _U(6)] = 1.0
                     p += _U(7)
                 for _ in range(7 * (n_robot_slots - n_rs)):  # the empty robot slots
