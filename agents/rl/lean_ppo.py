@@ -15,8 +15,9 @@ it leaves out is bookkeeping:
   called directly (see :class:`_ClipAndStep`).
 
 Any case it does not cover (non-Box actions, a policy other than SB3's ``ActorCriticPolicy``
-with a diagonal Gaussian, gSDE, dict observations, hooks on the policy's modules) runs SB3's own
-``PPO.train`` unchanged. Saved models are plain SB3 PPO models: ``PPO.load`` reads them.
+with a diagonal Gaussian or one overriding ``evaluate_actions``, gSDE, dict observations, hooks
+on the policy's modules) runs SB3's own ``PPO.train`` unchanged. Saved models are plain SB3
+PPO models: ``PPO.load`` reads them.
 """
 
 from __future__ import annotations
@@ -53,6 +54,10 @@ def lean_update_supported(model: Any) -> bool:
         isinstance(model.action_space, _spaces.Box)
         and type(model.rollout_buffer) is _buffers.RolloutBuffer
         and isinstance(policy, _policies.ActorCriticPolicy)
+        # a subclass that changes how actions are evaluated gets SB3's update, which calls it
+        and type(policy).evaluate_actions is _policies.ActorCriticPolicy.evaluate_actions
+        and type(policy)._get_action_dist_from_latent
+        is _policies.ActorCriticPolicy._get_action_dist_from_latent
         and type(policy.action_dist) is _distributions.DiagGaussianDistribution
         and not model.use_sde
         and not _has_hooks(policy)

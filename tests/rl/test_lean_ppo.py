@@ -138,7 +138,7 @@ def test_lean_update_is_sb3s_bit_for_bit(case):
 
 
 def test_unsupported_setups_run_sb3s_update():
-    """A discrete action space is not the lean path's Gaussian: SB3's own train runs."""
+    """A discrete action space, or a policy with its own evaluate_actions: SB3's train runs."""
     gym = pytest.importorskip("gymnasium")
     from stable_baselines3.common.env_util import make_vec_env as sb3_vec_env
 
@@ -155,6 +155,16 @@ def test_unsupported_setups_run_sb3s_update():
     assert not lean_update_supported(lean)
     for key, value in ref.policy.state_dict().items():
         assert torch.equal(value, lean.policy.state_dict()[key]), key
+
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    class OwnEvaluation(ActorCriticPolicy):
+        def evaluate_actions(self, obs, actions):
+            return super().evaluate_actions(obs, actions)
+
+    kw = {"n_steps": 16, "batch_size": 16, "device": "cpu"}
+    assert lean_update_supported(LeanPPO("MlpPolicy", "Pendulum-v1", **kw))
+    assert not lean_update_supported(LeanPPO(OwnEvaluation, "Pendulum-v1", **kw))
 
 
 def test_train_config_picks_the_update(tmp_path):
