@@ -11,8 +11,8 @@ it leaves out is bookkeeping:
   ``Normal`` written out, in the same order, without building distribution objects;
 * the logged losses stay tensors until the end of the update (one conversion instead of four
   per minibatch); only the ``target_kl`` early stop reads a value per minibatch;
-* the gradient clipping and a fused Adam's step are the kernels torch's functions end in,
-  called directly (see :class:`_ClipAndStep`).
+* the gradient clipping and the optimizer step are torch's own (``clip_grad_norm_``,
+  ``optimizer.step()``), as in SB3.
 
 Any case it does not cover (non-Box actions, a policy other than SB3's ``ActorCriticPolicy``
 with a diagonal Gaussian or one overriding ``evaluate_actions``, gSDE, dict observations, hooks
@@ -44,7 +44,6 @@ _buffers = require("stable_baselines3.common.buffers")
 _distributions = require("stable_baselines3.common.distributions")
 _policies = require("stable_baselines3.common.policies")
 _utils = require("stable_baselines3.common.utils")
-_optim_mod = require("torch.optim.optimizer")
 
 
 def lean_update_supported(model: Any) -> bool:
@@ -107,7 +106,7 @@ class LeanPPO(_sb3.PPO):
         approx_kl_divs: list[Any] = []
         loss = None
         continue_training = True
-        step = _ClipAndStep(policy)
+        params = list(policy.parameters())
         for _epoch in range(self.n_epochs):
             approx_kl_divs = []
             # the same draw from the same generator as RolloutBuffer.get, once per epoch
@@ -163,7 +162,8 @@ class LeanPPO(_sb3.PPO):
 
                 policy.optimizer.zero_grad()
                 loss.backward()
-                step(self.max_grad_norm)
+                th.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
+                policy.optimizer.step()
 
             self._n_updates += 1
             if not continue_training:
@@ -189,100 +189,6 @@ class LeanPPO(_sb3.PPO):
         if clip_range_vf is not None:
             self.logger.record("train/clip_range_vf", clip_range_vf)
         return None
-
-
-class _ClipAndStep:
-    """``clip_grad_norm_(params, max_norm)`` then ``optimizer.step()``, as torch runs them here.
-
-    The global norm and the scaling are the calls ``clip_grad_norm_`` makes for parameters of
-    one device and dtype (a foreach norm per tensor, their norm, ``min(max_norm / (norm +
-    1e-6), 1)``, one foreach multiply). A fused Adam (``TrainConfig.fused_optimizer``) whose
-    state exists is stepped by the two kernels its ``step`` ends in (``_foreach_add_`` on the
-    step counts, ``_fused_adam_``), without the per-step Python of ``Optimizer.step``
-    (profiler range, hook loops, state lookups, grouping by device). Anything else (the
-    per-tensor Adam, another optimizer, hooks, amsgrad, several devices) goes through torch's
-    own functions. ``tests/rl/test_lean_ppo.py`` checks both paths against SB3 bit for bit.
-    """
-
-    def __init__(self, policy: Any):
-        th = _th
-        self.params = list(policy.parameters())
-        self.optimizer = opt = policy.optimizer
-        kinds = {(q.device, q.dtype) for q in self.params}
-        self.one_kind = len(kinds) == 1 and all(type(q) in (th.Tensor, th.nn.Parameter)
-                                                for q in self.params)
-        group = opt.param_groups[0] if len(opt.param_groups) == 1 else {}
-        self.adam_group = group if (
-            self.one_kind
-            and type(opt) is th.optim.Adam
-            and hasattr(th, "_fused_adam_")
-            and group.get("fused") is True
-            and not group.get("amsgrad", True)
-            and not group.get("maximize", True)
-            and not group.get("capturable", True)
-            and not group.get("differentiable", True)
-            and not group.get("decoupled_weight_decay", False)
-            and len(group["params"]) == len(self.params)
-            and all(a is b for a, b in zip(group["params"], self.params, strict=True))
-        ) else None
-        self.state_ready = False
-
-    def _direct_adam(self) -> bool:
-        """Whether the fused step can be called directly now (its state made by a first step)."""
-        if self.adam_group is None or isinstance(self.adam_group["lr"], _th.Tensor):
-            return False
-        opt = self.optimizer
-        if (
-            opt._optimizer_step_pre_hooks
-            or opt._optimizer_step_post_hooks
-            or getattr(_optim_mod, "_global_optimizer_pre_hooks", True)
-            or getattr(_optim_mod, "_global_optimizer_post_hooks", True)
-        ):
-            return False
-        if not self.state_ready:  # a state, once made, stays
-            self.state_ready = all(len(opt.state.get(q, ())) >= 3 for q in self.params)
-        return self.state_ready
-
-    def __call__(self, max_norm: float) -> None:
-        th = _th
-        if not self.one_kind:
-            th.nn.utils.clip_grad_norm_(self.params, max_norm)
-            self.optimizer.step()
-            return
-        params = [q for q in self.params if q.grad is not None]
-        grads = [q.grad for q in params]
-        if grads:
-            with th.no_grad():
-                norms = th._foreach_norm(grads, 2.0)
-                total_norm = th.linalg.vector_norm(th.stack(norms), 2.0)
-                clip_coef = float(max_norm) / (total_norm + 1e-6)
-                th._foreach_mul_(grads, th.clamp(clip_coef, max=1.0))
-        if not (grads and self._direct_adam()):
-            self.optimizer.step()
-            return
-        group, state = self.adam_group, self.optimizer.state
-        states = [state[q] for q in params]
-        steps = [st["step"] for st in states]
-        beta1, beta2 = group["betas"]
-        with th.no_grad():
-            th._foreach_add_(steps, 1)
-            th._fused_adam_(
-                params,
-                grads,
-                [st["exp_avg"] for st in states],
-                [st["exp_avg_sq"] for st in states],
-                [],
-                steps,
-                amsgrad=False,
-                lr=group["lr"],
-                beta1=float(beta1),
-                beta2=float(beta2),
-                weight_decay=group["weight_decay"],
-                eps=group["eps"],
-                maximize=False,
-                grad_scale=None,
-                found_inf=None,
-            )
 
 
 def _buffer_tensors(buf: Any) -> tuple[Any, ...]:

@@ -9,7 +9,7 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
-from agents.rl.lean_ppo import LeanPPO, _ClipAndStep, lean_update_supported  # noqa: E402
+from agents.rl.lean_ppo import LeanPPO, lean_update_supported  # noqa: E402
 from agents.rl.rewards import ShapedReward  # noqa: E402
 from agents.rl.train import TrainConfig, _make_model, _use_fused_adam  # noqa: E402
 from agents.rl.vec_env import make_vec_env  # noqa: E402
@@ -130,8 +130,6 @@ def test_lean_update_is_sb3s_bit_for_bit(case):
     for r, q in zip(ref_rows, lean_rows, strict=True):
         assert r.keys() == q.keys() and "train/approx_kl" in r
         assert r == q
-    # with fused Adam the steps after the first went through the direct kernel calls
-    assert _ClipAndStep(lean.policy)._direct_adam() is fused
     # the buffer is left as SB3's get() leaves it (flattened), for whatever reads it next
     assert lean.rollout_buffer.generator_ready
     assert lean.rollout_buffer.observations.shape == ref.rollout_buffer.observations.shape
