@@ -189,6 +189,17 @@ class MPCWeights:
     yield_range: float = 0.6
     """Distance below which the right-hand rule acts for a robot that gives way to one of higher
     priority (``coordination="priority"``) [m]."""
+    yield_time: float = 0.0
+    """Time [s] ahead at which a robot that gives way starts its right-hand rule: its range
+    against robot ``j`` is ``max(yield_range, yield_time * (s_i + s_j))`` with ``s`` the two
+    leaders' current speeds, so that against fast leaders it steps aside as early (in time) as
+    against slow ones instead of braking and backing off in the last half metre; 0 keeps
+    ``yield_range`` at every speed."""
+    side_room: float = 0.0
+    """Lateral step [m] a robot that gives way to an oncoming robot checks for room on its
+    passing side (:meth:`NMPCProblem.room_sides`): if a third robot's or an obstacle's soft
+    zone takes that spot and the other side is free, it passes on the other side for the
+    rest of the encounter; 0 keeps the side of :meth:`NMPCProblem.sides`."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
     detour: float = 1.0
@@ -238,7 +249,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0)
+                           arc_follow=0.0, yield_time=0.0, side_room=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -446,6 +457,10 @@ class NMPCProblem:
         self.weights = weights
         self.coordination, self.priority = check_coordination(coordination, priority, n)
         self._side = np.ones((n, n))
+        self._closing = np.zeros((n, n))
+        self._room = np.zeros((n, n))
+        """``(n, n)``: the side a yielding robot took for room (``side_room``), 0 where none."""
+        """``(n, n)``: the sum of the two leaders' current speeds [m/s] (``yield_time``)."""
         self.pair = self._pairs()
         self.ctrl = np.array(ctrl, dtype=np.int64)
         self.blk = make_blocks(horizon, move_blocking)
@@ -573,7 +588,8 @@ class NMPCProblem:
         yields = (self.coordination == "priority") & (rank[None, :] > rank[:, None])
         out = np.empty((sc.n_robots, sc.n_robots, 3))
         out[..., 0] = avoidance(self.coordination, self.priority)
-        out[..., 1] = np.where(yields, max(w.yield_range, d_prox), max(w.right_hand_range, d_prox))
+        y_range = np.maximum(max(w.yield_range, d_prox), w.yield_time * self._closing)
+        out[..., 1] = np.where(yields, y_range, max(w.right_hand_range, d_prox))
         out[..., 2] = self._side
         return out
 
@@ -641,6 +657,10 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
+        if self.weights.yield_time > 0 and self.coordination == "priority":
+            s = self.ref_speed[:, 0]
+            self._closing = s[:, None] + s[None, :]
+            self.pair = self._pairs()
         self.set_sides(self.x0[:, :2])
 
     def set_sides(self, pos: np.ndarray) -> None:
@@ -656,7 +676,62 @@ class NMPCProblem:
         if self.prm[K.P_W_SIDE] > 0 and self.scenario.n_robots > 1:
             vel = self.lead_dir * self.ref_speed[:, :1]
             self._side = self.sides(pos, vel)
+            if self.weights.side_room > 0 and self.coordination == "priority":
+                self._side = self.room_sides(pos, self._side)
             self.pair[..., 2] = self._side
+
+    def room_sides(self, pos: np.ndarray, side: np.ndarray) -> np.ndarray:
+        """``side`` with the yielding robots of blocked passing sides turned to the free side.
+
+        For every pair in which robot ``i`` gives way to ``j`` (``coordination="priority"``)
+        whose leaders come towards each other and which is within ``i``'s right-hand range,
+        the spot ``side_room`` to ``i``'s passing side (across its leader's direction) is
+        checked against the soft zones of the other robots (``safety_distance +
+        proximity_buffer``) and obstacles: if it is taken and the mirror spot is free, ``i``
+        passes ``j`` on that side instead (a robot beside it or an obstacle next to it left it
+        facing the oncoming robot, which has right of way and does not step aside). The choice
+        holds until the pair leaves the range. ``pos``: as :meth:`set_sides`.
+        """
+        w, sc = self.weights, self.scenario
+        n = sc.n_robots
+        pos = np.asarray(pos, dtype=np.float64)
+        view = pos if pos.ndim == 3 else np.broadcast_to(pos, (n, n, 2))
+        d_prox = sc.safety_distance + w.proximity_buffer
+        rank = np.asarray(self.priority)
+        onc = -(self.lead_dir @ self.lead_dir.T)
+        if len(self.obst):
+            oc = self.obst[:, 0, :2]
+            orad = self.obst[:, 0, 2] + self.prm[K.P_R_OBS]
+        out = np.array(side, copy=True)
+        for i in range(n):
+            p = view[i]
+            own = p[i]
+            dist = np.hypot(*(p - own).T)
+            right = np.array([self.lead_dir[i, 1], -self.lead_dir[i, 0]])
+            for j in range(n):
+                if (j == i or rank[j] <= rank[i] or onc[i, j] <= 0
+                        or dist[j] >= self.pair[i, j, 1]):
+                    self._room[i, j] = 0.0
+                    continue
+                if self._room[i, j] != 0:
+                    out[i, j] = self._room[i, j]
+                    continue
+                others = np.delete(p, [i, j], axis=0)
+
+                def clear(q, others=others):
+                    c = np.inf
+                    if len(others):
+                        c = np.min(np.hypot(*(others - q).T)) - d_prox
+                    if len(self.obst):
+                        c = min(c, float(np.min(np.hypot(*(oc - q).T) - orad)))
+                    return c
+
+                s = out[i, j]
+                here = clear(own + s * w.side_room * right)
+                there = clear(own - s * w.side_room * right)
+                if here < 0 <= there:
+                    out[i, j] = self._room[i, j] = -s
+        return out
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray, *,
                time: float | None = None, phases: np.ndarray | None = None) -> np.ndarray:
@@ -955,6 +1030,7 @@ class NMPCProblem:
         """Drop the arcs chosen for passages (:meth:`_passages`), e.g. at a new episode."""
         self._arc_sides = {}
         self._arc_clock = None
+        self._room[:] = 0.0
 
     def hug(self, ref: np.ndarray, obst: np.ndarray) -> np.ndarray:
         """``(M, N, 3 + n)``: ``obst`` with each robot's soft zone narrowed as its leader leaves.

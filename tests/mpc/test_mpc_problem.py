@@ -685,3 +685,67 @@ def test_follow_angle_keeps_the_even_pace_for_radial_motion():
     assert d[0] == 0.0 and d[-1] == 0.0
     mid = L // 2
     assert -0.25 * np.pi < d[mid] < -0.1  # towards the leader's angle (clockwise)
+
+
+def test_yield_time_scales_the_yielding_range_with_the_leaders_speeds():
+    """A robot that gives way starts its right-hand rule ``yield_time`` seconds ahead of the
+    encounter at the two leaders' speeds, never nearer than ``yield_range``; 0 keeps it."""
+    sc = get_scenario("ring-3")
+    world = _world(sc, [tuple(p) for p in sc.starts])
+    for yt in (0.0, 2.0, 50.0):
+        prob = NMPCProblem(sc, [(0,), (1,), (2,)], coordination="priority",
+                           weights=MPCWeights(yield_range=0.6, yield_time=yt))
+        prob.update(world)
+        s = prob.ref_speed[:, 0]
+        want = np.maximum(0.6, yt * (s[:, None] + s[None, :]))
+        r = prob.pair[..., 1]
+        yields = np.triu(np.ones((3, 3), dtype=bool), 1)  # i gives way to j > i
+        np.testing.assert_allclose(r[yields], want[yields])
+        np.testing.assert_allclose(r[~yields], 1.0)  # the others keep right_hand_range
+        if yt == 50.0:
+            assert np.all(r[yields] > 0.6)
+
+
+def _room_problem(third, side_room=0.35):
+    """Robot 0 gives way to robot 1 coming head-on along x; robot 2 at ``third``."""
+    sc = get_scenario("ring-3").replace(obstacles=())
+    prob = NMPCProblem(sc, [(0,), (1,), (2,)], coordination="priority", priority=(0, 2, 1),
+                       weights=MPCWeights(side_room=side_room))
+    prob.update(_world(sc, [(-0.25, 0.0, 0.0), (0.25, 0.0, math.pi), (*third, 0.0)]))
+    prob.lead_dir = np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0]])
+    prob.ref_speed[:] = 0.2
+    return prob
+
+
+@pytest.mark.parametrize("third, side", [((-0.25, -0.35), -1.0), ((-0.25, 0.35), 1.0),
+                                         ((-3.0, 0.0), 1.0)])
+def test_room_sides_turn_a_blocked_yielding_robot_to_the_free_side(third, side):
+    """Robot 0 keeps right of oncoming robot 1 (+1) unless a robot beside it on its right
+    takes the room; then it passes on the left (-1) and keeps that choice while in range."""
+    prob = _room_problem(third)
+    pos = prob.x0[:, :2]
+    prob.set_sides(pos)
+    assert prob.pair[0, 1, 2] == side
+    assert prob.pair[1, 0, 2] == 1.0  # robot 1 (right of way) is not turned
+    # the choice holds although the third robot has gone
+    prob.x0[2, :2] = (-3.0, 0.0)
+    prob.set_sides(prob.x0[:, :2])
+    assert prob.pair[0, 1, 2] == side
+    prob.forget()
+    prob.set_sides(prob.x0[:, :2])
+    assert prob.pair[0, 1, 2] == 1.0
+
+
+def test_room_sides_off_and_with_an_obstacle():
+    """side_room = 0 keeps :meth:`sides`; an obstacle's soft zone on the right blocks too."""
+    off = _room_problem((-0.25, -0.35), side_room=0.0)
+    off.set_sides(off.x0[:, :2])
+    assert off.pair[0, 1, 2] == 1.0
+    sc = get_scenario("ring-3").replace(obstacles=(Obstacle(x=-0.25, y=-0.4, radius=0.05),))
+    prob = NMPCProblem(sc, [(0,), (1,), (2,)], coordination="priority", priority=(0, 2, 1),
+                       weights=MPCWeights(side_room=0.35, obstacle_hug=0.0))
+    prob.update(_world(sc, [(-0.25, 0.0, 0.0), (0.25, 0.0, math.pi), (-3.0, 0.0, 0.0)]))
+    prob.lead_dir = np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0]])
+    prob.ref_speed[:] = 0.2
+    prob.set_sides(prob.x0[:, :2])
+    assert prob.pair[0, 1, 2] == -1.0
