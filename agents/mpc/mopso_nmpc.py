@@ -98,11 +98,16 @@ from agents.optim.mopso import MOPSOOptions
 from agents.optim.pso import BOUND_VELOCITY
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["DECISIONS", "MOPSONMPC", "PaperMOPSONMPC"]
+__all__ = ["DECISIONS", "MOPSONMPC", "MOPSO_WEIGHTS", "PaperMOPSONMPC"]
 
 BOUND_VELOCITIES = tuple(BOUND_VELOCITY)
 
 DECISIONS = ("stable", "compromise", "knee", "weighted", "sum")
+
+MOPSO_WEIGHTS = MPCWeights(side_room=0.0)
+"""The default cost of MOPSO-NMPC: :class:`~agents.mpc.problem.MPCWeights` without the
+yielding robot's turn to the free side (``side_room``), which PSO-NMPC uses: on the suite's
+train and val splits (item-4 conditions) it cost MOPSO-NMPC 4 of 128 episodes."""
 
 
 class MOPSONMPC(MPCController):
@@ -117,7 +122,7 @@ class MOPSONMPC(MPCController):
             ``horizon``.
         n_particles: swarm size.
         iterations: MOPSO iterations per step.
-        weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
+        weights: cost weights (default :data:`MOPSO_WEIGHTS`).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
         coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the
@@ -178,7 +183,8 @@ class MOPSONMPC(MPCController):
             inertia = (8 + min(extra, 4)) / 20  # 0.4, 0.45, ..., 0.6
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
-            weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            weights=MOPSO_WEIGHTS if weights is None else weights, n_particles=n_particles,
+            iterations=iterations, seed=seed,
             coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots

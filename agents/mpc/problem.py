@@ -195,11 +195,13 @@ class MPCWeights:
     leaders' current speeds, so that against fast leaders it steps aside as early (in time) as
     against slow ones instead of braking and backing off in the last half metre; 0 keeps
     ``yield_range`` at every speed."""
-    side_room: float = 0.0
+    side_room: float = 0.35
     """Lateral step [m] a robot that gives way to an oncoming robot checks for room on its
     passing side (:meth:`NMPCProblem.room_sides`): if a third robot's or an obstacle's soft
     zone takes that spot and the other side is free, it passes on the other side for the
-    rest of the encounter; 0 keeps the side of :meth:`NMPCProblem.sides`."""
+    rest of the encounter; 0 keeps the side of :meth:`NMPCProblem.sides`. Acts under
+    ``coordination="priority"`` only; MOPSO-NMPC's default weights turn it off
+    (:data:`agents.mpc.mopso_nmpc.MOPSO_WEIGHTS`)."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
     detour: float = 1.0
