@@ -698,41 +698,32 @@ class NMPCProblem:
         n = sc.n_robots
         pos = np.asarray(pos, dtype=np.float64)
         view = pos if pos.ndim == 3 else np.broadcast_to(pos, (n, n, 2))
-        d_prox = sc.safety_distance + w.proximity_buffer
+        ii = np.arange(n)
+        own = view[ii, ii]  # (n, 2): each robot where it is
         rank = np.asarray(self.priority)
-        onc = -(self.lead_dir @ self.lead_dir.T)
+        dist = np.hypot(*(view - own[:, None]).transpose(2, 0, 1))
+        meet = ((rank[None, :] > rank[:, None]) & (-(self.lead_dir @ self.lead_dir.T) > 0)
+                & (dist < self.pair[..., 1]))  # i gives way to oncoming j in range
+        self._room[~meet] = 0.0
+        out = np.where(self._room != 0, self._room, side)
+        todo = meet & (self._room == 0)
+        if not todo.any():
+            return out
+        d_prox = sc.safety_distance + w.proximity_buffer
         if len(self.obst):
-            oc = self.obst[:, 0, :2]
-            orad = self.obst[:, 0, 2] + self.prm[K.P_R_OBS]
-        out = np.array(side, copy=True)
-        for i in range(n):
-            p = view[i]
-            own = p[i]
-            dist = np.hypot(*(p - own).T)
+            oc, orad = self.obst[:, 0, :2], self.obst[:, 0, 2] + self.prm[K.P_R_OBS]
+        for i, j in zip(*np.nonzero(todo), strict=True):  # a few pairs at most
+            others = np.delete(view[i], [i, j], axis=0)
             right = np.array([self.lead_dir[i, 1], -self.lead_dir[i, 0]])
-            for j in range(n):
-                if (j == i or rank[j] <= rank[i] or onc[i, j] <= 0
-                        or dist[j] >= self.pair[i, j, 1]):
-                    self._room[i, j] = 0.0
-                    continue
-                if self._room[i, j] != 0:
-                    out[i, j] = self._room[i, j]
-                    continue
-                others = np.delete(p, [i, j], axis=0)
-
-                def clear(q, others=others):
-                    c = np.inf
-                    if len(others):
-                        c = np.min(np.hypot(*(others - q).T)) - d_prox
-                    if len(self.obst):
-                        c = min(c, float(np.min(np.hypot(*(oc - q).T) - orad)))
-                    return c
-
-                s = out[i, j]
-                here = clear(own + s * w.side_room * right)
-                there = clear(own - s * w.side_room * right)
-                if here < 0 <= there:
-                    out[i, j] = self._room[i, j] = -s
+            spots = own[i] + np.outer([side[i, j], -side[i, j]], w.side_room * right)  # here, there
+            clear = np.full(2, np.inf)
+            if len(others):
+                clear = np.hypot(*(spots[:, None] - others).transpose(2, 0, 1)).min(1) - d_prox
+            if len(self.obst):
+                og = np.hypot(*(spots[:, None] - oc).transpose(2, 0, 1)) - orad
+                clear = np.minimum(clear, og.min(axis=1))
+            if clear[0] < 0 <= clear[1]:
+                out[i, j] = self._room[i, j] = -side[i, j]
         return out
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray, *,
