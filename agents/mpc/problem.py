@@ -189,12 +189,6 @@ class MPCWeights:
     yield_range: float = 0.6
     """Distance below which the right-hand rule acts for a robot that gives way to one of higher
     priority (``coordination="priority"``) [m]."""
-    yield_time: float = 0.0
-    """Time [s] ahead at which a robot that gives way starts its right-hand rule: its range
-    against robot ``j`` is ``max(yield_range, yield_time * (s_i + s_j))`` with ``s`` the two
-    leaders' current speeds, so that against fast leaders it steps aside as early (in time) as
-    against slow ones instead of braking and backing off in the last half metre; 0 keeps
-    ``yield_range`` at every speed."""
     side_room: float = 0.35
     """Lateral step [m] a robot that gives way to an oncoming robot checks for room on its
     passing side (:meth:`NMPCProblem.room_sides`): if a third robot's or an obstacle's soft
@@ -251,7 +245,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, yield_time=0.0, side_room=0.0)
+                           arc_follow=0.0, side_room=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -459,10 +453,8 @@ class NMPCProblem:
         self.weights = weights
         self.coordination, self.priority = check_coordination(coordination, priority, n)
         self._side = np.ones((n, n))
-        self._closing = np.zeros((n, n))
         self._room = np.zeros((n, n))
         """``(n, n)``: the side a yielding robot took for room (``side_room``), 0 where none."""
-        """``(n, n)``: the sum of the two leaders' current speeds [m/s] (``yield_time``)."""
         self.pair = self._pairs()
         self.ctrl = np.array(ctrl, dtype=np.int64)
         self.blk = make_blocks(horizon, move_blocking)
@@ -590,8 +582,7 @@ class NMPCProblem:
         yields = (self.coordination == "priority") & (rank[None, :] > rank[:, None])
         out = np.empty((sc.n_robots, sc.n_robots, 3))
         out[..., 0] = avoidance(self.coordination, self.priority)
-        y_range = np.maximum(max(w.yield_range, d_prox), w.yield_time * self._closing)
-        out[..., 1] = np.where(yields, y_range, max(w.right_hand_range, d_prox))
+        out[..., 1] = np.where(yields, max(w.yield_range, d_prox), max(w.right_hand_range, d_prox))
         out[..., 2] = self._side
         return out
 
@@ -659,10 +650,6 @@ class NMPCProblem:
         self.u_prev = np.ascontiguousarray(u_prev, dtype=np.float64)
         if fixed is not None:
             self.fixed = fixed
-        if self.weights.yield_time > 0 and self.coordination == "priority":
-            s = self.ref_speed[:, 0]
-            self._closing = s[:, None] + s[None, :]
-            self.pair = self._pairs()
         self.set_sides(self.x0[:, :2])
 
     def set_sides(self, pos: np.ndarray) -> None:

@@ -25,13 +25,17 @@ right of way 0.082 m); TV(omega) 54 rad/s and mean abs(du) 0.0033 m/s against 83
 under the right-hand rule, where both robots hesitate and deviate. ``"right-hand"`` (both robots
 avoid each other and keep right) is still available and passes head-on without deadlock too.
 
-Two rules keep prioritized planning from locking up in dense encounters. A robot that gives
+Three rules keep prioritized planning from locking up in dense encounters. A robot that gives
 way in a head-on encounter and cannot (pinned between the other robot and an obstacle, or
 pushed back along the other's path) takes right of way once it has fallen far behind its
-leader (``stuck_error``), although the roles otherwise hold during head-on encounters. And a
+leader (``stuck_error``), although the roles otherwise hold during head-on encounters. A
 robot of right of way checks its hard distance to the robots that give way to it at where
 they are, not along their broadcast plans (``hold_yielding``): against the plans, the two
-stopped and started by turns for seconds without passing.
+stopped and started by turns for seconds without passing. And a robot that gives way to an
+oncoming one passes it on the other side when a third robot or an obstacle takes the room on
+its own (``MPCWeights.side_room``, :meth:`~agents.mpc.problem.NMPCProblem.room_sides`): in 4-6
+robot scenes of the suite it otherwise faced the oncoming robot, which does not step aside,
+for seconds.
 
 Stale information (env disturbances ``delay_steps`` / ``drop_prob``): if robot ``i``'s
 information on ``j`` is ``a`` steps old, ``i`` predicts ``j`` from the pose it received (the one

@@ -687,25 +687,6 @@ def test_follow_angle_keeps_the_even_pace_for_radial_motion():
     assert -0.25 * np.pi < d[mid] < -0.1  # towards the leader's angle (clockwise)
 
 
-def test_yield_time_scales_the_yielding_range_with_the_leaders_speeds():
-    """A robot that gives way starts its right-hand rule ``yield_time`` seconds ahead of the
-    encounter at the two leaders' speeds, never nearer than ``yield_range``; 0 keeps it."""
-    sc = get_scenario("ring-3")
-    world = _world(sc, [tuple(p) for p in sc.starts])
-    for yt in (0.0, 2.0, 50.0):
-        prob = NMPCProblem(sc, [(0,), (1,), (2,)], coordination="priority",
-                           weights=MPCWeights(yield_range=0.6, yield_time=yt))
-        prob.update(world)
-        s = prob.ref_speed[:, 0]
-        want = np.maximum(0.6, yt * (s[:, None] + s[None, :]))
-        r = prob.pair[..., 1]
-        yields = np.triu(np.ones((3, 3), dtype=bool), 1)  # i gives way to j > i
-        np.testing.assert_allclose(r[yields], want[yields])
-        np.testing.assert_allclose(r[~yields], 1.0)  # the others keep right_hand_range
-        if yt == 50.0:
-            assert np.all(r[yields] > 0.6)
-
-
 def _room_problem(third, side_room=0.35):
     """Robot 0 gives way to robot 1 coming head-on along x; robot 2 at ``third``."""
     sc = get_scenario("ring-3").replace(obstacles=())
