@@ -107,7 +107,8 @@ DECISIONS = ("stable", "compromise", "knee", "weighted", "sum")
 MOPSO_WEIGHTS = MPCWeights(side_room=0.0)
 """The default cost of MOPSO-NMPC: :class:`~agents.mpc.problem.MPCWeights` without the
 yielding robot's turn to the free side (``side_room``), which PSO-NMPC uses: on the suite's
-train and val splits (item-4 conditions) it cost MOPSO-NMPC 4 of 128 episodes."""
+train split (seeds 0-1, item-4 conditions) it cost MOPSO-NMPC 4 of 64 episodes; its pinned
+head-on swap (:meth:`MOPSONMPC._head_on_free`) acts in the same situations."""
 
 
 class MOPSONMPC(MPCController):
