@@ -192,6 +192,13 @@ class MPCWeights:
     yield_range: float = 0.6
     """Distance below which the right-hand rule acts for a robot that gives way to one of higher
     priority (``coordination="priority"``) [m]."""
+    side_room: float = 0.35
+    """Lateral step [m] a robot that gives way to an oncoming robot checks for room on its
+    passing side (:meth:`NMPCProblem.room_sides`): if a third robot's or an obstacle's soft
+    zone takes that spot and the other side is free, it passes on the other side for the
+    rest of the encounter; 0 keeps the side of :meth:`NMPCProblem.sides`. Acts under
+    ``coordination="priority"`` only; MOPSO-NMPC's default weights turn it off
+    (:data:`agents.mpc.mopso_nmpc.MOPSO_WEIGHTS`)."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
     detour: float = 1.0
@@ -241,7 +248,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0)
+                           arc_follow=0.0, side_room=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -449,6 +456,8 @@ class NMPCProblem:
         self.weights = weights
         self.coordination, self.priority = check_coordination(coordination, priority, n)
         self._side = np.ones((n, n))
+        self._room = np.zeros((n, n))
+        """``(n, n)``: the side a yielding robot took for room (``side_room``), 0 where none."""
         self.pair = self._pairs()
         self.ctrl = np.array(ctrl, dtype=np.int64)
         self.blk = make_blocks(horizon, move_blocking)
@@ -659,7 +668,53 @@ class NMPCProblem:
         if self.prm[K.P_W_SIDE] > 0 and self.scenario.n_robots > 1:
             vel = self.lead_dir * self.ref_speed[:, :1]
             self._side = self.sides(pos, vel)
+            if self.weights.side_room > 0 and self.coordination == "priority":
+                self._side = self.room_sides(pos, self._side)
             self.pair[..., 2] = self._side
+
+    def room_sides(self, pos: np.ndarray, side: np.ndarray) -> np.ndarray:
+        """``side`` with the yielding robots of blocked passing sides turned to the free side.
+
+        For every pair in which robot ``i`` gives way to ``j`` (``coordination="priority"``)
+        whose leaders come towards each other and which is within ``i``'s right-hand range,
+        the spot ``side_room`` to ``i``'s passing side (across its leader's direction) is
+        checked against the soft zones of the other robots (``safety_distance +
+        proximity_buffer``) and obstacles: if it is taken and the mirror spot is free, ``i``
+        passes ``j`` on that side instead (a robot beside it or an obstacle next to it left it
+        facing the oncoming robot, which has right of way and does not step aside). The choice
+        holds until the pair leaves the range. ``pos``: as :meth:`set_sides`.
+        """
+        w, sc = self.weights, self.scenario
+        n = sc.n_robots
+        pos = np.asarray(pos, dtype=np.float64)
+        view = pos if pos.ndim == 3 else np.broadcast_to(pos, (n, n, 2))
+        ii = np.arange(n)
+        own = view[ii, ii]  # (n, 2): each robot where it is
+        rank = np.asarray(self.priority)
+        dist = np.hypot(*(view - own[:, None]).transpose(2, 0, 1))
+        meet = ((rank[None, :] > rank[:, None]) & (-(self.lead_dir @ self.lead_dir.T) > 0)
+                & (dist < self.pair[..., 1]))  # i gives way to oncoming j in range
+        self._room[~meet] = 0.0
+        out = np.where(self._room != 0, self._room, side)
+        todo = meet & (self._room == 0)
+        if not todo.any():
+            return out
+        d_prox = sc.safety_distance + w.proximity_buffer
+        if len(self.obst):
+            oc, orad = self.obst[:, 0, :2], self.obst[:, 0, 2] + self.prm[K.P_R_OBS]
+        for i, j in zip(*np.nonzero(todo), strict=True):  # a few pairs at most
+            others = np.delete(view[i], [i, j], axis=0)
+            right = np.array([self.lead_dir[i, 1], -self.lead_dir[i, 0]])
+            spots = own[i] + np.outer([side[i, j], -side[i, j]], w.side_room * right)  # here, there
+            clear = np.full(2, np.inf)
+            if len(others):
+                clear = np.hypot(*(spots[:, None] - others).transpose(2, 0, 1)).min(1) - d_prox
+            if len(self.obst):
+                og = np.hypot(*(spots[:, None] - oc).transpose(2, 0, 1)) - orad
+                clear = np.minimum(clear, og.min(axis=1))
+            if clear[0] < 0 <= clear[1]:
+                out[i, j] = self._room[i, j] = -side[i, j]
+        return out
 
     def detour(self, ref: np.ndarray, x0: np.ndarray, obst: np.ndarray, *,
                time: float | None = None, phases: np.ndarray | None = None) -> np.ndarray:
@@ -958,6 +1013,7 @@ class NMPCProblem:
         """Drop the arcs chosen for passages (:meth:`_passages`), e.g. at a new episode."""
         self._arc_sides = {}
         self._arc_clock = None
+        self._room[:] = 0.0
 
     def hug(self, ref: np.ndarray, obst: np.ndarray) -> np.ndarray:
         """``(M, N, 3 + n)``: ``obst`` with each robot's soft zone narrowed as its leader leaves.
