@@ -174,13 +174,10 @@ class MPCWeights:
     """Extra distance beyond the scenario's safety distance where w_prox starts [m]."""
     heading: float = 0.02
     """w_head: misalignment ``1 - cos(theta_k - psi_k)`` with the target heading psi_k."""
-    heading_lookahead: float = 0.1
+    heading_lookahead: float = 0.03
     """Look-ahead L of the line-of-sight target heading [m]: ``psi_k`` is the leader's direction
     turned towards its path by ``atan(lat_k / L)`` (``lat_k`` the robot's lateral offset from
-    the reference); 0 uses the leader's direction itself. Long against the observation noise:
-    at 0.03 m a position noise of 1 cm swung the target by 18 deg from step to step and robots
-    near a slow reference turned to and fro instead of following it (``docs/robustness.md``,
-    fifth session)."""
+    the reference); 0 uses the leader's direction itself."""
     heading_gate: float = 0.01
     """e_g: the heading weight is ``w_head / (1 + (e / e_g)^2)`` with ``e`` the robot's current
     tracking error [m], so it holds the heading near the reference and leaves the robot free to
