@@ -83,7 +83,6 @@ this within the time budget.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -98,11 +97,16 @@ from agents.optim.mopso import MOPSOOptions
 from agents.optim.pso import BOUND_VELOCITY
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["DECISIONS", "MOPSONMPC", "MOPSO_WEIGHTS", "PaperMOPSONMPC"]
+__all__ = ["DECISIONS", "HEAD_ON_SWAP_ERROR", "MOPSONMPC", "MOPSO_WEIGHTS", "PaperMOPSONMPC"]
 
 BOUND_VELOCITIES = tuple(BOUND_VELOCITY)
 
 DECISIONS = ("stable", "compromise", "knee", "weighted", "sum")
+
+HEAD_ON_SWAP_ERROR = 0.25
+"""Running tracking error [m] (RMS over about the last second) above which a pinned robot
+giving way in a head-on encounter may take right of way (:meth:`MOPSONMPC._head_on_free`).
+PSO-NMPC's counterpart, ``STUCK_ERROR``, is a mean squared error [m^2]."""
 
 MOPSO_WEIGHTS = MPCWeights(side_room=0.0)
 """The default cost of MOPSO-NMPC: :class:`~agents.mpc.problem.MPCWeights` without the
@@ -146,12 +150,12 @@ class MOPSONMPC(MPCController):
         warm_spread: std of that cloud as a fraction of the box width.
         backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.MOPSO`` object).
         seed: seed of the controller's random generator.
+        head_on_swap_error: with ``priority="error"``, the running tracking error [m] above
+            which a pinned robot giving way in a head-on encounter may take right of way
+            (:meth:`_head_on_free`); ``None``: never.
     """
 
     name = "mopso"
-    head_on_swap_error = 0.25
-    """Running tracking error [m] above which a pinned robot giving way in a head-on
-    encounter may take right of way (:meth:`_head_on_free`; ``inf``: never)."""
 
     def __init__(
         self,
@@ -178,6 +182,7 @@ class MOPSONMPC(MPCController):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        head_on_swap_error: float | None = HEAD_ON_SWAP_ERROR,
     ):
         if inertia is None:
             extra = max(get_scenario(scenario).n_robots - 2, 0)  # robots beyond two
@@ -189,6 +194,8 @@ class MOPSONMPC(MPCController):
             coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
+        self.head_on_swap_error = (None if head_on_swap_error is None
+                                   else check_float("head_on_swap_error", head_on_swap_error, 0.0))
         if decision not in DECISIONS:
             raise ValueError(f"decision must be one of {DECISIONS}, got {decision!r}")
         self.decision = decision
@@ -319,7 +326,7 @@ class MOPSONMPC(MPCController):
         :attr:`head_on_swap_error` (see the module docstring).
         """
         n = self.scenario.n_robots
-        if not math.isfinite(self.head_on_swap_error):
+        if self.head_on_swap_error is None:
             return np.zeros((n, n), dtype=bool)
         prob, w = self.problem, self.weights
         room = self.scenario.safety_distance + w.proximity_buffer

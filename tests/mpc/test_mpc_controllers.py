@@ -6,7 +6,7 @@ import pytest
 import agents
 import robotenv
 from agents.mpc.controller import safe_actions
-from agents.mpc.mopso_nmpc import MOPSONMPC
+from agents.mpc.mopso_nmpc import HEAD_ON_SWAP_ERROR, MOPSONMPC
 from agents.mpc.problem import MPCWeights
 from agents.mpc.pso_nmpc import PSONMPC
 from agents.mpc.ws_mompc import WSMOMPC
@@ -125,6 +125,8 @@ def test_bad_options_fail_naming_the_option(name, options, match):
         ("mopso", {"repository_size": 0}, "repository_size"),
         ("mopso", {"mutation_rate": 2.0}, "mutation_rate"),
         ("mopso", {"decision_tolerance": -1.0}, "decision_tolerance"),
+        ("mopso", {"head_on_swap_error": -0.1}, "head_on_swap_error"),
+        ("mopso", {"head_on_swap_error": float("nan")}, "head_on_swap_error"),
         ("pso", {"coordination": "left-hand"}, "coordination"),
         ("ws", {"priority": (1.0,)}, "priority"),
         ("mopso", {"coordination": "priority", "priority": (0, 1, 2)}, "priority"),
@@ -358,24 +360,24 @@ def test_mopso_head_on_pair_swaps_when_the_yielding_robot_is_pinned():
     p1 = (*lead[1], 0.0)
     p0 = (lead[1][0] + 0.4, lead[1][1], 0.0)  # 0.4 m from robot 1: head-on and close
     off = math.hypot(p0[0] - lead[0][0], p0[1] - lead[0][1])  # robot 0's error
-    assert MOPSONMPC.head_on_swap_error < off
+    assert HEAD_ON_SWAP_ERROR < off
     rock = Obstacle(x=p0[0] + 0.35, y=p0[1], radius=0.1)  # 0.09 m from its soft zone
     pinned = paper.replace(obstacles=(rock,))
     small = {"seed": 0, "n_particles": 4, "iterations": 1}
-    for sc, ctrl, threshold, swapped in (
-        (pinned, MOPSONMPC(pinned, **small), None, True),
-        (pinned, MOPSONMPC(pinned, **small), off + 0.01, False),  # not far enough behind
-        (paper, MOPSONMPC(paper, **small), None, False),  # room to step aside
-        (pinned, PSONMPC(pinned, seed=0, stuck_error=None), None, False),
+    late = {"head_on_swap_error": off + 0.01}  # robot 0 not far enough behind
+    for sc, ctrl, swapped in (
+        (pinned, MOPSONMPC(pinned, **small), True),
+        (pinned, MOPSONMPC(pinned, **small, **late), False),
+        (pinned, MOPSONMPC(pinned, **small, head_on_swap_error=None), False),  # the rule off
+        (paper, MOPSONMPC(paper, **small), False),  # room to step aside
+        (pinned, PSONMPC(pinned, seed=0, stuck_error=None), False),
     ):
-        if threshold is not None:
-            ctrl.head_on_swap_error = threshold
         world = _world_at(sc, [p0, p1], t)
         ctrl.reset(0)
         ctrl.problem.update(world)
         for _ in range(60):
             ctrl._situation_ranks(world)
-        assert math.sqrt(ctrl._ema[0]) > MOPSONMPC.head_on_swap_error
+        assert math.sqrt(ctrl._ema[0]) > HEAD_ON_SWAP_ERROR
         assert (ctrl.priority == (1.0, 0.0)) is swapped
 
 

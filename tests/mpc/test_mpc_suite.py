@@ -31,7 +31,7 @@ def test_train_scenarios_without_contact_or_long_standstill(name, k):
 
 # with the arc detour train/26 measured 0.212 m and train/15 0.413 m (a robot giving way to
 # an oncoming one, pinned against an obstacle's zone); since a pinned head-on pair may swap
-# ranks (MOPSONMPC.head_on_swap_error) they hold again
+# ranks (MOPSONMPC head_on_swap_error) they hold again
 
 
 @pytest.mark.slow
