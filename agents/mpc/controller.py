@@ -15,7 +15,7 @@ import numpy as np
 
 from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
-from agents.mpc.problem import MPCWeights, NMPCProblem
+from agents.mpc.problem import MPCWeights, NMPCProblem, resolve_side_room
 from agents.optim.pso import PSOOptions
 from robotenv.leaders import reference
 from robotenv.scenario import Scenario
@@ -113,6 +113,8 @@ class MPCController(Controller):
     name = "mpc"
     variant = "default"
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
+    default_side_room = 0.0
+    """``MPCWeights.side_room`` [m] of this controller when the weights leave it ``None``."""
 
     def __init__(
         self,
@@ -137,10 +139,7 @@ class MPCController(Controller):
         self.iterations = check_int("iterations", iterations, 0, 10_000)
         if seed is not None:
             check_int("seed", seed, 0)
-        if weights is not None and not isinstance(weights, MPCWeights):
-            raise ValueError(
-                f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}"
-            )
+        weights = resolve_side_room(weights, self.default_side_room)
         n = self.scenario.n_robots
         groups = [(i,) for i in range(n)] if controlled == "each" else [tuple(range(n))]
         try:

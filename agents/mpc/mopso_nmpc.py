@@ -97,7 +97,7 @@ from agents.optim.mopso import MOPSOOptions
 from agents.optim.pso import BOUND_VELOCITY
 from robotenv.scenario import Scenario, get_scenario
 
-__all__ = ["DECISIONS", "HEAD_ON_SWAP_ERROR", "MOPSONMPC", "MOPSO_WEIGHTS", "PaperMOPSONMPC"]
+__all__ = ["DECISIONS", "HEAD_ON_SWAP_ERROR", "MOPSONMPC", "PaperMOPSONMPC"]
 
 BOUND_VELOCITIES = tuple(BOUND_VELOCITY)
 
@@ -107,13 +107,6 @@ HEAD_ON_SWAP_ERROR = 0.25
 """Running tracking error [m] (RMS over about the last second) above which a pinned robot
 giving way in a head-on encounter may take right of way (:meth:`MOPSONMPC._head_on_free`).
 PSO-NMPC's counterpart, ``STUCK_ERROR``, is a mean squared error [m^2]."""
-
-MOPSO_WEIGHTS = MPCWeights(side_room=0.0)
-"""The default cost of MOPSO-NMPC: :class:`~agents.mpc.problem.MPCWeights` without the
-yielding robot's turn to the free side (``side_room``), which PSO-NMPC uses: on the suite's
-train split (seeds 0-1, item-4 conditions) it cost MOPSO-NMPC 4 of 64 episodes; its pinned
-head-on swap (:meth:`MOPSONMPC._head_on_free`) acts in the same situations."""
-
 
 class MOPSONMPC(MPCController):
     """Centralized multi-objective NMPC solved by MOPSO (``agents.make("mopso", ...)``).
@@ -127,7 +120,9 @@ class MOPSONMPC(MPCController):
             ``horizon``.
         n_particles: swarm size.
         iterations: MOPSO iterations per step.
-        weights: cost weights (default :data:`MOPSO_WEIGHTS`).
+        weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`; a
+            ``side_room`` of ``None`` stays off: the pinned head-on swap, ``_head_on_free``,
+            acts in the same encounters, and with both MOPSO-NMPC lost 4 train episodes).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
         coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the
@@ -189,7 +184,7 @@ class MOPSONMPC(MPCController):
             inertia = (8 + min(extra, 4)) / 20  # 0.4, 0.45, ..., 0.6
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
-            weights=MOPSO_WEIGHTS if weights is None else weights, n_particles=n_particles,
+            weights=weights, n_particles=n_particles,
             iterations=iterations, seed=seed,
             coordination=coordination, priority=priority,
         )

@@ -123,9 +123,8 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "MPCWeights", "NMPCProblem", "avoidance",
-           "check_coordination",
-           "make_blocks"]
+__all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights", "NMPCProblem", "avoidance",
+           "check_coordination", "make_blocks", "resolve_side_room"]
 
 LANE_FADE_BEHIND = 0.5
 """Fraction of the lane's ramp range kept once the other leader is behind (the lane ends sooner
@@ -189,13 +188,15 @@ class MPCWeights:
     yield_range: float = 0.6
     """Distance below which the right-hand rule acts for a robot that gives way to one of higher
     priority (``coordination="priority"``) [m]."""
-    side_room: float = 0.35
+    side_room: float | None = None
     """Lateral step [m] a robot that gives way to an oncoming robot checks for room on its
     passing side (:meth:`NMPCProblem.room_sides`): if a third robot's or an obstacle's soft
     zone takes that spot and the other side is free, it passes on the other side for the
     rest of the encounter; 0 keeps the side of :meth:`NMPCProblem.sides`. Acts under
-    ``coordination="priority"`` only; MOPSO-NMPC's default weights turn it off
-    (:data:`agents.mpc.mopso_nmpc.MOPSO_WEIGHTS`)."""
+    ``coordination="priority"`` only. ``None``: the controller's default
+    (:func:`resolve_side_room`: :data:`SIDE_ROOM` for PSO-NMPC and its IPOPT twin, 0 for
+    MOPSO-NMPC and WS-MOMPC), so weights passed to one controller do not turn it on for
+    another."""
     hard: float = 2000.0
     """Penalty per metre of hard violation (G) in single-objective solvers [1/m]."""
     detour: float = 1.0
@@ -227,8 +228,11 @@ class MPCWeights:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name == "side_room":
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"MPCWeights.{f.name} must be a finite number, got {v!r}")
+                also = " or None" if f.name == "side_room" else ""
+                raise ValueError(f"MPCWeights.{f.name} must be a finite number{also}, got {v!r}")
             if v < 0:
                 raise ValueError(f"MPCWeights.{f.name} must be >= 0, got {v!r}")
         for name in ("right_hand_range", "yield_range"):
@@ -248,6 +252,21 @@ PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading
                            arc_follow=0.0, side_room=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
+
+SIDE_ROOM = 0.35
+"""PSO-NMPC's ``MPCWeights.side_room`` [m] (and its IPOPT twin's): on the suite's train and val
+splits (item-4 conditions) it took PSO-NMPC from 201 to 209 of 224 episodes; on MOPSO-NMPC it
+cost 4 train episodes (its pinned head-on swap acts in the same situations)."""
+
+
+def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
+    """``weights`` (default :class:`MPCWeights`) with ``side_room=None`` replaced by ``default``."""
+    weights = MPCWeights() if weights is None else weights
+    if not isinstance(weights, MPCWeights):
+        raise ValueError(f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}")
+    if weights.side_room is None:
+        weights = dataclasses.replace(weights, side_room=default)
+    return weights
 
 
 COORDINATIONS = ("priority", "right-hand", "lanes", "symmetric")
@@ -446,9 +465,7 @@ class NMPCProblem:
                 raise ValueError(
                     f"controlled entries must be distinct robot indices in [0, {n - 1}], got {c}"
                 )
-        weights = MPCWeights() if weights is None else weights
-        if not isinstance(weights, MPCWeights):
-            raise ValueError(f"weights must be an MPCWeights, got {type(weights).__name__}")
+        weights = resolve_side_room(weights, 0.0)  # a bare problem: off unless asked for
         self.scenario = scenario
         self.weights = weights
         self.coordination, self.priority = check_coordination(coordination, priority, n)

@@ -63,7 +63,7 @@ import numpy as np
 
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_float, pso_options
-from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
+from agents.mpc.problem import PAPER_WEIGHTS, SIDE_ROOM, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
@@ -90,7 +90,8 @@ class PSONMPC(MPCController):
             ``horizon``.
         n_particles: swarm size per robot.
         iterations: PSO iterations per step.
-        weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`).
+        weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`; a
+            ``side_room`` of ``None`` becomes :data:`~agents.mpc.problem.SIDE_ROOM`).
         coordination: ``"priority"`` (robots give way to robots of higher rank; the paper's
             crossing), ``"lanes"``, ``"right-hand"`` or ``"symmetric"``; see
             :mod:`agents.mpc.problem`.
@@ -115,6 +116,7 @@ class PSONMPC(MPCController):
     """
 
     name = "pso"
+    default_side_room = SIDE_ROOM
 
     def __init__(
         self,
@@ -259,6 +261,7 @@ class PaperPSONMPC(PSONMPC):
 
     name = "pso:paper"
     variant = "paper"
+    default_side_room = 0.0
 
     def __init__(
         self,

@@ -42,7 +42,7 @@ import numpy as np
 from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.controller import check_float, check_int, safe_actions
-from agents.mpc.problem import MPCWeights, NMPCProblem
+from agents.mpc.problem import SIDE_ROOM, MPCWeights, NMPCProblem, resolve_side_room
 from robotenv.dynamics import saturate
 from robotenv.scenario import Scenario
 
@@ -306,6 +306,7 @@ class IpoptNMPC(Controller):
     name = "ipopt"
     _central = False
     _coordination = "priority"
+    _side_room = SIDE_ROOM  # PSO-NMPC's (MPCWeights.side_room=None)
 
     def __init__(
         self,
@@ -327,10 +328,7 @@ class IpoptNMPC(Controller):
         self.tol = check_float("tol", tol, 0.0, 1.0, open_lo=True)
         if seed is not None:
             check_int("seed", seed, 0)
-        if weights is not None and not isinstance(weights, MPCWeights):
-            raise ValueError(
-                f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}"
-            )
+        weights = resolve_side_room(weights, self._side_room)
         n = self.scenario.n_robots
         groups = [tuple(range(n))] if self._central else [(i,) for i in range(n)]
         coordination = self._coordination if coordination is None else coordination
@@ -421,3 +419,4 @@ class CentralIpoptNMPC(IpoptNMPC):
     name = "ipopt-central"
     _central = True
     _coordination = "lanes"
+    _side_room = 0.0  # WS-MOMPC's

@@ -717,6 +717,30 @@ def test_room_sides_turn_a_blocked_yielding_robot_to_the_free_side(third, side):
     assert prob.pair[0, 1, 2] == 1.0
 
 
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [("pso", 0.35), ("ipopt", 0.35), ("mopso", 0.0), ("ws", 0.0), ("ipopt-central", 0.0),
+     ("pso:paper", 0.0), ("mopso:paper", 0.0), ("ws:paper", 0.0)],
+)
+def test_side_room_none_takes_each_controllers_default(name, expected):
+    """``side_room=None`` (the default) resolves per controller, also in weights a user passes,
+    so weights chosen for one controller do not turn the rule on for another; a number is kept."""
+    import agents
+
+    for weights in (None, MPCWeights(tracking=2.0)):
+        ctrl = agents.make(name, scenario="paper", weights=weights)
+        assert ctrl.problem.weights.side_room == expected
+    assert agents.make(name, scenario="paper",
+                       weights=MPCWeights(side_room=0.2)).problem.weights.side_room == 0.2
+    assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.side_room == 0.0
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.inf, "0.3", True])
+def test_side_room_bad_values_name_the_field(bad):
+    with pytest.raises(ValueError, match=r"MPCWeights\.side_room"):
+        MPCWeights(side_room=bad)
+
+
 def test_room_sides_off_and_with_an_obstacle():
     """side_room = 0 keeps :meth:`sides`; an obstacle's soft zone on the right blocks too."""
     off = _room_problem((-0.25, -0.35), side_room=0.0)
