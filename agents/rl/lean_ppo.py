@@ -1,6 +1,8 @@
-"""SB3's PPO with a leaner update: the same math as ``PPO.train`` with less Python per minibatch.
+"""SB3's PPO with a leaner update and rollout: SB3's numbers with less Python per step.
 
-:class:`LeanPPO` overrides only :meth:`~LeanPPO.train`. From the same parameters, optimizer
+:class:`LeanPPO` overrides :meth:`~LeanPPO.train` and :meth:`~LeanPPO.collect_rollouts`.
+
+**Update.** From the same parameters, optimizer
 state, rollout buffer and NumPy random state it gives bit for bit the parameters, optimizer
 state and logger values of SB3's ``PPO.train`` (``tests/rl/test_lean_ppo.py`` checks it); what
 it leaves out is bookkeeping:
@@ -16,8 +18,26 @@ it leaves out is bookkeeping:
 
 Any case it does not cover (non-Box actions, a policy other than SB3's ``ActorCriticPolicy``
 with a diagonal Gaussian or one overriding ``evaluate_actions``, gSDE, dict observations, hooks
-on the policy's modules) runs SB3's own ``PPO.train`` unchanged. Saved models are plain SB3
-PPO models: ``PPO.load`` reads them.
+on the policy's modules) runs SB3's own ``PPO.train`` unchanged.
+
+**Rollout.** From the same policy, env and random states, :meth:`LeanPPO.collect_rollouts`
+fills the rollout buffer, ``_last_obs``, ``_last_episode_starts``, ``ep_info_buffer`` and
+``num_timesteps`` as SB3's ``OnPolicyAlgorithm.collect_rollouts`` does, calls the callbacks at
+the same points, and draws the same actions from torch's generator (``Normal.rsample``: one
+``normal_`` into a fresh tensor of the mean's shape, then ``mean + eps * std``). It leaves out:
+
+* the ``nn.Module`` call machinery: the policy's ``Sequential`` MLPs of ``Linear`` / ``Tanh`` /
+  ``ReLU`` and its heads run as the functional calls their ``forward`` makes (same kernels,
+  same operands); any other module is called as it is;
+* the distribution objects (the Gaussian's sample and log-probability are written out as in
+  the lean update) and the buffer's extra ``np.array`` / ``clone`` copies before its stores.
+
+Anything else (gSDE, a squashed or non-Box action space, non-``Box`` or dict observations, a
+buffer other than ``RolloutBuffer``, a policy overriding ``forward``, ``predict_values`` or the
+features extraction, hooks) and any rollout with ``torch.distributions``' argument checks on
+run SB3's ``collect_rollouts``; ``LeanPPO(...,
+lean_rollouts=False)`` always does. Saved models are plain SB3 PPO models: ``PPO.load`` reads
+them.
 """
 
 from __future__ import annotations
@@ -29,7 +49,7 @@ import numpy as np
 
 from agents.rl._deps import require
 
-__all__ = ["LeanPPO", "lean_update_supported"]
+__all__ = ["LeanPPO", "lean_rollouts_supported", "lean_update_supported"]
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 """The constant of ``torch.distributions.Normal.log_prob``, computed the same way."""
@@ -43,7 +63,10 @@ _spaces = require("gymnasium.spaces")
 _buffers = require("stable_baselines3.common.buffers")
 _distributions = require("stable_baselines3.common.distributions")
 _policies = require("stable_baselines3.common.policies")
+_torch_layers = require("stable_baselines3.common.torch_layers")
+_preprocessing = require("stable_baselines3.common.preprocessing")
 _utils = require("stable_baselines3.common.utils")
+_nn = _th.nn
 
 
 def lean_update_supported(model: Any) -> bool:
@@ -75,11 +98,204 @@ def _has_hooks(module: Any) -> bool:
     )
 
 
-class LeanPPO(_sb3.PPO):
-    """Stable-Baselines3 PPO whose :meth:`train` skips SB3's per-minibatch bookkeeping.
+def lean_rollouts_supported(model: Any) -> bool:
+    """Whether :meth:`LeanPPO.collect_rollouts` can run ``model``'s rollout (else SB3's runs)."""
+    if not lean_update_supported(model):
+        return False
+    policy = model.policy
+    acp = _policies.ActorCriticPolicy
+    obs_space = model.observation_space
+    return (
+        not policy.squash_output
+        and isinstance(obs_space, _spaces.Box)
+        and len(obs_space.shape) == 1
+        and obs_space.dtype == np.float32
+        and type(policy).forward is acp.forward
+        and type(policy).predict_values is acp.predict_values
+        and type(policy).extract_features is acp.extract_features
+        and type(policy.mlp_extractor) is _torch_layers.MlpExtractor
+    )
 
-    Same constructor, same hyperparameters, same saved files as ``stable_baselines3.PPO``.
+
+def _run_layers(module: Any, x: Any) -> Any:
+    """``module(x)`` for the policy's MLPs and heads, as the functional calls they make.
+
+    A ``Sequential`` runs its children in order; ``Linear``, ``Tanh``, ``ReLU`` and
+    ``Identity`` run what their ``forward`` runs (``F.linear``, ``torch.tanh``, ``F.relu``);
+    any other module is called normally, so its own forward (and training mode) applies.
     """
+    kind = type(module)
+    if kind is _nn.Linear:
+        return _F.linear(x, module.weight, module.bias)
+    if kind is _nn.Sequential:
+        for child in module._modules.values():
+            x = _run_layers(child, x)
+        return x
+    if kind is _nn.Tanh:
+        return _th.tanh(x)
+    if kind is _nn.ReLU:
+        return _F.relu(x, inplace=module.inplace)
+    if kind is _nn.Identity:
+        return x
+    return module(x)
+
+
+def _features(policy: Any, obs: Any, extractor: Any) -> Any:
+    """``BaseModel.extract_features(obs, extractor)``: a flat float32 Box needs no more than this.
+
+    ``preprocess_obs`` of a float32 ``Box`` is ``obs.float()`` (the tensor itself) and
+    ``FlattenExtractor`` flattens from dimension 1 (a view of an ``(n, d)`` tensor).
+    """
+    if type(extractor) is _torch_layers.FlattenExtractor:
+        return obs.float().flatten(1)
+    pre = _preprocessing.preprocess_obs(
+        obs, policy.observation_space, normalize_images=policy.normalize_images
+    )
+    return extractor(pre)
+
+
+def _policy_step(policy: Any, obs: Any) -> tuple[Any, Any, Any]:
+    """``ActorCriticPolicy.forward(obs)`` for a diagonal Gaussian: actions, values, log-probs.
+
+    The same operations in SB3's order: the value head first, then the Gaussian of
+    ``DiagGaussianDistribution`` sampled by ``Normal.rsample`` (one ``normal_`` of torch's
+    generator into a fresh tensor shaped like the mean) and its summed log-probability.
+    """
+    if policy.share_features_extractor:
+        pi_features = vf_features = _features(policy, obs, policy.features_extractor)
+    else:
+        pi_features = _features(policy, obs, policy.pi_features_extractor)
+        vf_features = _features(policy, obs, policy.vf_features_extractor)
+    mlp = policy.mlp_extractor
+    latent_pi = _run_layers(mlp.policy_net, pi_features)
+    latent_vf = _run_layers(mlp.value_net, vf_features)
+    values = _run_layers(policy.value_net, latent_vf)
+    mean_actions = _run_layers(policy.action_net, latent_pi)
+    scale = _th.ones_like(mean_actions) * policy.log_std.exp()
+    eps = _th.empty(mean_actions.shape, dtype=mean_actions.dtype, device=mean_actions.device)
+    eps.normal_()
+    actions = mean_actions + eps * scale
+    var = scale**2
+    log_scale = scale.log()
+    log_prob = (-((actions - mean_actions) ** 2) / (2 * var) - log_scale - _LOG_SQRT_2PI).sum(
+        dim=1
+    )
+    return actions.reshape((-1, *policy.action_space.shape)), values, log_prob
+
+
+def _predict_values(policy: Any, obs: Any) -> Any:
+    """``ActorCriticPolicy.predict_values(obs)`` through the functional calls of the MLP."""
+    features = _features(policy, obs, policy.vf_features_extractor)
+    latent_vf = _run_layers(policy.mlp_extractor.value_net, features)
+    return _run_layers(policy.value_net, latent_vf)
+
+
+class LeanPPO(_sb3.PPO):
+    """Stable-Baselines3 PPO whose :meth:`train` and :meth:`collect_rollouts` skip bookkeeping.
+
+    Same constructor, same hyperparameters, same saved files as ``stable_baselines3.PPO``, plus
+    ``lean_rollouts`` (keyword only, default True; False collects with SB3's own rollout).
+    """
+
+    def __init__(self, *args: Any, lean_rollouts: bool = True, **kwargs: Any):
+        if not isinstance(lean_rollouts, bool):
+            raise ValueError(
+                f"LeanPPO lean_rollouts must be True or False, got {lean_rollouts!r}"
+            )
+        self.lean_rollouts = lean_rollouts
+        super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        # a plain PPO reads the saved model: it gets no attribute it does not know
+        return [*super()._excluded_save_params(), "lean_rollouts"]
+
+    def collect_rollouts(
+        self, env: Any, callback: Any, rollout_buffer: Any, n_rollout_steps: int
+    ) -> bool:
+        """Fill ``rollout_buffer`` with ``n_rollout_steps`` steps per env, as SB3 does.
+
+        Returns False if a callback stopped the rollout (as SB3's), True otherwise.
+        """
+        if not (
+            getattr(self, "lean_rollouts", True)
+            # with torch.distributions' checks on, SB3's rollout runs them on every sample
+            and not _th.distributions.Distribution._validate_args
+            and rollout_buffer is self.rollout_buffer
+            and lean_rollouts_supported(self)
+        ):
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        assert self._last_obs is not None, "No previous observation was provided"
+        th = _th
+        policy = self.policy
+        policy.set_training_mode(False)
+        device = self.device
+        low, high = self.action_space.low, self.action_space.high
+        gamma = self.gamma
+        n_envs = env.num_envs
+        buf = rollout_buffer
+        n_steps = 0
+        buf.reset()
+        callback.on_rollout_start()
+        new_obs = dones = None
+        while n_steps < n_rollout_steps:
+            with th.no_grad():
+                obs_tensor = th.as_tensor(self._last_obs, device=device)
+                actions, values, log_probs = _policy_step(policy, obs_tensor)
+            actions = actions.cpu().numpy()
+            clipped_actions = np.clip(actions, low, high)
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += n_envs
+            # the names SB3's callbacks find in ``self.locals`` after env.step
+            callback.update_locals(
+                {
+                    "self": self, "env": env, "callback": callback,
+                    "rollout_buffer": rollout_buffer, "n_rollout_steps": n_rollout_steps,
+                    "n_steps": n_steps, "obs_tensor": obs_tensor, "actions": actions,
+                    "values": values, "log_probs": log_probs,
+                    "clipped_actions": clipped_actions, "new_obs": new_obs,
+                    "rewards": rewards, "dones": dones, "infos": infos,
+                }
+            )
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+            # timeouts: bootstrap with the value of the terminal observation, one env at a time
+            # as SB3 does (the same (1, d) forwards and the same in-place sum)
+            for idx in np.flatnonzero(dones).tolist():
+                info = infos[idx]
+                if (
+                    info.get("terminal_observation") is not None
+                    and info.get("TimeLimit.truncated", False)
+                ):
+                    terminal_obs = policy.obs_to_tensor(info["terminal_observation"])[0]
+                    with th.no_grad():
+                        terminal_value = _predict_values(policy, terminal_obs)[0]
+                    rewards[idx] += gamma * terminal_value
+            # RolloutBuffer.add without its intermediate copies (the stores cast alike)
+            pos = buf.pos
+            buf.observations[pos] = self._last_obs
+            buf.actions[pos] = actions.reshape((buf.n_envs, buf.action_dim))
+            buf.rewards[pos] = rewards
+            buf.episode_starts[pos] = self._last_episode_starts
+            buf.values[pos] = values.cpu().numpy().reshape(-1)
+            buf.log_probs[pos] = log_probs.cpu().numpy()
+            buf.pos = pos + 1
+            if buf.pos == buf.buffer_size:
+                buf.full = True
+            self._last_obs = new_obs
+            self._last_episode_starts = dones
+
+        with th.no_grad():
+            values = _predict_values(policy, th.as_tensor(new_obs, device=device))
+        buf.compute_returns_and_advantage(last_values=values, dones=dones)
+        callback.update_locals(
+            {"self": self, "env": env, "callback": callback, "rollout_buffer": rollout_buffer,
+             "n_rollout_steps": n_rollout_steps, "n_steps": n_steps, "new_obs": new_obs,
+             "rewards": rewards, "dones": dones, "infos": infos, "values": values}
+        )
+        callback.on_rollout_end()
+        return True
 
     def train(self) -> None:
         """Update the policy on the rollout buffer exactly as ``PPO.train`` does."""

@@ -1,17 +1,28 @@
-"""The lean PPO update gives SB3's ``PPO.train`` bit for bit: parameters, Adam state, logs."""
+"""The lean PPO update and rollout give SB3's bit for bit: buffers, parameters, Adam state, logs."""
 
+import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
-from agents.rl.lean_ppo import LeanPPO, lean_update_supported  # noqa: E402
+from agents.rl.lean_ppo import (  # noqa: E402
+    LeanPPO,
+    lean_rollouts_supported,
+    lean_update_supported,
+)
 from agents.rl.rewards import ShapedReward  # noqa: E402
-from agents.rl.train import TrainConfig, _make_model, _use_fused_adam  # noqa: E402
+from agents.rl.train import (  # noqa: E402
+    TrainConfig,
+    _make_model,
+    _use_fused_adam,
+    distribution_checks,
+)
 from agents.rl.vec_env import make_vec_env  # noqa: E402
 from robotenv import get_scenario  # noqa: E402
 
@@ -30,8 +41,62 @@ class _Rows(KVWriter):
             self.rows.append(row)
 
 
-def _run(cls, hyperparams, fused):
-    """``UPDATES`` rollouts and updates of ``cls`` on the vector route from seed 0."""
+class _Steps(BaseCallback):
+    """Records what a callback sees at every step and at the rollouts' ends."""
+
+    def __init__(self, stop_at=None):
+        super().__init__()
+        self.stop_at = stop_at
+        self.seen = []
+
+    def _on_rollout_start(self):
+        self.seen.append(("start", self.num_timesteps))
+
+    def _on_step(self):
+        loc = self.locals
+        self.seen.append((
+            "step", self.n_calls, self.num_timesteps, loc["n_steps"],
+            loc["clipped_actions"].tolist(), loc["rewards"].tolist(), loc["dones"].tolist(),
+            [sorted(i) for i in loc["infos"]], loc["new_obs"].tolist(),
+        ))
+        return self.stop_at is None or self.n_calls < self.stop_at
+
+    def _on_rollout_end(self):
+        self.seen.append(("end", self.num_timesteps, self.locals["dones"].tolist()))
+
+
+def _state(model, steps):
+    """Everything a rollout leaves behind, as comparable Python values."""
+    buf = model.rollout_buffer
+    vn = model.get_vec_normalize_env()
+    return {
+        "buffer": {
+            name: getattr(buf, name).tolist()
+            for name in ("observations", "actions", "rewards", "returns", "episode_starts",
+                         "values", "log_probs", "advantages")
+        },
+        "pos": buf.pos,
+        "last_obs": model._last_obs.tolist(),
+        "last_episode_starts": model._last_episode_starts.tolist(),
+        "last_original_obs": model._last_original_obs.tolist(),
+        # VecMonitor's "t" is wall time: the return and length are the data
+        "episodes": [(e["r"], e["l"]) for e in model.ep_info_buffer],
+        "num_timesteps": model.num_timesteps,
+        "torch_rng": torch.get_rng_state().tolist(),
+        "numpy_rng": str(np.random.get_state()),
+        "obs_rms": (vn.obs_rms.mean.tolist(), vn.obs_rms.var.tolist(), vn.obs_rms.count),
+        "ret_rms": (vn.ret_rms.mean, vn.ret_rms.var, vn.ret_rms.count, vn.returns.tolist()),
+        "callback": steps.seen,
+    }
+
+
+def _run(cls, hyperparams, fused, lean_rollouts=True, stop_at=None, checks=False):
+    """``UPDATES`` rollouts and updates of ``cls`` on the vector route from seed 0.
+
+    Returns the model, the logged ``train/`` rows and :func:`_state` after learning; with
+    ``stop_at`` a callback stops the training at that step. ``torch.distributions``' checks
+    are off unless ``checks`` (as ``train`` runs; with them on the lean rollout is not used).
+    """
     venv = make_vec_env(
         get_scenario("paper-fast").replace(max_steps=40),
         3,
@@ -42,16 +107,19 @@ def _run(cls, hyperparams, fused):
         reset_options={"start_noise": 0.1, "heading_noise": 0.3, "phase_noise": 0.3},
     )
     venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
-    model = cls("MlpPolicy", venv, seed=0, device="cpu", **hyperparams)
+    extra = {"lean_rollouts": lean_rollouts} if cls is LeanPPO else {}
+    model = cls("MlpPolicy", venv, seed=0, device="cpu", **hyperparams, **extra)
     if fused:
         _use_fused_adam(model.policy)
     rows = _Rows()
     model.set_logger(Logger(folder=None, output_formats=[rows]))
-    model.learn(UPDATES * model.n_steps * venv.num_envs)
+    steps = _Steps(stop_at)
+    with distribution_checks(checks):
+        model.learn(UPDATES * model.n_steps * venv.num_envs, callback=steps)
     venv.close()
     # learn dumps the logger after each rollout, so the last update's values are still pending
     last = {k: v for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
-    return model, [*rows.rows, last]
+    return model, [*rows.rows, last], _state(model, steps)
 
 
 CASES = {
@@ -109,9 +177,16 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_lean_update_is_sb3s_bit_for_bit(case):
     hyperparams, fused = CASES[case]
-    ref, ref_rows = _run(PPO, hyperparams, fused)
-    lean, lean_rows = _run(LeanPPO, hyperparams, fused)
-    assert lean_update_supported(lean)
+    ref, ref_rows, ref_state = _run(PPO, hyperparams, fused)
+    lean, lean_rows, lean_state = _run(LeanPPO, hyperparams, fused)
+    assert lean_update_supported(lean) and lean_rollouts_supported(lean)
+    # the episodes end inside the rollouts, by time limit: the bootstrapping is exercised
+    assert ref_state["episodes"] and any(
+        "TimeLimit.truncated" in keys for step in ref_state["callback"] if step[0] == "step"
+        for keys in step[7]
+    )
+    for key in ref_state:
+        assert ref_state[key] == lean_state[key], key
     assert lean._n_updates == ref._n_updates
     if case == "early stop":
         assert ref._n_updates < UPDATES * hyperparams["n_epochs"]
@@ -135,6 +210,43 @@ def test_lean_update_is_sb3s_bit_for_bit(case):
     assert lean.rollout_buffer.observations.shape == ref.rollout_buffer.observations.shape
 
 
+@pytest.mark.parametrize("stop_at", [1, 45])
+def test_lean_rollout_stopped_by_a_callback_is_sb3s(stop_at):
+    """A callback stopping inside the first or second rollout leaves the same state."""
+    hyperparams, fused = CASES["defaults"]
+    ref, _, ref_state = _run(PPO, hyperparams, fused, stop_at=stop_at)
+    lean, _, lean_state = _run(LeanPPO, hyperparams, fused, stop_at=stop_at)
+    assert ref.num_timesteps == stop_at * 6
+    for key in ref_state:
+        assert ref_state[key] == lean_state[key], key
+
+
+def test_lean_rollouts_can_be_turned_off(monkeypatch):
+    """``lean_rollouts=False`` (or torch's distribution checks on) collects with SB3's code."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    calls = []
+    original = OnPolicyAlgorithm.collect_rollouts
+
+    def counted(self, *args, **kwargs):
+        calls.append(type(self).__name__)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(OnPolicyAlgorithm, "collect_rollouts", counted)
+    hyperparams, fused = CASES["defaults"]
+    _, _, on = _run(LeanPPO, hyperparams, fused)
+    assert calls == []
+    _, _, off = _run(LeanPPO, hyperparams, fused, lean_rollouts=False)
+    assert calls == ["LeanPPO"] * UPDATES
+    assert on == off
+    calls.clear()
+    _, _, checked = _run(LeanPPO, hyperparams, fused, checks=True)
+    assert calls == ["LeanPPO"] * UPDATES
+    assert checked == on
+    with pytest.raises(ValueError, match="lean_rollouts"):
+        LeanPPO("MlpPolicy", "Pendulum-v1", lean_rollouts=1)
+
+
 def test_unsupported_setups_run_sb3s_update():
     """A discrete action space, or a policy with its own evaluate_actions: SB3's train runs."""
     gym = pytest.importorskip("gymnasium")
@@ -150,7 +262,7 @@ def test_unsupported_setups_run_sb3s_update():
 
     assert isinstance(gym.make("CartPole-v1").action_space, gym.spaces.Discrete)
     ref, lean = fit(PPO), fit(LeanPPO)
-    assert not lean_update_supported(lean)
+    assert not lean_update_supported(lean) and not lean_rollouts_supported(lean)
     for key, value in ref.policy.state_dict().items():
         assert torch.equal(value, lean.policy.state_dict()[key]), key
 
@@ -162,7 +274,17 @@ def test_unsupported_setups_run_sb3s_update():
 
     kw = {"n_steps": 16, "batch_size": 16, "device": "cpu"}
     assert lean_update_supported(LeanPPO("MlpPolicy", "Pendulum-v1", **kw))
+    assert lean_rollouts_supported(LeanPPO("MlpPolicy", "Pendulum-v1", **kw))
     assert not lean_update_supported(LeanPPO(OwnEvaluation, "Pendulum-v1", **kw))
+    assert not lean_rollouts_supported(LeanPPO(OwnEvaluation, "Pendulum-v1", **kw))
+    assert not lean_rollouts_supported(LeanPPO("MlpPolicy", "Pendulum-v1", use_sde=True, **kw))
+
+    class OwnForward(ActorCriticPolicy):
+        def forward(self, obs, deterministic=False):
+            return super().forward(obs, deterministic)
+
+    own = LeanPPO(OwnForward, "Pendulum-v1", **kw)
+    assert lean_update_supported(own) and not lean_rollouts_supported(own)
 
 
 def test_train_config_picks_the_update(tmp_path):
