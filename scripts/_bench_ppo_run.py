@@ -42,7 +42,7 @@ def main(argv: list[str]) -> int:
 
     def timed(name, original):
         def wrapper(self, *args, **kwargs):
-            depth[name] += 1  # LeanPPO.train may call PPO.train: count the time once
+            depth[name] += 1  # LeanPPO's may call PPO's: count the time once
             t0 = time.process_time()
             try:
                 return original(self, *args, **kwargs)
@@ -59,8 +59,10 @@ def main(argv: list[str]) -> int:
         from agents.rl.lean_ppo import LeanPPO
     except ImportError:  # a tree from before the lean update
         pass
-    else:  # it overrides PPO.train (and inherits the timed collect_rollouts)
-        LeanPPO.train = timed("train", vars(LeanPPO)["train"])
+    else:  # it overrides PPO.train (and, since the lean rollout, collect_rollouts)
+        for name in cpu:
+            if name in vars(LeanPPO):
+                setattr(LeanPPO, name, timed(name, vars(LeanPPO)[name]))
     with tempfile.TemporaryDirectory() as out:
         res = train(TrainConfig(out=out, **spec))
     per_k = 1000.0 / max(res.timesteps, 1)

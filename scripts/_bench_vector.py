@@ -34,15 +34,16 @@ route), e.g. the commit issue 15 was filed at::
     git worktree remove /tmp/base303
 
 The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) as it
-trained before ``TrainConfig.check_distributions``, ``fused_optimizer`` and ``lean_update``
-(``torch.distributions``' argument checks on, Adam's per-tensor loop, SB3's own ``PPO.train``)
-and with the defaults (checks off, fused Adam, the lean update: the same numbers as SB3's), and
-the ``"vector"`` route (the default) with Adam's loop and fused, with SB3's update and the lean
-one, same ``n_envs`` and everything else equal. The last two rows run the vector route with
-``--ppo-wide`` times more worlds and as many times fewer ``n_steps``, with either update: the
-same samples per update (``n_envs * n_robots * n_steps``) and every other hyperparameter
-equal, but fewer, wider policy calls per rollout (``n_steps`` changes, so this is not the
-default).
+trained before ``TrainConfig.check_distributions``, ``fused_optimizer``, ``lean_update`` and
+``lean_rollouts`` (``torch.distributions``' argument checks on, Adam's per-tensor loop, SB3's
+own ``PPO.train`` and ``collect_rollouts``) and with the defaults (checks off, fused Adam, the
+lean update and rollout: the same numbers as SB3's), and the ``"vector"`` route (the default)
+with Adam's loop and fused, with SB3's update, the lean update with SB3's rollout, and both
+lean, same ``n_envs`` and everything else equal. The last three rows run the vector route with
+``--ppo-wide`` times more worlds and as many times fewer ``n_steps``, with SB3's update, the
+lean update, and the lean update and rollout: the same samples per update (``n_envs * n_robots
+* n_steps``) and every other hyperparameter equal, but fewer, wider policy calls per rollout
+(``n_steps`` changes, so this is not the default).
 """
 
 from __future__ import annotations
@@ -201,12 +202,13 @@ def _ppo_table(args: argparse.Namespace) -> None:
     n = args.ppo_n_envs
     head = f"n_envs={n}, n_steps={n_steps}"
     sb3 = {"lean_update": False}
+    sb3_roll = {"lean_rollouts": False}
     runs[f"route robotenv, {head}, checks on, Adam loop, SB3 update"] = (
         here,
         {"route": "robotenv", "n_envs": n, "check_distributions": True, "fused_optimizer": False,
          **sb3},
     )
-    runs[f"route robotenv, {head}, checks off, Adam fused, lean"] = (
+    runs[f"route robotenv, {head}, checks off, Adam fused, lean update + rollout"] = (
         here, {"route": "robotenv", "n_envs": n}
     )
     runs[f"route vector, {head}, checks off, Adam loop, SB3 update"] = (
@@ -215,7 +217,10 @@ def _ppo_table(args: argparse.Namespace) -> None:
     runs[f"route vector, {head}, checks off, Adam fused, SB3 update"] = (
         here, {"route": "vector", "n_envs": n, **sb3}
     )
-    runs[f"route vector, {head}, checks off, Adam fused, lean"] = (
+    runs[f"route vector, {head}, checks off, Adam fused, lean update, SB3 rollout"] = (
+        here, {"route": "vector", "n_envs": n, **sb3_roll}
+    )
+    runs[f"route vector, {head}, checks off, Adam fused, lean update + rollout"] = (
         here, {"route": "vector", "n_envs": n}
     )
     if wide > 1 and n_steps % wide == 0:
@@ -225,7 +230,12 @@ def _ppo_table(args: argparse.Namespace) -> None:
         runs[f"route vector, {wide_head}, checks off, Adam fused, SB3 update"] = (
             here, {**wide_spec, **sb3}
         )
-        runs[f"route vector, {wide_head}, checks off, Adam fused, lean"] = (here, wide_spec)
+        runs[f"route vector, {wide_head}, checks off, Adam fused, lean update, SB3 rollout"] = (
+            here, {**wide_spec, **sb3_roll}
+        )
+        runs[f"route vector, {wide_head}, checks off, Adam fused, lean update + rollout"] = (
+            here, wide_spec
+        )
     rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
     load0 = os.getloadavg()[0]
     for rep in range(args.ppo_repeats):

@@ -134,6 +134,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="PPO: the lean update (SB3's PPO.train bit for bit, less overhead)",
     )
     p.add_argument(
+        "--lean-rollouts",
+        action=argparse.BooleanOptionalAction,
+        default=d.lean_rollouts,
+        help="PPO with the lean update: the lean rollout (SB3's collect_rollouts bit for bit, "
+        "less overhead)",
+    )
+    p.add_argument(
         "--progress-bar",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -186,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
             check_distributions=a.check_distributions,
             fused_optimizer=a.fused_optimizer,
             lean_update=a.lean_update,
+            lean_rollouts=a.lean_rollouts,
             progress_bar=progress_bar,
             verbose=a.verbose,
         )

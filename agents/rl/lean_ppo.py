@@ -10,7 +10,8 @@ it leaves out is bookkeeping:
 * the rollout buffer is turned into torch tensors once per update and each minibatch is taken
   by an index tensor (SB3 indexes NumPy arrays and copies six new tensors per minibatch);
 * the Gaussian's log-probability and entropy are the expressions of ``torch.distributions``'
-  ``Normal`` written out, in the same order, without building distribution objects;
+  ``Normal`` written out, in the same order, without building distribution objects, and SB3's
+  own MLPs run as the functional calls of their modules (as in the rollout below);
 * the logged losses stay tensors until the end of the update (one conversion instead of four
   per minibatch); only the ``target_kl`` early stop reads a value per minibatch;
 * the gradient clipping and the optimizer step are torch's own (``clip_grad_norm_``,
@@ -112,7 +113,14 @@ def lean_rollouts_supported(model: Any) -> bool:
         and obs_space.dtype == np.float32
         and type(policy).forward is acp.forward
         and type(policy).predict_values is acp.predict_values
-        and type(policy).extract_features is acp.extract_features
+        and _plain_mlp_policy(policy)
+    )
+
+
+def _plain_mlp_policy(policy: Any) -> bool:
+    """Whether ``policy`` extracts features and runs its MLPs as SB3's own classes do."""
+    return (
+        type(policy).extract_features is _policies.ActorCriticPolicy.extract_features
         and type(policy.mlp_extractor) is _torch_layers.MlpExtractor
     )
 
@@ -141,12 +149,18 @@ def _run_layers(module: Any, x: Any) -> Any:
 
 
 def _features(policy: Any, obs: Any, extractor: Any) -> Any:
-    """``BaseModel.extract_features(obs, extractor)``: a flat float32 Box needs no more than this.
+    """``BaseModel.extract_features(obs, extractor)``, without the module call for a flat Box.
 
     ``preprocess_obs`` of a float32 ``Box`` is ``obs.float()`` (the tensor itself) and
     ``FlattenExtractor`` flattens from dimension 1 (a view of an ``(n, d)`` tensor).
     """
-    if type(extractor) is _torch_layers.FlattenExtractor:
+    space = policy.observation_space
+    if (
+        type(extractor) is _torch_layers.FlattenExtractor
+        and type(space) is _spaces.Box
+        and len(space.shape) == 1
+        and space.dtype == np.float32
+    ):
         return obs.float().flatten(1)
     pre = _preprocessing.preprocess_obs(
         obs, policy.observation_space, normalize_images=policy.normalize_images
@@ -434,14 +448,26 @@ def _evaluate_actions(policy: Any, obs: Any, actions: Any) -> tuple[Any, Any, An
     The same operations in the same order as SB3 and ``torch.distributions.Normal``, so the
     same values and the same gradients.
     """
-    features = policy.extract_features(obs)
-    if policy.share_features_extractor:
-        latent_pi, latent_vf = policy.mlp_extractor(features)
+    if _plain_mlp_policy(policy):
+        # the modules' forward calls as functional calls: the same graph, less Python
+        if policy.share_features_extractor:
+            pi_features = vf_features = _features(policy, obs, policy.features_extractor)
+        else:
+            pi_features = _features(policy, obs, policy.pi_features_extractor)
+            vf_features = _features(policy, obs, policy.vf_features_extractor)
+        mlp = policy.mlp_extractor
+        latent_pi = _run_layers(mlp.policy_net, pi_features)
+        latent_vf = _run_layers(mlp.value_net, vf_features)
+        mean_actions = _run_layers(policy.action_net, latent_pi)
     else:
-        pi_features, vf_features = features
-        latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-        latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-    mean_actions = policy.action_net(latent_pi)
+        features = policy.extract_features(obs)
+        if policy.share_features_extractor:
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+        else:
+            pi_features, vf_features = features
+            latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+            latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+        mean_actions = policy.action_net(latent_pi)
     # DiagGaussianDistribution.proba_distribution
     scale = _th.ones_like(mean_actions) * policy.log_std.exp()
     # Normal.log_prob, then sum_independent_dims
@@ -450,7 +476,7 @@ def _evaluate_actions(policy: Any, obs: Any, actions: Any) -> tuple[Any, Any, An
     log_prob = (-((actions - mean_actions) ** 2) / (2 * var) - log_scale - _LOG_SQRT_2PI).sum(
         dim=1
     )
-    values = policy.value_net(latent_vf)
+    values = _run_layers(policy.value_net, latent_vf)
     # Normal.entropy, then sum_independent_dims
     entropy = (_ENTROPY_CONST + _th.log(scale)).sum(dim=1)
     return values, log_prob, entropy

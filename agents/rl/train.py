@@ -262,6 +262,11 @@ class TrainConfig:
     (the same parameters, optimizer state and logs) with less Python per minibatch: the buffer
     as tensors once per update, the Gaussian's log-probability written out. ``False`` runs SB3's
     own ``PPO.train``. Saved models are plain SB3 PPO models either way."""
+    lean_rollouts: bool = True
+    """PPO with ``lean_update``: collect rollouts with :meth:`LeanPPO.collect_rollouts
+    <agents.rl.lean_ppo.LeanPPO.collect_rollouts>`, SB3's rollout bit for bit (the same
+    buffer, actions, random streams and callback calls) without the per-step module calls,
+    distribution objects and copies. ``False`` runs SB3's own ``collect_rollouts``."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -313,6 +318,10 @@ class TrainConfig:
         if not isinstance(self.lean_update, bool):
             raise ValueError(
                 f"TrainConfig.lean_update must be True or False, got {self.lean_update!r}"
+            )
+        if not isinstance(self.lean_rollouts, bool):
+            raise ValueError(
+                f"TrainConfig.lean_rollouts must be True or False, got {self.lean_rollouts!r}"
             )
         if not isinstance(self.check_distributions, bool):
             raise ValueError(
@@ -494,6 +503,8 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
         vmax = float(env.action_space.high[0])
         kw["action_noise"] = noise(np.zeros(2), 0.1 * vmax * np.ones(2))
     cls = _algo_class(config.algo, lean_update=config.lean_update)
+    if config.algo == "ppo" and config.lean_update:
+        kw["lean_rollouts"] = config.lean_rollouts
     model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
