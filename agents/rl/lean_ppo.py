@@ -168,12 +168,35 @@ def _features(policy: Any, obs: Any, extractor: Any) -> Any:
     return extractor(pre)
 
 
-def _policy_step(policy: Any, obs: Any) -> tuple[Any, Any, Any]:
+class _Scale:
+    """The Gaussian's ``scale``, ``2 * scale**2`` and ``log(scale)`` for a batch shape.
+
+    ``DiagGaussianDistribution`` builds them from ``log_std`` at every policy call; they
+    change only when ``log_std`` does (an optimizer step, or anything else writing it, bumps
+    its version counter), so they are computed again only then, by the same operations.
+    """
+
+    def __init__(self) -> None:
+        self.key: tuple[Any, ...] | None = None
+        self.terms: tuple[Any, Any, Any] = (None, None, None)
+
+    def get(self, log_std: Any, mean_actions: Any) -> tuple[Any, Any, Any]:
+        key = (log_std.data_ptr(), log_std._version, mean_actions.shape, mean_actions.dtype)
+        if key != self.key:
+            scale = _th.ones_like(mean_actions) * log_std.exp()
+            var = scale**2
+            self.terms = (scale, 2 * var, scale.log())
+            self.key = key
+        return self.terms
+
+
+def _policy_step(policy: Any, obs: Any, cache: _Scale) -> tuple[Any, Any, Any]:
     """``ActorCriticPolicy.forward(obs)`` for a diagonal Gaussian: actions, values, log-probs.
 
     The same operations in SB3's order: the value head first, then the Gaussian of
     ``DiagGaussianDistribution`` sampled by ``Normal.rsample`` (one ``normal_`` of torch's
-    generator into a fresh tensor shaped like the mean) and its summed log-probability.
+    generator into a fresh tensor shaped like the mean) and its summed log-probability, with
+    the terms that depend on ``log_std`` alone from ``cache``.
     """
     if policy.share_features_extractor:
         pi_features = vf_features = _features(policy, obs, policy.features_extractor)
@@ -185,15 +208,11 @@ def _policy_step(policy: Any, obs: Any) -> tuple[Any, Any, Any]:
     latent_vf = _run_layers(mlp.value_net, vf_features)
     values = _run_layers(policy.value_net, latent_vf)
     mean_actions = _run_layers(policy.action_net, latent_pi)
-    scale = _th.ones_like(mean_actions) * policy.log_std.exp()
+    scale, two_var, log_scale = cache.get(policy.log_std, mean_actions)
     eps = _th.empty(mean_actions.shape, dtype=mean_actions.dtype, device=mean_actions.device)
     eps.normal_()
     actions = mean_actions + eps * scale
-    var = scale**2
-    log_scale = scale.log()
-    log_prob = (-((actions - mean_actions) ** 2) / (2 * var) - log_scale - _LOG_SQRT_2PI).sum(
-        dim=1
-    )
+    log_prob = (-((actions - mean_actions) ** 2) / two_var - log_scale - _LOG_SQRT_2PI).sum(dim=1)
     return actions.reshape((-1, *policy.action_space.shape)), values, log_prob
 
 
@@ -251,10 +270,11 @@ class LeanPPO(_sb3.PPO):
         buf.reset()
         callback.on_rollout_start()
         new_obs = dones = None
+        cache = _Scale()
         while n_steps < n_rollout_steps:
             with th.no_grad():
                 obs_tensor = th.as_tensor(self._last_obs, device=device)
-                actions, values, log_probs = _policy_step(policy, obs_tensor)
+                actions, values, log_probs = _policy_step(policy, obs_tensor, cache)
             actions = actions.cpu().numpy()
             clipped_actions = np.clip(actions, low, high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)

@@ -263,10 +263,13 @@ class TrainConfig:
     as tensors once per update, the Gaussian's log-probability written out. ``False`` runs SB3's
     own ``PPO.train``. Saved models are plain SB3 PPO models either way."""
     lean_rollouts: bool = True
-    """PPO with ``lean_update``: collect rollouts with :meth:`LeanPPO.collect_rollouts
-    <agents.rl.lean_ppo.LeanPPO.collect_rollouts>`, SB3's rollout bit for bit (the same
-    buffer, actions, random streams and callback calls) without the per-step module calls,
-    distribution objects and copies. ``False`` runs SB3's own ``collect_rollouts``."""
+    """Lean rollouts, SB3's numbers bit for bit: PPO with ``lean_update`` collects with
+    :meth:`LeanPPO.collect_rollouts <agents.rl.lean_ppo.LeanPPO.collect_rollouts>` (the same
+    buffer, actions, random streams and callback calls, without the per-step module calls,
+    distribution objects and copies), and the training env is normalized by
+    :class:`~agents.rl.lean_normalize.LeanVecNormalize` (SB3's ``VecNormalize`` with fewer
+    NumPy wrappers; saved as a plain ``VecNormalize``). ``False`` runs SB3's own
+    ``collect_rollouts`` and ``VecNormalize``."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -617,7 +620,11 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     )
     gamma = config.algo_kwargs.get("gamma", 0.99)
     if config.normalize:
-        env = VecNormalize(
+        if config.lean_rollouts:
+            from agents.rl.lean_normalize import LeanVecNormalize as normalizer
+        else:
+            normalizer = VecNormalize
+        env = normalizer(
             env, norm_obs=True, norm_reward=config.algo == "ppo", gamma=gamma, clip_obs=10.0
         )
     model = _make_model(config, env)

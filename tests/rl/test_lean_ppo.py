@@ -11,6 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
+from agents.rl.lean_normalize import LeanVecNormalize  # noqa: E402
 from agents.rl.lean_ppo import (  # noqa: E402
     LeanPPO,
     lean_rollouts_supported,
@@ -96,6 +97,7 @@ def _run(cls, hyperparams, fused, lean_rollouts=True, stop_at=None, checks=False
     Returns the model, the logged ``train/`` rows and :func:`_state` after learning; with
     ``stop_at`` a callback stops the training at that step. ``torch.distributions``' checks
     are off unless ``checks`` (as ``train`` runs; with them on the lean rollout is not used).
+    LeanPPO with ``lean_rollouts`` normalizes with ``LeanVecNormalize``, as ``train`` does.
     """
     venv = make_vec_env(
         get_scenario("paper-fast").replace(max_steps=40),
@@ -106,7 +108,8 @@ def _run(cls, hyperparams, fused, lean_rollouts=True, stop_at=None, checks=False
         observation="body",
         reset_options={"start_noise": 0.1, "heading_noise": 0.3, "phase_noise": 0.3},
     )
-    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
+    normalizer = LeanVecNormalize if cls is LeanPPO and lean_rollouts else VecNormalize
+    venv = normalizer(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
     extra = {"lean_rollouts": lean_rollouts} if cls is LeanPPO else {}
     model = cls("MlpPolicy", venv, seed=0, device="cpu", **hyperparams, **extra)
     if fused:

@@ -1,0 +1,152 @@
+"""SB3's ``VecNormalize`` with a leaner step: the same NumPy operations without their wrappers.
+
+:class:`LeanVecNormalize` gives bit for bit the observations, rewards, infos and running
+statistics of ``stable_baselines3.common.vec_env.VecNormalize`` (``tests/rl/test_lean_ppo.py``
+checks it in training, ``tests/rl/test_lean_normalize.py`` the pieces). Per step SB3 calls
+``np.mean`` and ``np.var`` twice (observations and returns), whose Python layers
+(``fromnumeric`` / ``_methods``: argument handling, counting, dtype checks) cost several times
+the reductions on a few rows, deep-copies the observations it then replaces, and clips through
+``np.clip``'s dispatch. Here the reductions are the ufunc calls ``_methods._mean`` and
+``_methods._var`` make, in their order and with their operand types (the count as an
+``np.intp``, the same ``out`` and ``casting``), the copy is skipped, and the clip is
+``minimum(maximum(x, lo), hi)`` (``np.clip``'s loop, NaN included).
+
+Anything else (dict observations, statistics that are not plain ``RunningMeanStd``, integer
+or half-precision arrays) runs SB3's code. Saved statistics pickle as a plain
+``VecNormalize``: ``VecNormalize.load`` reads them without this module.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.rl._deps import require
+
+__all__ = ["LeanVecNormalize"]
+
+_vec_env = require("stable_baselines3.common.vec_env")
+_rms = require("stable_baselines3.common.running_mean_std")
+
+VecNormalize = _vec_env.VecNormalize
+RunningMeanStd = _rms.RunningMeanStd
+
+_add_reduce = np.add.reduce
+
+
+def _plain_float(arr: Any) -> bool:
+    """Whether ``arr`` is an ndarray the lean reductions cover: float32/64, at least one row."""
+    return (
+        type(arr) is np.ndarray
+        and arr.ndim >= 1
+        and arr.shape[0] > 0
+        and (arr.dtype == np.float32 or arr.dtype == np.float64)
+    )
+
+
+def _mean0(arr: np.ndarray) -> Any:
+    """``np.mean(arr, axis=0)`` for a float array, as ``_methods._mean`` computes it."""
+    rcount = np.intp(arr.shape[0])
+    ret = _add_reduce(arr, 0)
+    if isinstance(ret, np.ndarray):
+        return np.true_divide(ret, rcount, out=ret, casting="unsafe")
+    return ret.dtype.type(ret / rcount)
+
+
+def _var0(arr: np.ndarray) -> Any:
+    """``np.var(arr, axis=0)`` for a float array, as ``_methods._var`` computes it."""
+    rcount = np.intp(arr.shape[0])
+    arrmean = _add_reduce(arr, 0, keepdims=True)
+    arrmean = np.true_divide(arrmean, rcount, out=arrmean, casting="unsafe")
+    x = np.subtract(arr, arrmean)
+    x = np.square(x, out=x)
+    ret = _add_reduce(x, 0)
+    rcount = np.maximum(rcount - 0, 0)  # ddof 0, as _var
+    if isinstance(ret, np.ndarray):
+        return np.true_divide(ret, rcount, out=ret, casting="unsafe")
+    return ret.dtype.type(ret / rcount)
+
+
+def _update(rms: Any, arr: np.ndarray) -> None:
+    """``RunningMeanStd.update(arr)`` with the lean reductions (``update_from_moments`` as is)."""
+    rms.update_from_moments(_mean0(arr), _var0(arr), arr.shape[0])
+
+
+class LeanVecNormalize(VecNormalize):
+    """``VecNormalize`` whose step does SB3's arithmetic with less Python (see the module).
+
+    Same constructor and attributes as SB3's; it pickles (``save``) as a plain ``VecNormalize``.
+    """
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        # rebuilt as SB3's class from SB3's state: files read without agents.rl
+        return (object.__new__, (VecNormalize,), self.__getstate__())
+
+    def _lean_obs(self, obs: Any) -> bool:
+        return type(self.obs_rms) is RunningMeanStd and _plain_float(obs)
+
+    def step_wait(self) -> Any:
+        """``VecNormalize.step_wait``: the same statistics updates and normalized outputs."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if not (
+            self._lean_obs(obs)
+            and type(self.ret_rms) is RunningMeanStd
+            and _plain_float(np.asarray(rewards))
+            and type(self).normalize_obs is LeanVecNormalize.normalize_obs
+            and type(self).normalize_reward is VecNormalize.normalize_reward
+            and type(self)._update_reward is VecNormalize._update_reward
+        ):
+            return self._sb3_step_wait(obs, rewards, dones, infos)
+        self.old_obs = obs
+        self.old_reward = rewards
+        if self.training and self.norm_obs:
+            _update(self.obs_rms, obs)
+        obs = self.normalize_obs(obs)
+        if self.training:
+            self.returns = self.returns * self.gamma + rewards
+            returns = self.returns
+            if _plain_float(returns):
+                _update(self.ret_rms, returns)
+            else:
+                self.ret_rms.update(returns)
+        rewards = self.normalize_reward(rewards)
+        for idx in np.flatnonzero(dones).tolist():
+            if "terminal_observation" in infos[idx]:
+                infos[idx]["terminal_observation"] = self.normalize_obs(
+                    infos[idx]["terminal_observation"]
+                )
+        self.returns[dones] = 0
+        return obs, rewards, dones, infos
+
+    def _sb3_step_wait(self, obs: Any, rewards: Any, dones: Any, infos: Any) -> Any:
+        """SB3's ``step_wait`` after ``venv.step_wait`` (the same lines, for what is not lean)."""
+        self.old_obs = obs
+        self.old_reward = rewards
+        if self.training and self.norm_obs:
+            if isinstance(obs, dict) and isinstance(self.obs_rms, dict):
+                for key in self.obs_rms.keys():
+                    self.obs_rms[key].update(obs[key])
+            else:
+                self.obs_rms.update(obs)
+        obs = self.normalize_obs(obs)
+        if self.training:
+            self._update_reward(rewards)
+        rewards = self.normalize_reward(rewards)
+        for idx, done in enumerate(dones):
+            if not done:
+                continue
+            if "terminal_observation" in infos[idx]:
+                infos[idx]["terminal_observation"] = self.normalize_obs(
+                    infos[idx]["terminal_observation"]
+                )
+        self.returns[dones] = 0
+        return obs, rewards, dones, infos
+
+    def normalize_obs(self, obs: Any) -> Any:
+        """``VecNormalize.normalize_obs`` (a new array; the input is left alone)."""
+        if not (self.norm_obs and self._lean_obs(obs)):
+            return super().normalize_obs(obs)
+        rms = self.obs_rms
+        x = (obs - rms.mean) / np.sqrt(rms.var + self.epsilon)
+        return np.minimum(np.maximum(x, -self.clip_obs), self.clip_obs).astype(np.float32)

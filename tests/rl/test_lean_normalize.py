@@ -1,0 +1,82 @@
+"""LeanVecNormalize gives SB3's VecNormalize bit for bit; its reductions are NumPy's."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
+
+from agents.rl.lean_normalize import LeanVecNormalize, _mean0, _var0  # noqa: E402
+from agents.rl.rewards import ShapedReward  # noqa: E402
+from agents.rl.vec_env import make_vec_env  # noqa: E402
+from robotenv import get_scenario  # noqa: E402
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("rows", [1, 2, 3, 6, 7, 8, 9, 16, 17, 127, 128, 129, 300, 1000])
+@pytest.mark.parametrize("cols", [None, 1, 5, 22])
+def test_reductions_are_numpys(dtype, rows, cols):
+    rng = np.random.default_rng(rows * 31 + (cols or 0))
+    shape = (rows,) if cols is None else (rows, cols)
+    arr = (rng.standard_normal(shape) * 10.0 ** rng.uniform(-3, 3, shape) + 3.0).astype(dtype)
+    for lean, ref in ((_mean0(arr), np.mean(arr, axis=0)), (_var0(arr), np.var(arr, axis=0))):
+        assert type(lean) is type(ref) and lean.dtype == ref.dtype
+        assert np.array_equal(lean, ref), (lean, ref)
+
+
+def _pair(n_worlds, seed=0):
+    kw = {"norm_obs": True, "norm_reward": True, "gamma": 0.99, "clip_obs": 10.0}
+    out = []
+    for cls in (VecNormalize, LeanVecNormalize):
+        venv = make_vec_env(
+            get_scenario("paper-fast").replace(max_steps=30), n_worlds, seed=seed,
+            route="vector", shaping=ShapedReward(), observation="body",
+            reset_options={"start_noise": 0.1, "heading_noise": 0.3},
+        )
+        out.append(cls(venv, **kw))
+    return out
+
+
+@pytest.mark.parametrize("n_worlds", [3, 4, 64])
+def test_steps_are_sb3s(n_worlds):
+    ref, lean = _pair(n_worlds)
+    o_ref, o_lean = ref.reset(), lean.reset()
+    assert np.array_equal(o_ref, o_lean)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(70):  # two time-limit ends
+        act = rng.uniform(-0.3, 0.3, (ref.num_envs, 2)).astype(np.float32)
+        a, b = ref.step(act), lean.step(act)
+        for x, y in zip(a[:3], b[:3], strict=True):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+        for i, j in zip(a[3], b[3], strict=True):
+            assert i.keys() == j.keys()
+            if "terminal_observation" in i:
+                ended += 1
+                assert np.array_equal(i["terminal_observation"], j["terminal_observation"])
+    assert ended == 2 * ref.num_envs
+    for name in ("mean", "var"):
+        assert np.array_equal(getattr(ref.obs_rms, name), getattr(lean.obs_rms, name))
+        assert np.array_equal(getattr(ref.ret_rms, name), getattr(lean.ret_rms, name))
+    assert ref.obs_rms.count == lean.obs_rms.count and np.array_equal(ref.returns, lean.returns)
+    assert np.array_equal(ref.get_original_obs(), lean.get_original_obs())
+    ref.close()
+    lean.close()
+
+
+def test_saved_as_plain_vec_normalize(tmp_path):
+    ref, lean = _pair(2)
+    lean.reset()
+    lean.step(np.zeros((lean.num_envs, 2), np.float32))
+    path = tmp_path / "vn.pkl"
+    lean.save(str(path))
+    loaded = pickle.loads(path.read_bytes())
+    assert type(loaded) is VecNormalize
+    assert np.array_equal(loaded.obs_rms.mean, lean.obs_rms.mean)
+    back = VecNormalize.load(str(path), ref)
+    assert type(back) is VecNormalize and back.obs_rms.count == lean.obs_rms.count
+    ref.close()
+    lean.close()
