@@ -31,7 +31,13 @@ the same points, and draws the same actions from torch's generator (``Normal.rsa
   ``ReLU`` and its heads run as the functional calls their ``forward`` makes (same kernels,
   same operands); any other module is called as it is;
 * the distribution objects (the Gaussian's sample and log-probability are written out as in
-  the lean update) and the buffer's extra ``np.array`` / ``clone`` copies before its stores.
+  the lean update; its ``std``, ``2 * var`` and ``log(std)`` are computed again only when
+  ``log_std`` changes, by the same operations) and the buffer's extra ``np.array`` /
+  ``clone`` copies before its stores.
+
+Note that SB3 samples with ``Normal.rsample`` (``mean + normal_() * std``), not ``sample``
+(``torch.normal(mean, std)``); both draw from torch's generator, in different ways, and the
+lean rollout does what SB3 does.
 
 Anything else (gSDE, a squashed or non-Box action space, non-``Box`` or dict observations, a
 buffer other than ``RolloutBuffer``, a policy overriding ``forward``, ``predict_values`` or the
