@@ -298,6 +298,20 @@ def test_train_config_picks_the_update(tmp_path):
         assert type(model) is (LeanPPO if lean else PPO)
     sac = _make_model(TrainConfig(algo="sac", out=str(tmp_path), eval_freq=0), venv)
     assert not isinstance(sac, PPO)
+    for flag in (True, False):
+        config = TrainConfig(out=str(tmp_path), lean_rollouts=flag, eval_freq=0)
+        assert _make_model(config, venv).lean_rollouts is flag
     venv.close()
     with pytest.raises(ValueError, match="lean_update"):
         TrainConfig(lean_update=1)
+    with pytest.raises(ValueError, match="lean_rollouts"):
+        TrainConfig(lean_rollouts=1)
+
+
+def test_saved_lean_model_is_a_plain_ppo_model(tmp_path):
+    model = LeanPPO("MlpPolicy", "Pendulum-v1", n_steps=16, batch_size=16, device="cpu",
+                    lean_rollouts=False)
+    model.save(tmp_path / "m.zip")
+    plain = PPO.load(tmp_path / "m.zip", device="cpu")
+    assert type(plain) is PPO and not hasattr(plain, "lean_rollouts")
+    assert LeanPPO.load(tmp_path / "m.zip", device="cpu").lean_rollouts is True
