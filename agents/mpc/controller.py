@@ -15,6 +15,7 @@ import numpy as np
 
 from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
+from agents.mpc.estimator import PoseEstimator, check_pose_gain
 from agents.mpc.problem import MPCWeights, NMPCProblem
 from agents.optim.pso import PSOOptions
 from robotenv.leaders import reference
@@ -127,8 +128,13 @@ class MPCController(Controller):
         seed: int | None,
         coordination: str = "right-hand",
         priority: Sequence[float] | str | None = None,
+        pose_gain: float | None = None,
     ):
         super().__init__(scenario)
+        self.pose_gain = check_pose_gain(pose_gain)
+        rb = self.scenario.robot
+        self._estimator = (None if self.pose_gain is None else PoseEstimator(
+            gain=self.pose_gain, wheel_base=rb.wheel_base, dt=self.scenario.dt))
         self.situation = isinstance(priority, str) and priority == "error"
         if self.situation:
             priority = None  # ranks from the tracking errors, set every step (_situation_ranks)
@@ -166,6 +172,8 @@ class MPCController(Controller):
         self._plan: np.ndarray | None = None
         self.problem.forget()
         self._cmd: np.ndarray | None = None  # the wheels commanded at the last step
+        if self._estimator is not None:
+            self._estimator.reset()
         self._check: NMPCProblem | None = None
         n = self.scenario.n_robots
         self._ema = np.zeros(n)  # running mean of each robot's squared tracking error [m^2]
@@ -178,6 +186,9 @@ class MPCController(Controller):
         """Solve the NMPC problem(s) for the current step and return every robot's wheels."""
         t0 = time.perf_counter()
         world = read_world(observations, infos, self.scenario, self.layout)
+        if self._estimator is not None and world.others is not None:
+            # observed values (disturbances on): the own pose is estimated (estimator.py)
+            world = self._estimator.apply(world)
         self.world = world  # for _solve: what each robot knows of the others
         prob = self.problem
         # the rate term compares with the wheels this controller commanded last step, not the

@@ -90,6 +90,7 @@ import numpy as np
 
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_choice, check_float, check_int
+from agents.mpc.estimator import POSE_GAIN
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmMOPSO
 from agents.optim import pareto
@@ -150,6 +151,9 @@ class MOPSONMPC(MPCController):
         warm_spread: std of that cloud as a fraction of the box width.
         backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.MOPSO`` object).
         seed: seed of the controller's random generator.
+        pose_gain: under observation noise, each robot's own pose is estimated from its
+            odometry and this fraction of the innovation per step
+            (:class:`~agents.mpc.estimator.PoseEstimator`); None: the observed pose.
         head_on_swap_error: with ``priority="error"``, the running tracking error [m] above
             which a pinned robot giving way in a head-on encounter may take right of way
             (:meth:`_head_on_free`); ``None``: never.
@@ -182,6 +186,7 @@ class MOPSONMPC(MPCController):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        pose_gain: float | None = POSE_GAIN,
         head_on_swap_error: float | None = HEAD_ON_SWAP_ERROR,
     ):
         if inertia is None:
@@ -191,6 +196,7 @@ class MOPSONMPC(MPCController):
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=MOPSO_WEIGHTS if weights is None else weights, n_particles=n_particles,
             iterations=iterations, seed=seed,
+            pose_gain=pose_gain,
             coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
@@ -382,6 +388,7 @@ class PaperMOPSONMPC(MOPSONMPC):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        pose_gain: float | None = None,
     ):
         super().__init__(
             scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
@@ -391,4 +398,5 @@ class PaperMOPSONMPC(MOPSONMPC):
             repository_size=repository_size, n_div=n_div, inertia=inertia, c1=c1, c2=c2,
             mutation_rate=mutation_rate, bound_velocity=bound_velocity,
             warm_fraction=warm_fraction, warm_spread=warm_spread, backend=backend, seed=seed,
+            pose_gain=pose_gain,
         )

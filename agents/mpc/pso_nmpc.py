@@ -63,6 +63,7 @@ import numpy as np
 
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_float, pso_options
+from agents.mpc.estimator import POSE_GAIN
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
@@ -106,6 +107,9 @@ class PSONMPC(MPCController):
         warm_spread: std of that cloud as a fraction of the box width.
         backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.PSO`` object).
         seed: seed of the controller's random generator.
+        pose_gain: under observation noise, each robot's own pose is estimated from its
+            odometry and this fraction of the innovation per step
+            (:class:`~agents.mpc.estimator.PoseEstimator`); None: the observed pose.
         stuck_error: with ``priority="error"``, the running mean squared error [m^2] beyond
             which a robot giving way may take right of way also in a head-on encounter
             (:meth:`_head_on_free`); ``None``: never.
@@ -135,12 +139,14 @@ class PSONMPC(MPCController):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        pose_gain: float | None = POSE_GAIN,
         stuck_error: float | None = STUCK_ERROR,
         hold_yielding: bool = True,
     ):
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            pose_gain=pose_gain,
             coordination=coordination, priority=priority,
         )
         opts = pso_options(
@@ -279,6 +285,7 @@ class PaperPSONMPC(PSONMPC):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        pose_gain: float | None = None,
     ):
         super().__init__(
             scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
@@ -286,4 +293,5 @@ class PaperPSONMPC(PSONMPC):
             coordination=coordination, priority=priority, inertia=inertia, c1=c1, c2=c2,
             velocity_clamp=velocity_clamp, warm_fraction=warm_fraction,
             warm_spread=warm_spread, backend=backend, seed=seed,
+            pose_gain=pose_gain,
         )

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from agents.mpc.controller import MPCController, check_float, pso_options
+from agents.mpc.estimator import POSE_GAIN
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
@@ -57,6 +58,9 @@ class WSMOMPC(MPCController):
         warm_spread: std of that cloud as a fraction of the box width.
         backend: ``"fused"`` (compiled loop) or ``"generic"`` (``agents.optim.PSO`` object).
         seed: seed of the controller's random generator.
+        pose_gain: under observation noise, each robot's own pose is estimated from its
+            odometry and this fraction of the innovation per step
+            (:class:`~agents.mpc.estimator.PoseEstimator`); None: the observed pose.
     """
 
     name = "ws"
@@ -81,10 +85,12 @@ class WSMOMPC(MPCController):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        pose_gain: float | None = POSE_GAIN,
     ):
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            pose_gain=pose_gain,
             coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
@@ -164,6 +170,7 @@ class PaperWSMOMPC(WSMOMPC):
         warm_spread: float = 0.01,
         backend: str = "fused",
         seed: int | None = None,
+        pose_gain: float | None = None,
     ):
         super().__init__(
             scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
@@ -171,4 +178,5 @@ class PaperWSMOMPC(WSMOMPC):
             coordination=coordination, priority=priority, objective_weights=objective_weights,
             inertia=inertia, c1=c1, c2=c2, velocity_clamp=velocity_clamp,
             warm_fraction=warm_fraction, warm_spread=warm_spread, backend=backend, seed=seed,
+            pose_gain=pose_gain,
         )
