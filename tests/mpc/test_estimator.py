@@ -127,3 +127,20 @@ def test_no_observation_noise_gives_the_same_actions_as_the_raw_pose():
     a = _poses("pso", opts, 15, pose_gain=0.2)[3]
     b = _poses("pso", opts, 15, pose_gain=None)[3]
     np.testing.assert_array_equal(a, b)
+
+
+def test_without_disturbances_the_estimator_never_acts():
+    """No observed values in infos (the paper runs, reset noise only): the raw truth is used."""
+    env = robotenv.parallel_env(scenario="paper-fast")
+    runs = []
+    for gain in (0.2, None):
+        ctrl = agents.make("pso", "paper-fast", seed=0, pose_gain=gain)
+        obs, infos = env.reset(seed=0, options={"start_noise": 0.05})
+        ctrl.reset(seed=0)
+        acts = []
+        for _ in range(15):
+            act = ctrl.act(obs, infos)
+            acts.append(np.stack([act[a] for a in env.possible_agents]))
+            obs, _, _, _, infos = env.step(act)
+        runs.append(np.array(acts))
+    np.testing.assert_array_equal(runs[0], runs[1])
