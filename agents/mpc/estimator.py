@@ -6,7 +6,9 @@ every draw. The estimate here is the steady-state form of a Kalman filter on the
 last estimate is moved along the exact arc of the velocity the robot reports as applied (its
 wheel odometry, the observation's ``velocity`` field, actuation noise included) and then
 ``gain`` of the way towards the observed pose (heading innovation wrapped to (-pi, pi]). The
-estimate's error is then about ``sqrt(gain / (2 - gain))`` of the observation noise.
+estimate's error is then about ``sqrt(gain / (2 - gain))`` of the observation noise. With odometry
+this exact the Kalman gain is set by what the odometry misses, not by the actuation noise: 0.05
+for about 0.5 mm per step against 1 cm of noise.
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ import numpy as np
 from agents.base import WorldView
 from agents.mpc import _kernels as K
 
-POSE_GAIN: float | None = 0.2
-"""Default ``pose_gain`` of the PSO / MOPSO / WS NMPC controllers (None: the raw pose)."""
+POSE_GAIN: float | None = None
+"""Default ``pose_gain`` of the PSO / MOPSO / WS NMPC controllers: None, the raw pose (0.05 and
+0.2 tracked closer but did not pass more item-4 episodes: ``docs/robustness.md``, sixth
+session)."""
 AGREE = 1e-6
 """Innovation [m, rad] below which the observed pose is taken as it is: it agrees with the
 odometry to float32 rounding (no observation noise), so there is nothing to filter."""
