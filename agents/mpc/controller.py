@@ -6,7 +6,6 @@ problem they build and which optimizer solves it.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -14,13 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Controller, StepResult, WorldView, read_world
+from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.estimator import PoseEstimator, check_pose_gain
 from agents.mpc.problem import MPCWeights, NMPCProblem, resolve_side_room
 from agents.optim.pso import PSOOptions
 from robotenv.leaders import reference
-from robotenv.obstacles import obstacle_states
 from robotenv.scenario import Scenario
 
 RANK_TAU = 1.0
@@ -133,11 +131,9 @@ class MPCController(Controller):
         coordination: str = "right-hand",
         priority: Sequence[float] | str | None = None,
         pose_gain: float | None = None,
-        pose_free: float | None = None,
     ):
         super().__init__(scenario)
         self.pose_gain = check_pose_gain(pose_gain)
-        self.pose_free = None if pose_free is None else check_float("pose_free", pose_free, 0.0)
         rb = self.scenario.robot
         self._estimator = (None if self.pose_gain is None else PoseEstimator(
             gain=self.pose_gain, wheel_base=rb.wheel_base, dt=self.scenario.dt))
@@ -191,7 +187,7 @@ class MPCController(Controller):
         world = read_world(observations, infos, self.scenario, self.layout)
         if self._estimator is not None and world.others is not None:
             # observed values (disturbances on): the own pose is estimated (estimator.py)
-            world = self._estimated(world)
+            world = self._estimator.apply(world)
         self.world = world  # for _solve: what each robot knows of the others
         prob = self.problem
         # the rate term compares with the wheels this controller commanded last step, not the
@@ -221,38 +217,6 @@ class MPCController(Controller):
             **rec,
         )
         return self._actions_dict(actions)
-
-    def _estimated(self, world: WorldView) -> WorldView:
-        """``world`` with the own poses estimated, in free space only when ``pose_free`` is set.
-
-        With ``pose_free`` a robot keeps its observed pose while it is within ``pose_free`` [m]
-        of another robot's soft zone (``safety_distance + proximity_buffer``, from where it
-        believes the others are) or of an obstacle's (contact radius + margin + buffer): there
-        the observation noise shakes standoffs at the soft distance apart, which a smooth
-        estimate leaves in place (``docs/robustness.md``, sixth session). The estimator is
-        updated at every step either way.
-        """
-        est = self._estimator.apply(world)
-        if self.pose_free is None:
-            return est
-        sc, w = self.scenario, self.weights
-        own = world.pose[:, :2]
-        n = len(own)
-        free = np.ones(n, dtype=bool)
-        if n > 1:
-            d = np.hypot(*(world.others[:, :, :2] - own[:, None]).transpose(2, 0, 1))
-            d[np.arange(n), np.arange(n)] = np.inf
-            free &= d.min(axis=1) > sc.safety_distance + w.proximity_buffer + self.pose_free
-        if sc.obstacles:
-            pos, _ = obstacle_states(sc.obstacles, world.time)  # (1, m, 2)
-            rad = np.array([ob.radius for ob in sc.obstacles]) + sc.robot.radius + (
-                sc.obstacle_margin + w.obstacle_buffer)
-            g = np.hypot(*(own[:, None] - pos[0][None]).transpose(2, 0, 1)) - rad[None]
-            free &= g.min(axis=1) > self.pose_free
-        pose = np.where(free[:, None], est.pose, world.pose)
-        others = world.others.copy()
-        others[np.arange(n), np.arange(n)] = pose
-        return dataclasses.replace(world, pose=pose, others=others)
 
     def _set_ranks(self, ranks: np.ndarray) -> None:
         self.problem.set_priority(ranks)

@@ -25,13 +25,11 @@ POSE_GAIN: float | None = None
 """Default ``pose_gain`` of the PSO / MOPSO / WS NMPC controllers: None, the raw pose (0.05 and
 0.2 tracked closer but did not pass more item-4 episodes: ``docs/robustness.md``, sixth
 session)."""
-POSE_FREE: float | None = None
-"""Default ``pose_free`` [m] of the PSO / MOPSO / WS NMPC controllers (None: no free-space gate)."""
 AGREE = 1e-6
 """Innovation [m, rad] below which the observed pose is taken as it is: it agrees with the
 odometry to float32 rounding (no observation noise), so there is nothing to filter."""
 
-__all__ = ["AGREE", "POSE_FREE", "POSE_GAIN", "PoseEstimator", "check_pose_gain"]
+__all__ = ["AGREE", "POSE_GAIN", "PoseEstimator", "check_pose_gain"]
 
 
 def check_pose_gain(value: object) -> float | None:

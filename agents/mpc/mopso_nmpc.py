@@ -90,7 +90,7 @@ import numpy as np
 
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_choice, check_float, check_int
-from agents.mpc.estimator import POSE_FREE, POSE_GAIN
+from agents.mpc.estimator import POSE_GAIN
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmMOPSO
 from agents.optim import pareto
@@ -149,8 +149,6 @@ class MOPSONMPC(MPCController):
         pose_gain: under observation noise, each robot's own pose is estimated from its
             odometry and this fraction of the innovation per step
             (:class:`~agents.mpc.estimator.PoseEstimator`); None: the observed pose.
-        pose_free: with ``pose_gain``, the estimate is used only by robots farther than this
-            [m] beyond the soft zones of the other robots and obstacles; None: everywhere.
         head_on_swap_error: with ``priority="error"``, the running tracking error [m] above
             which a pinned robot giving way in a head-on encounter may take right of way
             (:meth:`_head_on_free`); ``None``: never.
@@ -184,7 +182,6 @@ class MOPSONMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
         pose_gain: float | None = POSE_GAIN,
-        pose_free: float | None = POSE_FREE,
         head_on_swap_error: float | None = HEAD_ON_SWAP_ERROR,
     ):
         if inertia is None:
@@ -194,7 +191,7 @@ class MOPSONMPC(MPCController):
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles,
             iterations=iterations, seed=seed,
-            pose_gain=pose_gain, pose_free=pose_free,
+            pose_gain=pose_gain,
             coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
@@ -387,7 +384,6 @@ class PaperMOPSONMPC(MOPSONMPC):
         backend: str = "fused",
         seed: int | None = None,
         pose_gain: float | None = None,
-        pose_free: float | None = None,
     ):
         super().__init__(
             scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
@@ -397,5 +393,5 @@ class PaperMOPSONMPC(MOPSONMPC):
             repository_size=repository_size, n_div=n_div, inertia=inertia, c1=c1, c2=c2,
             mutation_rate=mutation_rate, bound_velocity=bound_velocity,
             warm_fraction=warm_fraction, warm_spread=warm_spread, backend=backend, seed=seed,
-            pose_gain=pose_gain, pose_free=pose_free,
+            pose_gain=pose_gain,
         )

@@ -63,7 +63,7 @@ import numpy as np
 
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_float, pso_options
-from agents.mpc.estimator import POSE_FREE, POSE_GAIN
+from agents.mpc.estimator import POSE_GAIN
 from agents.mpc.problem import PAPER_WEIGHTS, SIDE_ROOM, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
@@ -111,8 +111,6 @@ class PSONMPC(MPCController):
         pose_gain: under observation noise, each robot's own pose is estimated from its
             odometry and this fraction of the innovation per step
             (:class:`~agents.mpc.estimator.PoseEstimator`); None: the observed pose.
-        pose_free: with ``pose_gain``, the estimate is used only by robots farther than this
-            [m] beyond the soft zones of the other robots and obstacles; None: everywhere.
         stuck_error: with ``priority="error"``, the running mean squared error [m^2] beyond
             which a robot giving way may take right of way also in a head-on encounter
             (:meth:`_head_on_free`); ``None``: never.
@@ -144,14 +142,13 @@ class PSONMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
         pose_gain: float | None = POSE_GAIN,
-        pose_free: float | None = POSE_FREE,
         stuck_error: float | None = STUCK_ERROR,
         hold_yielding: bool = True,
     ):
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
-            pose_gain=pose_gain, pose_free=pose_free,
+            pose_gain=pose_gain,
             coordination=coordination, priority=priority,
         )
         opts = pso_options(
@@ -292,7 +289,6 @@ class PaperPSONMPC(PSONMPC):
         backend: str = "fused",
         seed: int | None = None,
         pose_gain: float | None = None,
-        pose_free: float | None = None,
     ):
         super().__init__(
             scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
@@ -300,5 +296,5 @@ class PaperPSONMPC(PSONMPC):
             coordination=coordination, priority=priority, inertia=inertia, c1=c1, c2=c2,
             velocity_clamp=velocity_clamp, warm_fraction=warm_fraction,
             warm_spread=warm_spread, backend=backend, seed=seed,
-            pose_gain=pose_gain, pose_free=pose_free,
+            pose_gain=pose_gain,
         )

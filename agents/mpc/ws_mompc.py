@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from agents.mpc.controller import MPCController, check_float, pso_options
-from agents.mpc.estimator import POSE_FREE, POSE_GAIN
+from agents.mpc.estimator import POSE_GAIN
 from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
@@ -61,8 +61,6 @@ class WSMOMPC(MPCController):
         pose_gain: under observation noise, each robot's own pose is estimated from its
             odometry and this fraction of the innovation per step
             (:class:`~agents.mpc.estimator.PoseEstimator`); None: the observed pose.
-        pose_free: with ``pose_gain``, the estimate is used only by robots farther than this
-            [m] beyond the soft zones of the other robots and obstacles; None: everywhere.
     """
 
     name = "ws"
@@ -88,12 +86,11 @@ class WSMOMPC(MPCController):
         backend: str = "fused",
         seed: int | None = None,
         pose_gain: float | None = POSE_GAIN,
-        pose_free: float | None = POSE_FREE,
     ):
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
             weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
-            pose_gain=pose_gain, pose_free=pose_free,
+            pose_gain=pose_gain,
             coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
@@ -174,7 +171,6 @@ class PaperWSMOMPC(WSMOMPC):
         backend: str = "fused",
         seed: int | None = None,
         pose_gain: float | None = None,
-        pose_free: float | None = None,
     ):
         super().__init__(
             scenario, horizon=horizon, move_blocking=move_blocking, n_particles=n_particles,
@@ -182,5 +178,5 @@ class PaperWSMOMPC(WSMOMPC):
             coordination=coordination, priority=priority, objective_weights=objective_weights,
             inertia=inertia, c1=c1, c2=c2, velocity_clamp=velocity_clamp,
             warm_fraction=warm_fraction, warm_spread=warm_spread, backend=backend, seed=seed,
-            pose_gain=pose_gain, pose_free=pose_free,
+            pose_gain=pose_gain,
         )

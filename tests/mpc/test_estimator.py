@@ -144,38 +144,3 @@ def test_without_disturbances_the_estimator_never_acts():
             obs, _, _, _, infos = env.step(act)
         runs.append(np.array(acts))
     np.testing.assert_array_equal(runs[0], runs[1])
-
-
-def _world(pos, time):
-    from agents.base import WorldView
-
-    pose = np.column_stack([np.asarray(pos, dtype=np.float64), np.zeros(len(pos))])
-    n = len(pose)
-    return WorldView(pose=pose, velocity=np.zeros((n, 2)), time=time, phases=np.zeros(n),
-                     others=np.broadcast_to(pose, (n, n, 3)).copy(),
-                     others_velocity=np.zeros((n, n, 2)), others_age=np.zeros((n, n), int))
-
-
-@pytest.mark.parametrize("pos,near", [
-    ([[0.0, -1.0], [0.2, -1.0]], [True, True]),  # inside each other's soft zone
-    ([[0.0, -1.0], [2.0, -1.0]], [False, False]),  # far apart, far from the obstacles
-    ([[0.71, 0.75], [-2.0, -1.0]], [True, False]),  # robot 0 next to obstacle 0's zone
-])
-def test_pose_free_keeps_the_raw_pose_near_robots_and_obstacles(pos, near):
-    ctrl = agents.make("pso", "paper-fast", pose_gain=0.2, pose_free=0.1)
-    ctrl._estimated(_world(pos, 0.0))
-    moved = np.asarray(pos) + 0.01  # at rest: a 1 cm innovation
-    world = _world(moved, 0.1)
-    out = ctrl._estimated(world)
-    for i, is_near in enumerate(near):
-        if is_near:
-            np.testing.assert_array_equal(out.pose[i], world.pose[i])
-        else:
-            np.testing.assert_allclose(out.pose[i, :2], np.asarray(pos[i]) + 0.002)
-        np.testing.assert_array_equal(out.others[i, i], out.pose[i])
-
-
-@pytest.mark.parametrize("bad", [-0.1, float("inf"), "far"])
-def test_bad_pose_free_is_refused_naming_it(bad):
-    with pytest.raises(ValueError, match="pose_free"):
-        agents.make("pso", "paper-fast", pose_gain=0.2, pose_free=bad)
