@@ -262,6 +262,14 @@ class TrainConfig:
     (the same parameters, optimizer state and logs) with less Python per minibatch: the buffer
     as tensors once per update, the Gaussian's log-probability written out. ``False`` runs SB3's
     own ``PPO.train``. Saved models are plain SB3 PPO models either way."""
+    lean_rollouts: bool = True
+    """Lean rollouts, SB3's numbers bit for bit: PPO with ``lean_update`` collects with
+    :meth:`LeanPPO.collect_rollouts <agents.rl.lean_ppo.LeanPPO.collect_rollouts>` (the same
+    buffer, actions, random streams and callback calls, without the per-step module calls,
+    distribution objects and copies), and the training env is normalized by
+    :class:`~agents.rl.lean_normalize.LeanVecNormalize` (SB3's ``VecNormalize`` with fewer
+    NumPy wrappers; saved as a plain ``VecNormalize``). ``False`` runs SB3's own
+    ``collect_rollouts`` and ``VecNormalize``."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -313,6 +321,10 @@ class TrainConfig:
         if not isinstance(self.lean_update, bool):
             raise ValueError(
                 f"TrainConfig.lean_update must be True or False, got {self.lean_update!r}"
+            )
+        if not isinstance(self.lean_rollouts, bool):
+            raise ValueError(
+                f"TrainConfig.lean_rollouts must be True or False, got {self.lean_rollouts!r}"
             )
         if not isinstance(self.check_distributions, bool):
             raise ValueError(
@@ -494,6 +506,8 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
         vmax = float(env.action_space.high[0])
         kw["action_noise"] = noise(np.zeros(2), 0.1 * vmax * np.ones(2))
     cls = _algo_class(config.algo, lean_update=config.lean_update)
+    if config.algo == "ppo" and config.lean_update:
+        kw["lean_rollouts"] = config.lean_rollouts
     model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
@@ -606,7 +620,11 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     )
     gamma = config.algo_kwargs.get("gamma", 0.99)
     if config.normalize:
-        env = VecNormalize(
+        if config.lean_rollouts:
+            from agents.rl.lean_normalize import LeanVecNormalize as normalizer
+        else:
+            normalizer = VecNormalize
+        env = normalizer(
             env, norm_obs=True, norm_reward=config.algo == "ppo", gamma=gamma, clip_obs=10.0
         )
     model = _make_model(config, env)
