@@ -77,6 +77,10 @@ class SuccessCriteria:
     standstill_averaging_s: float = metrics.DEFAULT_STANDSTILL_AVERAGING
     """Window of the net-speed test of a standstill [s]
     (:data:`robotenv.metrics.DEFAULT_STANDSTILL_AVERAGING`)."""
+    standstill_pace: float = metrics.DEFAULT_STANDSTILL_PACE
+    """A robot that moves at least this fraction of its leader's distance is not standing
+    still, however slow both are [-] (:data:`robotenv.metrics.DEFAULT_STANDSTILL_PACE`); 1:
+    the measure of the reports before the sixth session."""
     settling_fraction: float = metrics.DEFAULT_SETTLING_FRACTION
     """The settled RMSE counts samples after this fraction of the episode [-]; the metrics'
     default (:data:`robotenv.metrics.DEFAULT_SETTLING_FRACTION`, 10 %)."""
@@ -95,6 +99,9 @@ class SuccessCriteria:
         if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise ValueError(f"SuccessCriteria.standstill_averaging_s must be a finite number "
                              f"> 0, got {v!r}")
+        v = self.standstill_pace
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 1:
+            raise ValueError(f"SuccessCriteria.standstill_pace must be in (0, 1], got {v!r}")
         f = self.settling_fraction
         if not isinstance(f, (int, float)) or not 0 <= f < 1:
             raise ValueError(f"SuccessCriteria.settling_fraction must be in [0, 1), got {f!r}")
@@ -104,7 +111,8 @@ class SuccessCriteria:
         return (f"at most {self.max_contacts} contacts (robot-robot or "
                 f"robot-obstacle), no standstill (applied speed, or net speed over every "
                 f"{self.standstill_averaging_s:g} s, below {self.standstill_speed:g} m/s while "
-                f"its leader's is not) longer "
+                f"its leader's is not, and below {self.standstill_pace:g} of its leader's) "
+                f"longer "
                 f"than {self.max_standstill_s:g} s, and every robot's settled tracking RMSE "
                 f"(after the first {self.settling_fraction:.0%} of the episode) <= "
                 f"{self.max_settled_rmse_m:g} m")
@@ -120,7 +128,8 @@ class SuccessCriteria:
         settle = self.settling_time(ep, settling_time)
         col = metrics.collisions(ep)
         still = float(np.max(metrics.longest_standstill(
-            ep, self.standstill_speed, averaging=self.standstill_averaging_s)))
+            ep, self.standstill_speed, averaging=self.standstill_averaging_s,
+            pace=self.standstill_pace)))
         rmse = metrics.tracking_rmse(ep, settle)
         worst = float(np.max(rmse)) if not np.all(np.isnan(rmse)) else math.nan
         return self.verdict(robot_contacts=int(col["robot"]),

@@ -10,12 +10,14 @@ episode (also for a plain single-scenario run).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from harness.criteria import DEFAULT_CRITERIA, SuccessCriteria
 from harness.suite_eval import (
     DISTURBANCE_FIELDS,
     NOISE_OPTIONS,
@@ -45,6 +47,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="reset noise of every episode: std of the start offset [m], half-widths "
                    "of the start-heading and leader-phase offsets [rad] (any subset; the same "
                    "as --start-noise/--heading-noise/--phase-noise)")
+    p.add_argument("--standstill-pace", type=float, default=None, metavar="F",
+                   help="success criteria: a robot moving at least F times as far as its leader "
+                   "is not standing still, however slow both are (default "
+                   "robotenv.metrics.DEFAULT_STANDSTILL_PACE, 0.5; 1: the measure of the "
+                   "reports before it, which counts a robot keeping up with a crawling leader)")
     p.add_argument("--disturbance", action="append", default=None, metavar="FIELD=VALUE",
                    help="a Disturbances field for every episode, as a reset option (repeat, or "
                    "comma-separate: obs_noise=0.01,actuation_noise=0.02)")
@@ -62,6 +69,8 @@ class SuitePlan:
     """The suite's scenarios (None: a single-scenario run)."""
     sweep: tuple[str, list[float | int]] | None
     """The swept field and its levels."""
+    criteria: SuccessCriteria
+    """What a successful episode is (``--standstill-pace`` changes the default's)."""
 
     @property
     def is_suite(self) -> bool:
@@ -109,7 +118,13 @@ def plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SuitePlan
         if n > cap:
             parser.error(f"{n} episodes (agents x seeds x scenarios x levels), more than "
                          f"--max-episodes {cap}; raise it if you mean it")
-    return SuitePlan(ropts, title, scenarios, sweep)
+    criteria = DEFAULT_CRITERIA
+    if args.standstill_pace is not None:
+        try:
+            criteria = dataclasses.replace(criteria, standstill_pace=args.standstill_pace)
+        except ValueError as exc:
+            parser.error(f"--standstill-pace: {exc}")
+    return SuitePlan(ropts, title, scenarios, sweep, criteria)
 
 
 def run(args: argparse.Namespace, base, suite: SuitePlan, say: Callable[..., None]) -> int:
@@ -128,7 +143,7 @@ def run(args: argparse.Namespace, base, suite: SuitePlan, say: Callable[..., Non
             settling_time=args.settling_time, workers=args.workers, backend=args.backend,
             ray_address=args.ray_address, figures=not args.no_figures,
             progress=not args.quiet and sys.stderr.isatty(), resume=args.resume,
-            fail_fast=args.fail_fast, say=say,
+            fail_fast=args.fail_fast, criteria=suite.criteria, say=say,
         )
     except (OutputError, ValueError) as exc:
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)

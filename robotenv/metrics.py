@@ -51,6 +51,7 @@ __all__ = [
     "DEFAULT_SETTLING_FRACTION",
     "DEFAULT_SPEED_SMOOTHING",
     "DEFAULT_STANDSTILL_AVERAGING",
+    "DEFAULT_STANDSTILL_PACE",
     "DEFAULT_STANDSTILL_SPEED",
     "WORST",
     "ConstraintReport",
@@ -92,6 +93,11 @@ DEFAULT_STANDSTILL_AVERAGING = 2.0
 """Default window [s] over which a robot's net displacement is compared with the standstill
 speed (:func:`standstills`): long enough to average out wheel-speed jitter, short enough that a
 3 s stall is seen."""
+DEFAULT_STANDSTILL_PACE = 0.5
+"""Default fraction of its leader's pace at or above which a robot does not stand still, however
+slow both are (:func:`standstills`): under observation and actuation noise a robot that follows
+a leader crawling at about the standstill speed jitters across that bar while it keeps up; 1 is
+the measure without this part (the reports before the sixth session)."""
 DEFAULT_CROSSING_FACTOR = 4.0
 """A crossing window lasts while the leaders are closer than this many safety distances."""
 DEFAULT_SPEED_SMOOTHING = 1.0
@@ -766,6 +772,7 @@ def standstills(
     ep: Episode,
     threshold: float = DEFAULT_STANDSTILL_SPEED,
     averaging: float = DEFAULT_STANDSTILL_AVERAGING,
+    pace: float = DEFAULT_STANDSTILL_PACE,
 ) -> list[list[tuple[int, int]]]:
     """The standstills of each robot: per robot, a list of step intervals ``[a, b)``.
 
@@ -782,9 +789,12 @@ def standstills(
       back and forth (actuation and observation noise make an MPC that holds its place command
       0.05 m/s one way, then the other).
 
-    The leader's part keeps a robot that follows a leader slowing down to (almost) nothing,
-    as on the turning points of some Lissajous curves, from being a standstill: a perfect
-    tracker has none. A robot driving steadily at a speed above ``threshold`` has none. The
+    In both, the robot must also move (or get) less than ``pace`` times as far as its leader:
+    one that keeps up with a leader crawling at about ``threshold`` is not standing still, and
+    under noise a perfect tracker of such a leader jitters across the bar (``pace = 1`` drops
+    this part). The leader's part keeps a robot that follows a leader slowing down to (almost)
+    nothing, as on the turning points of some Lissajous curves, from being a standstill: a
+    perfect tracker has none. A robot driving steadily at a speed above ``threshold`` has none. The
     edges of a stop between fast motion blur by less than ``threshold * averaging / v`` (v the
     speed before and after). Intervals of the two kinds may overlap; each is listed.
     """
@@ -792,10 +802,13 @@ def standstills(
         raise ValueError(f"threshold must be a finite number >= 0, got {threshold!r}")
     if not averaging > 0 or not math.isfinite(averaging):
         raise ValueError(f"averaging must be a finite number > 0 [s], got {averaging!r}")
+    if not 0 < pace <= 1 or not math.isfinite(pace):
+        raise ValueError(f"pace must be a number in (0, 1], got {pace!r}")
     n_steps, n = ep.n_steps, ep.n_robots
     ref = np.asarray(ep.references, dtype=np.float64)
     lead_speed = np.hypot(*np.moveaxis(np.diff(ref, axis=0), -1, 0)) / ep.dt  # (T, n)
-    rest = (np.abs(speeds(ep)) < threshold) & (lead_speed >= threshold)  # (T, n)
+    slow = np.minimum(threshold, pace * lead_speed * (1 - 1e-9))  # pace 1: the threshold
+    rest = (np.abs(speeds(ep)) < slow) & (lead_speed >= threshold)  # (T, n)
     w = max(1, int(round(averaging / ep.dt)))
     pos = ep.poses[:, :, :2]
     if n_steps >= w:
@@ -803,7 +816,7 @@ def standstills(
         lead = np.hypot(*np.moveaxis(ref[w:] - ref[:-w], -1, 0))
         # a relative margin far above rounding: a net displacement of exactly the bar is not below
         bar = threshold * w * ep.dt * (1 - 1e-9)
-        nowhere = (net < bar) & (lead >= bar)
+        nowhere = (net < np.minimum(bar, pace * lead * (1 - 1e-9))) & (lead >= bar)
     else:
         nowhere = np.zeros((0, n), bool)
     out = []
@@ -820,6 +833,7 @@ def longest_standstill(
     threshold: float = DEFAULT_STANDSTILL_SPEED,
     window: tuple[float, float] | None = None,
     averaging: float = DEFAULT_STANDSTILL_AVERAGING,
+    pace: float = DEFAULT_STANDSTILL_PACE,
 ) -> np.ndarray:
     """Longest time each robot stood still, ``(n,)`` [s].
 
@@ -830,7 +844,7 @@ def longest_standstill(
     """
     inside = _window_steps(ep, window)
     out = np.zeros(ep.n_robots)
-    for i, runs in enumerate(standstills(ep, threshold, averaging)):
+    for i, runs in enumerate(standstills(ep, threshold, averaging, pace)):
         out[i] = round(max((int(inside[a:b].sum()) for a, b in runs), default=0) * ep.dt, 9)
     return out
 

@@ -230,6 +230,31 @@ def test_slow_steady_robot_is_not_standing_still():
     np.testing.assert_allclose(metrics.longest_standstill(ep), [10.0])
 
 
+def test_robot_keeping_up_with_a_crawling_leader_is_not_standing_still():
+    # the leader crawls at 5.5 mm/s (just over the 5 mm/s bar); the robot follows at 4.5 mm/s,
+    # its true position jittering by 0.5 mm (noise), and is 1 cm behind after 10 s: under the
+    # speed bar all the while, but it keeps up with its leader, so only pace=1 (the measure
+    # without that part) lists it
+    sc = one_robot()
+    t = np.arange(101) * DT
+    lead = np.zeros((101, 1, 2))
+    lead[:, 0, 0] = 0.0055 * t
+    rng = np.random.default_rng(3)
+    x = 0.0045 * t + rng.uniform(-0.0005, 0.0005, 101)
+    ep = episode(sc, _line(x), _wheels(np.diff(x) / DT), references=lead)
+    np.testing.assert_allclose(metrics.longest_standstill(ep, pace=1.0), [10.0])
+    # (single steps whose jittered speed is below half the leader's remain: 0.2 s at most)
+    assert metrics.longest_standstill(ep)[0] <= 0.2 + 1e-9
+    # a robot that stops (or crawls at a third of the pace) while the same leader goes on
+    for v0 in (0.0, 0.0018):
+        xs = v0 * t
+        ep_stop = episode(sc, _line(xs), _wheels(np.diff(xs) / DT), references=lead)
+        np.testing.assert_allclose(metrics.longest_standstill(ep_stop), [10.0])
+    for bad in (0.0, 1.5, math.nan):
+        with pytest.raises(ValueError, match="pace"):
+            metrics.standstills(ep, pace=bad)
+
+
 def test_stop_between_motion_is_measured_exactly():
     # 3 s at 0.2 m/s, 4 s in place with wheel jitter, 3 s at 0.2 m/s: the stop is 4.0 s (a
     # window reaching one step into the motion moves 0.02 m > 0.005 m/s x 2 s)
