@@ -174,6 +174,17 @@ def _features(policy: Any, obs: Any, extractor: Any) -> Any:
     return extractor(pre)
 
 
+def _latents(policy: Any, obs: Any) -> tuple[Any, Any]:
+    """The actor's and the critic's latent features, ``ActorCriticPolicy``'s modules as calls."""
+    if policy.share_features_extractor:
+        pi_features = vf_features = _features(policy, obs, policy.features_extractor)
+    else:
+        pi_features = _features(policy, obs, policy.pi_features_extractor)
+        vf_features = _features(policy, obs, policy.vf_features_extractor)
+    mlp = policy.mlp_extractor
+    return _run_layers(mlp.policy_net, pi_features), _run_layers(mlp.value_net, vf_features)
+
+
 class _Scale:
     """The Gaussian's ``scale``, ``2 * scale**2`` and ``log(scale)`` for a batch shape.
 
@@ -204,14 +215,7 @@ def _policy_step(policy: Any, obs: Any, cache: _Scale) -> tuple[Any, Any, Any]:
     generator into a fresh tensor shaped like the mean) and its summed log-probability, with
     the terms that depend on ``log_std`` alone from ``cache``.
     """
-    if policy.share_features_extractor:
-        pi_features = vf_features = _features(policy, obs, policy.features_extractor)
-    else:
-        pi_features = _features(policy, obs, policy.pi_features_extractor)
-        vf_features = _features(policy, obs, policy.vf_features_extractor)
-    mlp = policy.mlp_extractor
-    latent_pi = _run_layers(mlp.policy_net, pi_features)
-    latent_vf = _run_layers(mlp.value_net, vf_features)
+    latent_pi, latent_vf = _latents(policy, obs)
     values = _run_layers(policy.value_net, latent_vf)
     mean_actions = _run_layers(policy.action_net, latent_pi)
     scale, two_var, log_scale = cache.get(policy.log_std, mean_actions)
@@ -476,14 +480,7 @@ def _evaluate_actions(policy: Any, obs: Any, actions: Any) -> tuple[Any, Any, An
     """
     if _plain_mlp_policy(policy):
         # the modules' forward calls as functional calls: the same graph, less Python
-        if policy.share_features_extractor:
-            pi_features = vf_features = _features(policy, obs, policy.features_extractor)
-        else:
-            pi_features = _features(policy, obs, policy.pi_features_extractor)
-            vf_features = _features(policy, obs, policy.vf_features_extractor)
-        mlp = policy.mlp_extractor
-        latent_pi = _run_layers(mlp.policy_net, pi_features)
-        latent_vf = _run_layers(mlp.value_net, vf_features)
+        latent_pi, latent_vf = _latents(policy, obs)
         mean_actions = _run_layers(policy.action_net, latent_pi)
     else:
         features = policy.extract_features(obs)
