@@ -119,6 +119,9 @@ def plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SuitePlan
             parser.error(f"{n} episodes (agents x seeds x scenarios x levels), more than "
                          f"--max-episodes {cap}; raise it if you mean it")
     criteria = DEFAULT_CRITERIA
+    if args.standstill_pace is not None and scenarios is None and sweep is None:
+        parser.error("--standstill-pace sets the success criteria of a --suite or --sweep run; "
+                     "give one of those")
     if args.standstill_pace is not None:
         try:
             criteria = dataclasses.replace(criteria, standstill_pace=args.standstill_pace)

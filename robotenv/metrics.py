@@ -789,13 +789,14 @@ def standstills(
       back and forth (actuation and observation noise make an MPC that holds its place command
       0.05 m/s one way, then the other).
 
-    In both, the robot must also move (or get) less than ``pace`` times as far as its leader:
-    one that keeps up with a leader crawling at about ``threshold`` is not standing still, and
-    under noise a perfect tracker of such a leader jitters across the bar (``pace = 1`` drops
-    this part). The leader's part keeps a robot that follows a leader slowing down to (almost)
-    nothing, as on the turning points of some Lissajous curves, from being a standstill: a
-    perfect tracker has none. A robot driving steadily at a speed above ``threshold`` has none. The
-    edges of a stop between fast motion blur by less than ``threshold * averaging / v`` (v the
+    In both, the robot must also be slower than ``pace`` times its leader (at rest: step by
+    step; going nowhere: over the window): one that keeps up with a leader crawling at about
+    ``threshold`` is not standing still, and under noise a perfect tracker of such a leader
+    jitters across the bar (``pace = 1`` drops this part). The leader's part keeps a robot that
+    follows a leader slowing down to (almost) nothing, as on the turning points of some
+    Lissajous curves, from being a standstill: a perfect tracker has none. A robot driving
+    steadily at a speed above ``threshold`` has none. The edges of a stop between fast motion
+    blur by less than ``threshold * averaging / v`` (v the
     speed before and after). Intervals of the two kinds may overlap; each is listed.
     """
     if threshold < 0 or not math.isfinite(threshold):

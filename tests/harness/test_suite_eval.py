@@ -191,6 +191,9 @@ def test_parsers():
     (["--suite", "v1:train:0", "--scenario", "paper"], "--suite or --scenario, not both"),
     (["--suite", "v1:train", "--gif"], "not with --suite or --sweep"),
     (["--suite", "v1:train", "--seeds", "0-9", "--max-episodes", "100"], "more than"),
+    (["--suite", "v1:train:0", "--standstill-pace", "1.5"],
+     r"--standstill-pace: SuccessCriteria.standstill_pace must be in \(0, 1\]"),
+    (["--standstill-pace", "1"], "of a --suite or --sweep run"),
 ])
 def test_bad_suite_arguments_are_one_line_exit_2(argv, message, tmp_path, capsys):
     out = tmp_path / "out"
@@ -232,6 +235,7 @@ def test_sweep_over_two_levels_on_two_suite_scenarios(tmp_path, capsys):
     assert (out / "figures" / "robustness_obs_noise.png").stat().st_size > 10_000
     data = json.loads((out / "suite.json").read_text())
     assert data["criteria"]["max_settled_rmse_m"] == 0.2 and data["sweep_field"] == "obs_noise"
+    assert data["criteria"]["standstill_pace"] == 0.5
     keys = [json.loads(p.read_text())["key"] for p in sorted((out / "episodes").glob("*.json"))]
     assert len(keys) == 4
     assert {k["reset_options"]["obs_noise"] for k in keys} == {0.0, 0.05}
