@@ -123,7 +123,7 @@ class MOPSONMPC(MPCController):
         iterations: MOPSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`; a
             ``side_room`` of ``None`` stays off: the pinned head-on swap, ``_head_on_free``,
-            acts in the same encounters, and with both MOPSO-NMPC lost 4 train episodes).
+            acts in the same encounters).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
         coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the
@@ -189,10 +189,8 @@ class MOPSONMPC(MPCController):
             inertia = (8 + min(extra, 4)) / 20  # 0.4, 0.45, ..., 0.6
         super().__init__(
             scenario, controlled="all", horizon=horizon, move_blocking=move_blocking,
-            weights=weights, n_particles=n_particles,
-            iterations=iterations, seed=seed,
-            pose_gain=pose_gain,
-            coordination=coordination, priority=priority,
+            weights=weights, n_particles=n_particles, iterations=iterations, seed=seed,
+            pose_gain=pose_gain, coordination=coordination, priority=priority,
         )
         n = self.scenario.n_robots
         self.head_on_swap_error = (None if head_on_swap_error is None

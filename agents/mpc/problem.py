@@ -254,9 +254,9 @@ PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
 SIDE_ROOM = 0.35
-"""PSO-NMPC's ``MPCWeights.side_room`` [m] (and its IPOPT twin's): on the suite's train and val
-splits (item-4 conditions) it took PSO-NMPC from 201 to 209 of 224 episodes; on MOPSO-NMPC it
-cost 4 train episodes (its pinned head-on swap acts in the same situations)."""
+"""PSO-NMPC's ``MPCWeights.side_room`` [m] (and its IPOPT twin's), about one robot's soft
+zone; MOPSO-NMPC leaves it off, its pinned head-on swap acts in the same encounters
+(``docs/robustness.md``, fourth pass)."""
 
 
 def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:

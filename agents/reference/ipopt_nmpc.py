@@ -306,7 +306,8 @@ class IpoptNMPC(Controller):
     name = "ipopt"
     _central = False
     _coordination = "priority"
-    _side_room = SIDE_ROOM  # PSO-NMPC's (MPCWeights.side_room=None)
+    default_side_room = SIDE_ROOM
+    """``MPCWeights.side_room`` [m] when the weights leave it ``None``: PSO-NMPC's."""
 
     def __init__(
         self,
@@ -328,7 +329,7 @@ class IpoptNMPC(Controller):
         self.tol = check_float("tol", tol, 0.0, 1.0, open_lo=True)
         if seed is not None:
             check_int("seed", seed, 0)
-        weights = resolve_side_room(weights, self._side_room)
+        weights = resolve_side_room(weights, self.default_side_room)
         n = self.scenario.n_robots
         groups = [tuple(range(n))] if self._central else [(i,) for i in range(n)]
         coordination = self._coordination if coordination is None else coordination
@@ -419,4 +420,4 @@ class CentralIpoptNMPC(IpoptNMPC):
     name = "ipopt-central"
     _central = True
     _coordination = "lanes"
-    _side_room = 0.0  # WS-MOMPC's
+    default_side_room = 0.0  # WS-MOMPC's
