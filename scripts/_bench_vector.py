@@ -23,8 +23,11 @@ run on randomized starts.
 
 PPO: end-to-end training throughput (robot-steps/s including rollouts and updates) of
 ``agents.rl.train.train`` with the default PPO hyperparameters, no evaluation, checkpoints or
-progress bar, torch on ``--ppo-threads`` threads; every training runs in a fresh process
-(``_bench_ppo_run.py``) and the rows are alternated. ``--ppo-baseline PATH`` adds a first row:
+progress bar, torch on ``--ppo-threads`` threads (``1,2``: every row, the baseline's too, once
+per count, so each count's table compares equal thread budgets, and a last table puts each row
+on more threads against itself on the first count); every training runs in a fresh process
+(``_bench_ppo_run.py``) and the rows are alternated. ``--ppo-rows default`` keeps only the
+baseline, the default and the wide default rows. ``--ppo-baseline PATH`` adds a first row:
 the training pipeline of an older checkout (its own ``agents`` and ``robotenv``, its default
 route), e.g. the commit issue 15 was filed at::
 
@@ -190,53 +193,58 @@ def _ppo_table(args: argparse.Namespace) -> None:
         "eval_freq": 0,
         "checkpoint_freq": 0,
         "progress_bar": False,
-        "n_threads": args.ppo_threads,
     }
-    # label -> (tree, TrainConfig fields beyond `common` and the seed)
-    runs: dict[str, tuple[Path, dict]] = {}
+    # label -> (tree, TrainConfig fields beyond `common`, the threads and the seed)
+    rows: dict[str, tuple[Path, dict]] = {}
     if args.ppo_baseline is not None:
         base = Path(args.ppo_baseline).resolve()
-        runs[f"baseline {_git_label(base)}: its default route robotenv, checks as then (on)"] = (
+        rows[f"baseline {_git_label(base)}: its default route robotenv, checks as then (on)"] = (
             base, {"route": "robotenv", "n_envs": args.ppo_n_envs}
         )
     n = args.ppo_n_envs
     head = f"n_envs={n}, n_steps={n_steps}"
     sb3 = {"lean_update": False}
     sb3_roll = {"lean_rollouts": False}
-    runs[f"route robotenv, {head}, checks on, Adam loop, SB3 update"] = (
-        here,
-        {"route": "robotenv", "n_envs": n, "check_distributions": True, "fused_optimizer": False,
-         **sb3},
-    )
-    runs[f"route robotenv, {head}, checks off, Adam fused, lean update + rollout"] = (
-        here, {"route": "robotenv", "n_envs": n}
-    )
-    runs[f"route vector, {head}, checks off, Adam loop, SB3 update"] = (
-        here, {"route": "vector", "n_envs": n, "fused_optimizer": False, **sb3}
-    )
-    runs[f"route vector, {head}, checks off, Adam fused, SB3 update"] = (
-        here, {"route": "vector", "n_envs": n, **sb3}
-    )
-    runs[f"route vector, {head}, checks off, Adam fused, lean update, SB3 rollout"] = (
-        here, {"route": "vector", "n_envs": n, **sb3_roll}
-    )
-    runs[f"route vector, {head}, checks off, Adam fused, lean update + rollout"] = (
+    every = args.ppo_rows == "all"
+    if every:
+        rows[f"route robotenv, {head}, checks on, Adam loop, SB3 update"] = (
+            here,
+            {"route": "robotenv", "n_envs": n, "check_distributions": True,
+             "fused_optimizer": False, **sb3},
+        )
+        rows[f"route robotenv, {head}, checks off, Adam fused, lean update + rollout"] = (
+            here, {"route": "robotenv", "n_envs": n}
+        )
+        rows[f"route vector, {head}, checks off, Adam loop, SB3 update"] = (
+            here, {"route": "vector", "n_envs": n, "fused_optimizer": False, **sb3}
+        )
+        rows[f"route vector, {head}, checks off, Adam fused, SB3 update"] = (
+            here, {"route": "vector", "n_envs": n, **sb3}
+        )
+        rows[f"route vector, {head}, checks off, Adam fused, lean update, SB3 rollout"] = (
+            here, {"route": "vector", "n_envs": n, **sb3_roll}
+        )
+    rows[f"route vector, {head}, checks off, Adam fused, lean update + rollout"] = (
         here, {"route": "vector", "n_envs": n}
     )
     if wide > 1 and n_steps % wide == 0:
         wide_steps = n_steps // wide
         wide_head = f"n_envs={n * wide}, n_steps={wide_steps}"
         wide_spec = {"route": "vector", "n_envs": n * wide, "hyperparams": {"n_steps": wide_steps}}
-        runs[f"route vector, {wide_head}, checks off, Adam fused, SB3 update"] = (
-            here, {**wide_spec, **sb3}
-        )
-        runs[f"route vector, {wide_head}, checks off, Adam fused, lean update, SB3 rollout"] = (
-            here, {**wide_spec, **sb3_roll}
-        )
-        runs[f"route vector, {wide_head}, checks off, Adam fused, lean update + rollout"] = (
+        if every:
+            rows[f"route vector, {wide_head}, checks off, Adam fused, SB3 update"] = (
+                here, {**wide_spec, **sb3}
+            )
+            rows[f"route vector, {wide_head}, checks off, Adam fused, lean update, SB3 rollout"] = (
+                here, {**wide_spec, **sb3_roll}
+            )
+        rows[f"route vector, {wide_head}, checks off, Adam fused, lean update + rollout"] = (
             here, wide_spec
         )
-    rates: dict[str, list[tuple[float, float, float]]] = {k: [] for k in runs}
+    threads = args.ppo_thread_counts
+    runs = {(key, t): (tree, {**extra, "n_threads": t}) for t in threads for key, (tree, extra)
+            in rows.items()}
+    rates: dict[tuple[str, int], list[tuple[float, float, float]]] = {k: [] for k in runs}
     load0 = os.getloadavg()[0]
     for rep in range(args.ppo_repeats):
         for key, (tree, extra) in runs.items():
@@ -244,27 +252,47 @@ def _ppo_table(args: argparse.Namespace) -> None:
     med = {k: statistics.median(r[0] for r in v) for k, v in rates.items()}
     cpu_roll = {k: statistics.median(r[1] for r in v) for k, v in rates.items()}
     cpu_upd = {k: statistics.median(r[2] for r in v) for k, v in rates.items()}
-    keys = list(runs)
+    cpu = {k: cpu_roll[k] + cpu_upd[k] for k in runs}
+    keys = list(rows)
     ref = keys[0]
-    per_copy = keys[1] if args.ppo_baseline is not None else keys[0]
+    per_copy = keys[1] if args.ppo_baseline is not None and every else keys[0]
     print(
         f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
-        f"timesteps, torch on {args.ppo_threads} thread(s), {args.ppo_repeats} alternating "
-        f"runs each in a fresh process, median; load average {load0:.1f} -> "
+        f"timesteps, torch on {', '.join(map(str, threads))} thread(s), {args.ppo_repeats} "
+        f"alternating runs each in a fresh process, median; load average {load0:.1f} -> "
         f"{os.getloadavg()[0]:.1f}): robot-steps/s including updates and its ratio to the "
-        "first line and to the per-copy route with checks on; CPU seconds per 1,000 timesteps "
-        "in rollouts / updates, and the first line's CPU total (rollouts + updates) over the "
-        "row's, which the other jobs on the machine inflate much less than wall time:"
+        "first line and to the per-copy route with checks on (of the same thread count); CPU "
+        "seconds per 1,000 timesteps in rollouts / updates (all threads of the process), and "
+        "the first line's CPU total (rollouts + updates) over the row's, which the other jobs "
+        "on the machine inflate much less than wall time:"
     )
-    cpu = {k: cpu_roll[k] + cpu_upd[k] for k in keys}
-    for key in keys:
+    for t in threads:
+        if len(threads) > 1:
+            print(f" torch on {t} thread(s):")
+        for key in keys:
+            k = (key, t)
+            print(
+                f"  {key:78s} {med[k]:9,.0f}  {med[k] / med[ref, t]:5.2f}x "
+                f"{med[k] / med[per_copy, t]:5.2f}x   "
+                f"rollouts {cpu_roll[k]:.3f} s, updates {cpu_upd[k]:.3f} s, "
+                f"CPU {cpu[ref, t] / cpu[k]:4.2f}x",
+                flush=True,
+            )
+    if len(threads) > 1:
+        t0 = threads[0]
         print(
-            f"  {key:78s} {med[key]:9,.0f}  {med[key] / med[ref]:5.2f}x "
-            f"{med[key] / med[per_copy]:5.2f}x   "
-            f"rollouts {cpu_roll[key]:.3f} s, updates {cpu_upd[key]:.3f} s, "
-            f"CPU {cpu[ref] / cpu[key]:4.2f}x",
-            flush=True,
+            f" each row on more threads against the same row on {t0}: robot-steps/s ratio "
+            "(wall), and CPU seconds per 1,000 timesteps (all threads) ratio, "
+            f"{t0}-thread CPU over this one's (below 1: the threads cost more CPU than they save)"
         )
+        for t in threads[1:]:
+            for key in keys:
+                k, k0 = (key, t), (key, t0)
+                print(
+                    f"  {key:78s} {t} vs {t0} threads: wall {med[k] / med[k0]:4.2f}x, "
+                    f"CPU {cpu[k0] / cpu[k]:4.2f}x",
+                    flush=True,
+                )
     print(
         "  target: >= 3x the first line (the pipeline as trained when issue 15 was filed"
         + (")" if args.ppo_baseline is not None else ": give it with --ppo-baseline PATH)")
@@ -290,7 +318,16 @@ def main(argv: list[str] | None = None) -> int:
         help="a checkout of an older commit (e.g. git worktree add /tmp/base 303c608) whose "
         "training pipeline (its default route) is timed first, alternating with ours",
     )
-    p.add_argument("--ppo-threads", type=int, default=1, help="torch CPU threads of PPO")
+    p.add_argument(
+        "--ppo-threads", default="1",
+        help="torch CPU threads of PPO, comma-separated: every row once per count (alternated), "
+        "each count's table against the baseline on as many threads",
+    )
+    p.add_argument(
+        "--ppo-rows", choices=("all", "default"), default="all",
+        help="PPO rows: every pipeline variant, or only the baseline, the default (vector, "
+        "n_envs worlds, default n_steps) and the wide default (--ppo-wide)",
+    )
     p.add_argument(
         "--threads", default="1",
         help="comma-separated thread counts: a row per count, robotenv's num_threads and VMAS's "
@@ -314,6 +351,14 @@ def main(argv: list[str] | None = None) -> int:
         thread_counts = [int(s) for s in args.threads.split(",") if s.strip()]
     except ValueError:
         p.error(f"--threads takes comma-separated integers, got {args.threads!r}")
+    try:
+        args.ppo_thread_counts = [int(s) for s in args.ppo_threads.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--ppo-threads takes comma-separated integers, got {args.ppo_threads!r}")
+    if not args.ppo_thread_counts or min(args.ppo_thread_counts) < 1 or len(
+        set(args.ppo_thread_counts)
+    ) != len(args.ppo_thread_counts):
+        p.error(f"--ppo-threads must list distinct integers >= 1, got {args.ppo_threads!r}")
     from numba import config
 
     if not thread_counts or not all(1 <= t <= config.NUMBA_NUM_THREADS for t in thread_counts):
@@ -330,7 +375,6 @@ def main(argv: list[str] | None = None) -> int:
         "ppo_n_envs",
         "ppo_repeats",
         "ppo_wide",
-        "ppo_threads",
     ):
         if getattr(args, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")

@@ -23,7 +23,12 @@ def test_vector_benchmark_smoke(capsys):
     assert [r[0] for r in rows] == ["1", "3"]
 
 
-@pytest.mark.parametrize("bad", [["--num-envs", "0"], ["--num-envs", "a,b"], ["--seconds", "0"]])
+@pytest.mark.parametrize(
+    "bad",
+    [["--num-envs", "0"], ["--num-envs", "a,b"], ["--seconds", "0"], ["--ppo-threads", "0"],
+     ["--ppo-threads", "1,x"], ["--ppo-threads", "1,1"], ["--ppo-threads", ""],
+     ["--ppo-rows", "some"]],
+)
 def test_vector_benchmark_rejects_bad_arguments(bad):
     with pytest.raises(SystemExit) as exc:
         _bench_vector.main(bad)
@@ -38,7 +43,7 @@ def test_vector_benchmark_ppo_section(capsys):
     assert _bench_vector.main(argv) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
-    assert len(rows) == 4 and "checks on" in rows[0] and "route vector" in rows[3]
+    assert len(rows) == 6 and "checks on" in rows[0] and "route vector" in rows[5]
     assert all("rollouts" in r and "updates" in r for r in rows)
 
 
@@ -46,3 +51,21 @@ def test_vector_benchmark_rejects_a_baseline_without_agents(tmp_path):
     with pytest.raises(SystemExit) as exc:
         _bench_vector.main(["--no-vmas", "--ppo-baseline", str(tmp_path)])
     assert exc.value.code == 2
+
+
+@pytest.mark.slow
+def test_vector_benchmark_ppo_threads_and_default_rows(capsys):
+    pytest.importorskip("stable_baselines3")
+    argv = ["--num-envs", "1", "--seconds", "0.01", "--repeats", "1", "--no-vmas",
+            "--ppo-timesteps", "4096", "--ppo-repeats", "1", "--ppo-wide", "16",
+            "--ppo-rows", "default", "--ppo-threads", "1,2"]
+    assert _bench_vector.main(argv) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
+    # the default and the wide default, on 1 and on 2 threads, then 2 against 1
+    assert len(rows) == 6
+    assert "n_envs=4, n_steps=512" in rows[0] and "n_envs=64, n_steps=32" in rows[1]
+    assert "n_envs=4, n_steps=512" in rows[2] and "n_envs=64, n_steps=32" in rows[3]
+    assert all("CPU" in r for r in rows)
+    assert "2 vs 1 threads" in rows[4] and "2 vs 1 threads" in rows[5]
+    assert "torch on 1 thread(s):" in out and "torch on 2 thread(s):" in out
