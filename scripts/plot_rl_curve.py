@@ -1,7 +1,7 @@
 """Learning curves of RL trainings against wall time, with the MPC agents' levels drawn in.
 
 Run: ``python scripts/plot_rl_curve.py --run LABEL=models/NAME/progress.csv [--run ...]
---mpc results/DIR/summary.json [--mpc ...] --out curve.png``.
+--mpc results/DIR/summary.json [--mpc ...] [--x timesteps] --out curve.png``.
 
 Each ``--run`` is the ``progress.csv`` of ``scripts/train_rl.py`` (SB3's logger). Its periodic
 evaluations (``eval/steady_rmse``, ``eval/collision_rate``, logged by
@@ -11,6 +11,8 @@ at their timestep (linear interpolation of ``time/time_elapsed`` over
 ``summary.json`` of ``scripts/evaluate.py``; its agents' settled RMSE and collision rate
 (collisions per episode) are horizontal lines. Both use the settled part from 10 % of the
 episode on, but the training evaluates its own episodes: compare levels, not single points.
+``--x timesteps`` puts the evaluations at their timestep instead (runs of different speeds
+compared per sample).
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", action="append", required=True, metavar="LABEL=PROGRESS_CSV")
     p.add_argument("--mpc", action="append", default=[], metavar="SUMMARY_JSON")
+    p.add_argument("--x", choices=("minutes", "timesteps"), default="minutes",
+                   help="horizontal axis: training wall time or timesteps")
     p.add_argument("--out", required=True, help="PNG to write")
     args = p.parse_args(argv)
     runs = {}
@@ -87,8 +91,9 @@ def main(argv: list[str] | None = None) -> int:
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for label, c in runs.items():
-        ax1.plot(c["minutes"], c["steady_rmse"], "o-", label=label)
-        ax2.plot(c["minutes"], c["collision_rate"], "o-", label=label)
+        x = c["minutes"] if args.x == "minutes" else c["timesteps"] / 1e6
+        ax1.plot(x, c["steady_rmse"], "o-", label=label)
+        ax2.plot(x, c["collision_rate"], "o-", label=label)
     styles = iter(["--", ":", "-."] * 4)
     for name, (rmse, coll, n) in levels.items():
         ls = next(styles)
@@ -97,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     ax1.set_ylabel("settled RMSE [m]")
     ax1.set_yscale("log")
     ax2.set_ylabel("collision rate")
-    ax2.set_xlabel("training wall time [min]")
+    ax2.set_xlabel("training wall time [min]" if args.x == "minutes" else "timesteps [millions]")
     ax1.legend(fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)

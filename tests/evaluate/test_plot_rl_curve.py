@@ -47,6 +47,17 @@ def test_figure_with_mpc_levels(tmp_path):
     assert rc == 0 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_figure_against_timesteps(tmp_path):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "curve.png"
+    rc = plot_rl_curve.main(
+        ["--run", f"ppo={_progress(tmp_path / 'p.csv')}", "--x", "timesteps", "--out", str(out)]
+    )
+    assert rc == 0 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    c = plot_rl_curve.eval_curve(tmp_path / "p.csv")
+    np.testing.assert_allclose(c["timesteps"], [200])
+
+
 def test_bad_run_argument_exits_2(tmp_path):
     with pytest.raises(SystemExit) as exc:
         plot_rl_curve.main(["--run", "no-equals-sign", "--out", str(tmp_path / "x.png")])
