@@ -245,6 +245,42 @@ class VectorRobotEnv:
             )
         self._noise = noise
 
+    def reset_worlds(self, worlds: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        """End the episodes of ``worlds`` now and start new ones, as an automatic reset does.
+
+        ``worlds``: indices ``(m,)`` or a mask ``(E,)``. Each of them draws its new episode from
+        its own generator with the automatic resets' options; the other worlds are untouched.
+        Returns the observations and infos of every world (new arrays; what earlier calls
+        returned is not written). For training code that ends episodes early, e.g. to put the
+        worlds' episodes out of phase.
+        """
+        if not self._reset_done:
+            raise RuntimeError("reset_worlds() called before reset(): call venv.reset() first")
+        a = np.asarray(worlds)
+        if a.dtype == bool:
+            if a.shape != (self.num_envs,):
+                raise ValueError(
+                    f"worlds: a mask must have shape ({self.num_envs},), got {a.shape}"
+                )
+            idx = np.flatnonzero(a)
+        elif a.ndim == 1 and (a.size == 0 or np.issubdtype(a.dtype, np.integer)):
+            idx = a.astype(np.intp)
+            if idx.size and (idx.min() < 0 or idx.max() >= self.num_envs):
+                raise ValueError(
+                    f"worlds: indices must be in [0, {self.num_envs - 1}], got {a.tolist()}"
+                )
+            if np.unique(idx).size != idx.size:
+                raise ValueError(f"worlds: indices must be distinct, got {a.tolist()}")
+        else:
+            raise ValueError(
+                f"worlds must be 1-D integer indices or a bool mask of shape ({self.num_envs},), "
+                f"got dtype {a.dtype} and shape {a.shape}"
+            )
+        self._out = tuple(x.copy() for x in self._out)
+        if idx.size:
+            self._reset_worlds(np.sort(idx))
+        return self._out[0], self._infos()
+
     def _reset_worlds(self, idx: np.ndarray) -> None:
         """Draw new episodes for the worlds ``idx`` and observe them."""
         assert self._rngs is not None

@@ -101,6 +101,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(robotenv) or SuperSuit's",
     )
     p.add_argument(
+        "--stagger",
+        action=argparse.BooleanOptionalAction,
+        default=d.stagger,
+        help="vector route: cut each world's first episode after a random number of steps, so "
+        "the worlds run out of phase",
+    )
+    p.add_argument(
         "--hp",
         type=_hp,
         action="append",
@@ -182,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
             n_obstacle_obs=a.n_obstacle_obs,
             collision_mode=a.collision_mode,
             route=a.route,
+            stagger=a.stagger,
             hyperparams=dict(a.hp),
             lr_schedule=a.lr_schedule,
             eval_freq=a.eval_freq,

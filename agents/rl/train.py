@@ -229,6 +229,10 @@ class TrainConfig:
     route: str = "vector"
     """Vector env: ``"vector"`` (all copies in one compiled call), ``"robotenv"`` (one parallel
     env per copy) or ``"supersuit"`` (see :mod:`agents.rl.vec_env`)."""
+    stagger: bool = False
+    """``"vector"`` route: cut every training world's first episode after a random number of
+    steps so that the worlds run out of phase (see :class:`~agents.rl.vector.VectorVecEnv`);
+    matters for short rollouts of many worlds."""
     hyperparams: dict[str, Any] = field(default_factory=dict)
     """Overrides of :data:`DEFAULT_HYPERPARAMS` for ``algo``."""
     lr_schedule: str = "linear"
@@ -312,6 +316,12 @@ class TrainConfig:
             raise ValueError(
                 "TrainConfig.route must be 'vector', 'robotenv' or 'supersuit', "
                 f"got {self.route!r}"
+            )
+        if not isinstance(self.stagger, bool):
+            raise ValueError(f"TrainConfig.stagger must be True or False, got {self.stagger!r}")
+        if self.stagger and self.route != "vector":
+            raise ValueError(
+                f"TrainConfig.stagger needs route='vector', got route={self.route!r}"
             )
         if not isinstance(self.fused_optimizer, bool):
             raise ValueError(
@@ -617,6 +627,7 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
         collision_mode=config.collision_mode,
         route=config.route,
         monitor_file=str(run_dir / "monitor.csv"),
+        stagger=config.stagger,
     )
     gamma = config.algo_kwargs.get("gamma", 0.99)
     if config.normalize:

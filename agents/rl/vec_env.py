@@ -440,6 +440,7 @@ def make_vec_env(
     route: str = "robotenv",
     monitor: bool = True,
     monitor_file: str | None = None,
+    stagger: bool = False,
 ) -> Any:
     """Build the parameter-sharing vector env (see the module docstring for the two routes).
 
@@ -463,14 +464,22 @@ def make_vec_env(
         monitor: wrap in SB3's ``VecMonitor`` (episode return and length, and the
             :data:`EPISODE_METRICS` in ``monitor_file`` if given).
         monitor_file: CSV file for ``VecMonitor`` (``None``: no file).
+        stagger: ``"vector"`` route only: cut every world's first episode after a random
+            number of steps so the worlds run out of phase (see
+            :class:`~agents.rl.vector.VectorVecEnv`).
 
     Returns:
         An SB3 ``VecEnv``.
     """
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+    if not isinstance(stagger, bool):
+        raise ValueError(f"stagger must be True or False, got {stagger!r}")
+    if stagger and route != "vector":
+        raise ValueError(f"stagger needs the 'vector' route, got route={route!r}")
     kw = dict(reset_options=reset_options, shaping=shaping, observation=observation,
               collision_mode=collision_mode, settle_time=settle_time)
+    vkw = {"stagger": True} if stagger else {}
     if isinstance(scenario, (list, tuple)):
         if not scenario:
             raise ValueError("scenario: an empty list of scenarios")
@@ -483,14 +492,16 @@ def make_vec_env(
     if isinstance(scenario, (list, tuple)):
         from agents.rl.vector import ConcatVecEnv, VectorVecEnv
 
-        venv = ConcatVecEnv([VectorVecEnv(get_scenario(s), n_envs, **kw) for s in scenario])
+        venv = ConcatVecEnv(
+            [VectorVecEnv(get_scenario(s), n_envs, **kw, **vkw) for s in scenario]
+        )
         venv.seed(seed)
     elif route in ("vector", "robotenv"):
         if route == "vector":
             from agents.rl.vector import VectorVecEnv as cls
         else:
             cls = ParallelVecEnv
-        venv = cls(get_scenario(scenario), n_envs, **kw)
+        venv = cls(get_scenario(scenario), n_envs, **kw, **vkw)
         venv.seed(seed)
     else:
         venv = _make_supersuit(get_scenario(scenario), n_envs, seed=seed, **kw)

@@ -100,6 +100,12 @@ class VectorVecEnv(VecEnv):
         collision_mode: ``"terminate"`` or ``"continue"``.
         settle_time: start of the steady state for ``ep_steady_rmse`` [s]; default 10 % of
             the episode duration.
+        stagger: after every :meth:`reset`, end world ``k``'s first episode after ``L_k``
+            steps, ``L_k`` uniform in ``[1, max_steps]`` (drawn from the seed of :meth:`seed`),
+            as a time limit (``TimeLimit.truncated``, so PPO bootstraps). All worlds start at
+            step 0 together, so without it a short rollout of many worlds holds one slice of
+            the episode (e.g. steps 0-31 of every world); staggered, the worlds run out of
+            phase, as ``legged_gym`` randomizes its episode counters at the start.
     """
 
     def __init__(
@@ -112,8 +118,12 @@ class VectorVecEnv(VecEnv):
         observation: str = "env",
         collision_mode: str = "terminate",
         settle_time: float | None = None,
+        stagger: bool = False,
     ):
         from agents.rl.vec_env import _check_reset_options, _settle_steps
+
+        if not isinstance(stagger, bool):
+            raise ValueError(f"stagger must be True or False, got {stagger!r}")
 
         if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
             raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
@@ -139,6 +149,9 @@ class VectorVecEnv(VecEnv):
         )
         self._stats = _BatchStats(n_envs, sc.n_robots, _settle_steps(sc, settle_time))
         self._base_seed: int | None = None
+        self.stagger = stagger
+        self._stagger_rng = np.random.default_rng(np.random.SeedSequence())
+        self._cut = np.zeros(n_envs, dtype=np.int64)  # 0: no early end pending
         self._actions: np.ndarray | None = None
         self.last_infos: dict[str, Any] = {}
 
@@ -155,6 +168,8 @@ class VectorVecEnv(VecEnv):
             seed = int(np.random.SeedSequence().generate_state(1)[0])
         self._base_seed = seed
         self._seeds = [seed + s // self.n_agents for s in range(self.num_envs)]
+        # the first episodes' lengths when staggering: a stream of its own, from the same seed
+        self._stagger_rng = np.random.default_rng([seed, 1])
         return self._seeds
 
     def reset(self) -> np.ndarray:  # noqa: D102
@@ -171,6 +186,10 @@ class VectorVecEnv(VecEnv):
         self.venv.set_autoreset_options(self.reset_options)  # set_options: this reset only
         self._base_seed = None
         self._stats.clear(slice(None))
+        if self.stagger:
+            self._cut = self._stagger_rng.integers(
+                1, self.scenario.max_steps, size=self.n_copies, endpoint=True
+            )
         self.last_infos = infos
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._reset_seeds()
@@ -188,6 +207,17 @@ class VectorVecEnv(VecEnv):
         obs, env_reward, terminated, truncated, infos = self.venv.step(acts)
         done = terminated | truncated
         step_infos = infos["final_info"] if done.any() else infos
+        cut = None
+        if self.stagger:
+            cut = (self._cut > 0) & (self._stats.steps + 1 >= self._cut) & ~done
+            self._cut[done | cut] = 0  # only the first episode of each world is cut
+            if cut.any():
+                cut_obs = obs[cut].copy()  # the last observations of the cut episodes
+                obs, _ = self.venv.reset_worlds(cut)
+                truncated = truncated | cut
+                done = done | cut
+            else:
+                cut = None
         self.last_infos = step_infos
         if self.shaping is None:
             reward = env_reward
@@ -200,7 +230,11 @@ class VectorVecEnv(VecEnv):
         infos_out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done.any():
             ended = np.flatnonzero(done)
-            term_obs = self._features(np.stack([infos["final_obs"][k] for k in ended]))
+            final = [
+                cut_obs[int(cut[:k].sum())] if cut is not None and cut[k] else infos["final_obs"][k]
+                for k in ended
+            ]
+            term_obs = self._features(np.stack(final))
             for j, k in enumerate(ended.tolist()):
                 for i in range(n):
                     info = self._stats.summary(k, i, collided=bool(terminated[k]))

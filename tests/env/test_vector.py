@@ -371,3 +371,44 @@ def test_threads_give_the_bits_of_one_thread(scenario, mode, options):
 def test_bad_num_threads(bad):
     with pytest.raises(ValueError, match="num_threads"):
         vector_env(2, scenario="paper-fast", num_threads=bad)
+
+
+def test_reset_worlds_is_an_early_automatic_reset_of_those_worlds_only():
+    """Resetting world 1 by hand draws what its automatic reset would; world 0 is untouched."""
+    a = vector_env(2, scenario="paper-fast", max_cycles=3)
+    b = vector_env(2, scenario="paper-fast", max_cycles=3)
+    for venv in (a, b):
+        venv.reset(seed=4, options=NOISE)
+    zero = np.zeros((2, 2, 2))
+    kept = a.step(zero)
+    snap = kept[0].copy()
+    b.step(zero)
+    obs_a, infos_a = a.reset_worlds(np.array([1]))
+    np.testing.assert_array_equal(kept[0], snap)  # what step returned is not written
+    np.testing.assert_array_equal(infos_a["time"], [0.1, 0.0])
+    np.testing.assert_array_equal(obs_a[0], snap[0])
+    # b: world 1 reaches its time limit (automatic reset) two steps later; its new episode
+    # is the one a drew by hand (the same generator, the same options)
+    b.step(zero)
+    obs_b, _, _, trunc, _ = b.step(zero)
+    assert trunc.all()
+    np.testing.assert_array_equal(obs_a[1], obs_b[1])
+    # a mask, an empty selection
+    obs_m, _ = a.reset_worlds(np.array([True, False]))
+    assert obs_m.shape == obs_a.shape
+    obs_e, infos_e = a.reset_worlds(np.array([], dtype=int))
+    np.testing.assert_array_equal(obs_e, obs_m)
+
+
+@pytest.mark.parametrize(
+    "worlds, match",
+    [([2], "in \\[0, 1\\]"), ([-1], "in \\[0, 1\\]"), ([0, 0], "distinct"),
+     ([True], "shape \\(2,\\)"), ([[0]], "1-D integer"), ([0.5], "1-D integer")],
+)
+def test_reset_worlds_bad_arguments(worlds, match):
+    venv = vector_env(2, scenario="paper-fast")
+    with pytest.raises(RuntimeError, match="before reset"):
+        venv.reset_worlds([0])
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        venv.reset_worlds(np.array(worlds))

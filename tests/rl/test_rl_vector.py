@@ -125,3 +125,68 @@ def test_tiny_ppo_run_on_the_vector_route():
     model.learn(2 * 16 * venv.num_envs)
     assert model.num_timesteps == 2 * 16 * venv.num_envs
     assert len(model.ep_info_buffer) == 2 * venv.num_envs  # every robot-episode was monitored
+
+
+def test_stagger_cuts_each_first_episode_once_as_a_time_limit():
+    """A staggered world's first episode ends after its drawn length as a truncation; the
+    next episode is the one its automatic reset would draw, and runs to the full limit."""
+    sc = get_scenario("paper-fast").replace(max_steps=8)
+    e, n = 5, sc.n_robots
+    plain = VectorVecEnv(sc, e, reset_options=NOISE, shaping=ShapedReward())
+    cut = VectorVecEnv(sc, e, reset_options=NOISE, shaping=ShapedReward(), stagger=True)
+    again = VectorVecEnv(sc, e, reset_options=NOISE, shaping=ShapedReward(), stagger=True)
+    for venv in (plain, cut, again):
+        venv.seed(3)
+    obs_p, obs_c = plain.reset(), cut.reset()
+    again.reset()
+    np.testing.assert_array_equal(obs_p, obs_c)
+    lengths = cut._cut.copy()
+    np.testing.assert_array_equal(lengths, again._cut)  # drawn from the seed
+    assert lengths.min() >= 1 and lengths.max() <= sc.max_steps
+    rng = np.random.default_rng(0)
+    plain_obs = [obs_p]
+    plain_dones = []
+    for _ in range(2 * sc.max_steps):
+        o, _, d, _ = plain.step(rng.uniform(-0.2, 0.2, (e * n, 2)).astype(np.float32))
+        plain_obs.append(o)
+        plain_dones.append(d)
+    rng = np.random.default_rng(0)
+    ends: dict[int, list[int]] = {k: [] for k in range(e)}
+    for t in range(1, 2 * sc.max_steps + 1):
+        acts = rng.uniform(-0.2, 0.2, (e * n, 2)).astype(np.float32)
+        o, r, d, infos = cut.step(acts)
+        for k in range(e):
+            s = slice(k * n, (k + 1) * n)
+            if d[k * n]:
+                ends[k].append(t)
+                assert all(infos[j]["TimeLimit.truncated"] for j in range(k * n, (k + 1) * n))
+                first = len(ends[k]) == 1
+                if first and t < sc.max_steps:
+                    # the cut episode ends where the unstaggered world was at step t
+                    term = np.stack(
+                        [infos[j]["terminal_observation"] for j in range(k * n, (k + 1) * n)]
+                    )
+                    np.testing.assert_array_equal(term, plain_obs[t][s])
+                    # and its next episode starts as the unstaggered world's second one
+                    np.testing.assert_array_equal(o[s], plain_obs[sc.max_steps][s])
+            elif t < lengths[k]:
+                np.testing.assert_array_equal(o[s], plain_obs[t][s])
+    for k in range(e):
+        first = int(lengths[k])
+        later = [first + sc.max_steps * j for j in (1, 2)]
+        expect = [first] + [t for t in later if t <= 2 * sc.max_steps]
+        assert ends[k] == expect, (k, first, ends[k])
+
+
+def test_stagger_needs_the_vector_route():
+    with pytest.raises(ValueError, match="stagger needs the 'vector' route"):
+        make_vec_env("paper-fast", 2, route="robotenv", stagger=True)
+    with pytest.raises(ValueError, match="stagger must be True or False"):
+        VectorVecEnv("paper-fast", 2, stagger=1)
+
+    from agents.rl.train import TrainConfig
+
+    with pytest.raises(ValueError, match="TrainConfig.stagger needs route='vector'"):
+        TrainConfig(route="robotenv", stagger=True)
+    with pytest.raises(ValueError, match="TrainConfig.stagger must be True or False"):
+        TrainConfig(stagger="yes")
