@@ -124,7 +124,6 @@ class VectorVecEnv(VecEnv):
 
         if not isinstance(stagger, bool):
             raise ValueError(f"stagger must be True or False, got {stagger!r}")
-
         if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
             raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
         if observation not in OBSERVATIONS:
