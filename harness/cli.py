@@ -39,7 +39,7 @@ from harness.args import (
 from harness.evaluation import evaluate
 from harness.storage import OutputError, OutputFolder
 from harness.sweep import BACKENDS, Interrupted, import_ray, interrupts
-from robotenv.scenario import Scenario, get_scenario, preset_names
+from robotenv.scenario import MAX_MAGNITUDE, Scenario, get_scenario, preset_names
 
 __all__ = [
     "MAX_EPISODES",
@@ -239,8 +239,9 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
         parser.error(f"--settling-time must be a number >= 0, got {args.settling_time}")
     for k in ("start_noise", "heading_noise", "phase_noise"):
         v = getattr(args, k)
-        if not (math.isfinite(v) and v >= 0):
-            parser.error(f"--{k.replace('_', '-')} must be a number >= 0, got {v}")
+        if not (math.isfinite(v) and 0 <= v <= MAX_MAGNITUDE):
+            parser.error(f"--{k.replace('_', '-')} must be a number >= 0 (at most "
+                         f"{MAX_MAGNITUDE:g}), got {v}")
     if args.backend == "ray":
         try:
             import_ray()

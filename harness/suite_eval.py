@@ -27,7 +27,7 @@ from harness.criteria import DEFAULT_CRITERIA, SuccessCriteria
 from harness.evaluation import SUITE_OUTPUTS, RunCounts, run_tasks
 from harness.runner import EpisodeTask
 from harness.storage import OutputFolder, check_free, key_id, safe_name
-from robotenv.scenario import Disturbances, FieldError, Scenario
+from robotenv.scenario import MAX_MAGNITUDE, Disturbances, FieldError, Scenario
 
 __all__ = [
     "NOISE_OPTIONS",
@@ -73,8 +73,9 @@ def reset_option_value(name: str, text: str | float) -> float | int:
         kind = "an integer" if name == "delay_steps" else "a number"
         raise ValueError(f"{name}={text!r}: expected {kind}") from None
     if name in NOISE_OPTIONS.values():
-        if not math.isfinite(value) or value < 0:
-            raise ValueError(f"{name}={text!r}: must be a finite number >= 0")
+        if not math.isfinite(value) or not 0 <= value <= MAX_MAGNITUDE:
+            raise ValueError(f"{name}={text!r}: must be a finite number >= 0 (at most "
+                             f"{MAX_MAGNITUDE:g})")
         return value
     try:
         Disturbances(**{name: value})

@@ -16,6 +16,7 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import (
+    MAX_MAGNITUDE,
     Disturbances,
     FieldError,
     Scenario,
@@ -73,8 +74,11 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
     noise = {}
     for k in NOISE_OPTIONS:
         v = opts.get(k, 0.0)
-        if not is_real(v) or not math.isfinite(v) or v < 0:
-            raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
+        if not is_real(v) or not math.isfinite(v) or not 0 <= v <= MAX_MAGNITUDE:
+            raise ValueError(
+                f"reset option {k} must be a finite number >= 0 (at most {MAX_MAGNITUDE:g}), "
+                f"got {v!r}"
+            )
         noise[k] = float(v)
     return noise
 

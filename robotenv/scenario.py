@@ -50,7 +50,9 @@ else:  # pragma: no cover
 __all__ = [
     "FILE_DEFAULTS",
     "MAX_DELAY_STEPS",
+    "MAX_MAGNITUDE",
     "MAX_RECORD_BYTES",
+    "MIN_MAGNITUDE",
     "MAX_STEPS",
     "OBSTACLE_MOTIONS",
     "PRESETS",
@@ -72,6 +74,17 @@ MAX_STEPS = 10**7
 """Longest episode accepted [steps] (11.6 days at dt = 0.1 s)."""
 MAX_RECORD_BYTES = 4 * 2**30
 """Largest estimated episode record accepted [bytes] (see :func:`record_bytes`)."""
+MAX_MAGNITUDE = 1e6
+"""Largest absolute value of any length [m], time [s], speed [m/s], rate [rad/s], ratio, weight
+or noise level of a scenario (in those units; headings and phases are not bounded). Within it,
+poses, velocities and squared distances stay finite over the longest episode, in the float32
+observations and the float64 rewards; a finite 1e300 would overflow them to inf and NaN."""
+MIN_MAGNITUDE = 1e-6
+"""Smallest value of a quantity that must be > 0 (wheel base, radii, dt, w0, limits, ...): the
+wheel base and its factor divide the wheel speeds, and below this the angular rate overflows."""
+_SPAN = f"[-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]"
+_POSITIVE = f"[{MIN_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]"
+_NONNEG = f"[0, {MAX_MAGNITUDE:g}]"
 MAX_SLOTS = 1000
 """Upper bound of ``n_lookahead``, ``n_obstacle_obs`` and ``n_robot_obs`` (each costs observation
 entries)."""
@@ -145,9 +158,12 @@ def _check_real(owner: str, name: str, value: Any, expected: str) -> float:
     return float(value)
 
 
-def _check_finite(owner: str, name: str, value: Any) -> None:
+def _check_finite(owner: str, name: str, value: Any, bounded: bool = False) -> None:
+    """A finite number; with ``bounded``, also ``|value| <= MAX_MAGNITUDE``."""
     if not math.isfinite(_check_real(owner, name, value, "a finite number")):
         raise FieldError(owner, name, "finite", "a finite number", value)
+    if bounded and abs(value) > MAX_MAGNITUDE:
+        raise FieldError(owner, name, f"in {_SPAN}", f"a number in {_SPAN}", value)
 
 
 def _check_positive(owner: str, name: str, value: Any) -> None:
@@ -156,6 +172,8 @@ def _check_positive(owner: str, name: str, value: Any) -> None:
         raise FieldError(owner, name, "finite", "a finite number > 0", value)
     if v <= 0:
         raise FieldError(owner, name, "> 0", "a number > 0", value)
+    if not MIN_MAGNITUDE <= v <= MAX_MAGNITUDE:
+        raise FieldError(owner, name, f"in {_POSITIVE}", f"a number in {_POSITIVE}", value)
 
 
 def _check_nonneg(owner: str, name: str, value: Any) -> None:
@@ -164,6 +182,8 @@ def _check_nonneg(owner: str, name: str, value: Any) -> None:
         raise FieldError(owner, name, "finite", "a finite number >= 0", value)
     if v < 0:
         raise FieldError(owner, name, ">= 0", "a number >= 0", value)
+    if v > MAX_MAGNITUDE:
+        raise FieldError(owner, name, f"in {_NONNEG}", f"a number in {_NONNEG}", value)
 
 
 def _check_int(owner: str, name: str, value: Any, lo: int, hi: int | None = None) -> None:
@@ -180,9 +200,11 @@ def _max_steps(n_robots: int) -> int:
 
 def _pose3(i: int, pose: Any) -> tuple[float, float, float]:
     """A start pose as three floats, or a :class:`FieldError` naming ``starts[i]``."""
-    expected = "an array of 3 finite numbers (x [m], y [m], theta [rad])"
+    expected = (f"an array of 3 finite numbers (x [m], y [m], theta [rad]; x and y in {_SPAN})")
     ok = is_array(pose) and len(pose) == 3
     if not ok or not all(is_real(v) and math.isfinite(v) for v in pose):
+        raise FieldError("Scenario", f"starts[{i}]", expected, expected, pose)
+    if abs(pose[0]) > MAX_MAGNITUDE or abs(pose[1]) > MAX_MAGNITUDE:
         raise FieldError("Scenario", f"starts[{i}]", expected, expected, pose)
     return (float(pose[0]), float(pose[1]), float(pose[2]))
 
@@ -237,8 +259,9 @@ class Lissajous:
         _check_positive("Lissajous", "ax", self.ax)
         _check_positive("Lissajous", "ay", self.ay)
         _check_positive("Lissajous", "ratio", self.ratio)
-        for name in ("phase", "cx", "cy"):
-            _check_finite("Lissajous", name, getattr(self, name))
+        _check_finite("Lissajous", "phase", self.phase)
+        for name in ("cx", "cy"):
+            _check_finite("Lissajous", name, getattr(self, name), bounded=True)
 
     @property
     def period(self) -> float:
@@ -259,6 +282,8 @@ def _obstacle_real(name: str, value: Any) -> float:
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"Obstacle.{name} must be finite, got {value!r}")
+    if abs(v) > MAX_MAGNITUDE:
+        raise ValueError(f"Obstacle.{name} must be in {_SPAN}, got {value!r}")
     return v
 
 
@@ -545,7 +570,7 @@ class Scenario:
             expected = f"an integer in [0, {MAX_SLOTS}] (leave the key out for every robot)"
             raise FieldError("Scenario", "n_robot_obs", rule, expected, self.n_robot_obs)
         _check_nonneg("Scenario", "obstacle_margin", self.obstacle_margin)
-        _check_finite("Scenario", "safety_distance", self.safety_distance)
+        _check_finite("Scenario", "safety_distance", self.safety_distance, bounded=True)
         if self.safety_distance < 2 * self.robot.radius:
             raise ValueError(
                 f"Scenario.safety_distance must be >= 2 * robot.radius = "

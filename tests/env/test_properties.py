@@ -138,7 +138,10 @@ def _check_outcome(make, source):
     env = robotenv.parallel_env(scenario=sc.replace(max_steps=min(sc.max_steps, 3)))
     obs, _ = env.reset(seed=0)
     assert set(obs) == set(env.possible_agents)
-    env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    obs, rew, _, _, _ = env.step({a: np.full(2, 0.3, np.float32) for a in env.agents})
+    # a scenario that loads must simulate in finite numbers (1e300 used to load and overflow)
+    assert all(np.all(np.isfinite(o)) for o in obs.values())
+    assert all(np.isfinite(r) for r in rew.values())
     return sc
 
 
