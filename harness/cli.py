@@ -348,7 +348,11 @@ def _run(argv: list[str], prog: str | None) -> int:
 
     suite = suite_cli.plan(args, parser)  # before _plan makes the output folder
     plan = _plan(args, parser)
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
+
+    def say(*a: Any) -> None:  # --quiet keeps the warnings (damaged or unreadable files)
+        if not args.quiet or str(a[0] if a else "").startswith("warning:"):
+            print(*a, file=sys.stderr)
+
     for w in plan.warnings:
         print(w, file=sys.stderr)
     for name, why in plan.skipped.items():

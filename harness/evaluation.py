@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import sys
-import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -315,9 +314,16 @@ def run_tasks(
     """
     keys = [episode_key(t) for t in tasks]
     stored = folder.stored_episodes() if resume else {}
+
     def reusable(k: Mapping[str, Any]) -> bool:
         s = stored.get(key_id(k))
-        return s is not None and s.ok and zipfile.is_zipfile(folder.path / s.trajectory)
+        if s is None or not s.ok:
+            return False
+        why = folder.check_episode(s)
+        if why is not None:
+            say(f"warning: {s.trajectory} is damaged ({why}); running its episode again")
+            return False
+        return True
 
     todo = [i for i, k in enumerate(keys) if not reusable(k)]
     reused = len(tasks) - len(todo)

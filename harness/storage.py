@@ -451,6 +451,22 @@ class OutputFolder:
         """The recorded episode of a finished record."""
         return Episode.from_npz(self._target(stored.trajectory))
 
+    def check_episode(self, stored: StoredEpisode) -> str | None:
+        """Why a finished record's trajectory cannot be reused, or None if it can.
+
+        It must load completely (every member read, so a damaged byte inside a still valid
+        zip archive is found, not only a truncated file) and be the episode of its key.
+        """
+        try:
+            ep = self.load_episode(stored)
+        except Exception as exc:  # noqa: BLE001 - any damage: the episode is run again
+            return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        k = stored.key
+        if (ep.agent, ep.seed, ep.n_steps) != (k.get("agent"), k.get("seed"), k.get("steps")):
+            return (f"it holds agent {ep.agent!r}, seed {ep.seed}, {ep.n_steps} steps, not "
+                    f"those of its record")
+        return None
+
     # --- staging and summary outputs -----------------------------------------------------
     def _clean_stale_staging(self) -> list[str]:
         removed = []

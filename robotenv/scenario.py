@@ -581,7 +581,7 @@ class Scenario:
         for k in range(len(obs)):
             for j in range(k):
                 d = math.hypot(obs[k].x - obs[j].x, obs[k].y - obs[j].y)
-                if d < obs[k].radius + obs[j].radius:
+                if d < obs[k].radius + obs[j].radius - 1e-9:  # touching ones do not overlap
                     warnings.warn(
                         f"Scenario {self.name!r}: obstacles[{j}] and obstacles[{k}] overlap at "
                         f"t = 0 (centre distance {d:.3f} m < sum of radii "

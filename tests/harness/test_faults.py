@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 import uuid
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -503,3 +504,32 @@ def test_resume_does_not_reuse_episodes_of_other_code(tmp_path, monkeypatch):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == [0] and summary["episodes"] == 1
     assert summary["other_episodes"] == 1
+
+
+def test_damaged_trajectories_are_run_again_on_resume(tmp_path, capsys):
+    """A stored .npz that is truncated, damaged inside a still valid zip, or another episode's
+    file is found on --resume and run again (the damaged zip used to be reused, then left out
+    of the summary with a warning that --quiet hid)."""
+    out = tmp_path / "out"
+    assert main(BASE + ["--seeds", "0-3", "--out", str(out)]) == 0
+    traj = {s: next((out / "trajectories").glob(f"tracker_seed{s}_*.npz")) for s in range(4)}
+    good = {s: Episode.from_npz(p).poses for s, p in traj.items()}
+    data = bytearray(traj[1].read_bytes())
+    mid = len(data) // 2
+    data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+    traj[1].write_bytes(bytes(data))  # a CRC error inside the archive
+    assert zipfile.is_zipfile(traj[1])
+    traj[2].write_bytes(traj[2].read_bytes()[: mid // 2])  # truncated
+    traj[3].write_bytes(traj[0].read_bytes())  # a readable episode of another seed
+    capsys.readouterr()
+    assert main(BASE + ["--seeds", "0-3", "--out", str(out), "--resume"]) == 0
+    err = capsys.readouterr().err
+    for s in (1, 2, 3):
+        assert f"warning: {traj[s].relative_to(out)} is damaged" in err
+        assert "running its episode again" in err
+    assert "seed 0, " in err  # the swapped file is named by what it holds
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 4
+    for s, p in traj.items():
+        np.testing.assert_array_equal(Episode.from_npz(p).poses, good[s])
+    assert_clean(out)
