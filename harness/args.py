@@ -83,7 +83,9 @@ def check_run_args(parser: argparse.ArgumentParser, args: argparse.Namespace,
 
     Returns the seeds; a bad value ends the program through ``parser.error``.
     """
-    cap = getattr(args, "max_episodes", None) or MAX_EPISODES
+    cap = getattr(args, "max_episodes", None)
+    if cap is None:  # not ``or``: --max-episodes 0 is refused, not the default
+        cap = MAX_EPISODES
     if cap < 1:
         parser.error(f"--max-episodes must be >= 1, got {cap}")
     try:

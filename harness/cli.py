@@ -213,8 +213,11 @@ class _Plan:
     """One-line warnings to show."""
 
 
-def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
-    """Check every argument before anything runs; exit 2 with one line on the first bad one."""
+def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True) -> _Plan:
+    """Check every argument before anything runs; exit 2 with one line on the first bad one.
+
+    ``single``: a run on the one scenario (not a suite or sweep): every agent is built on it.
+    """
     import agents
 
     names = agents.available()
@@ -314,9 +317,10 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
             inspect.signature(cls).bind(sc, **opts)
         except TypeError as exc:
             parser.error(f"agent {name!r}: bad options {sorted(opts)}: {exc}")
-        if (use_all and name not in explicit) or opts or name not in names:
+        if single or (use_all and name not in explicit) or opts or name not in names:
             # build it once now: 'all' means every agent that can be built here, a --model
-            # must load, a variant must be known, before the first episode
+            # must load, a variant must be known, and an agent must accept the scenario
+            # (mopso needs two robots) before the first episode
             try:
                 agents.make(name, sc, **opts)
             except Exception as exc:  # noqa: BLE001
@@ -324,6 +328,8 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
                 if use_all and name not in explicit:
                     skipped[name] = f"cannot be built: {why}"
                     continue
+                if isinstance(exc, ValueError) and "model" not in opts:
+                    _fail(f"agent {name!r} cannot run on scenario {sc.name!r}: {exc}")
                 what = f"--model {opts['model']!r}" if "model" in opts else "it"
                 _fail(f"agent {name!r}: {what} cannot be loaded: {why}")
         chosen.append(name)
@@ -347,7 +353,7 @@ def _run(argv: list[str], prog: str | None) -> int:
     from harness import suite_cli
 
     suite = suite_cli.plan(args, parser)  # before _plan makes the output folder
-    plan = _plan(args, parser)
+    plan = _plan(args, parser, single=not suite.is_suite)
 
     def say(*a: Any) -> None:  # --quiet keeps the warnings (damaged or unreadable files)
         if not args.quiet or str(a[0] if a else "").startswith("warning:"):

@@ -45,7 +45,7 @@ from harness.stats import VERDICTS, bootstrap_ci, statistic, verdict, wilson_int
 from harness.storage import OutputError, OutputFolder, check_free, episode_key, key_id
 from robotenv import metrics
 from robotenv.metrics import Episode
-from robotenv.scenario import Scenario, get_scenario
+from robotenv.scenario import MAX_MAGNITUDE, Scenario, get_scenario
 
 __all__ = [
     "DEFAULT_AGENTS",
@@ -210,8 +210,9 @@ class Situations:
         for name in ("start_noise", "heading_noise", "phase_noise"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0:
-                raise ValueError(f"Situations.{name} must be a finite number >= 0, got {v!r}")
+                    or not 0 <= v <= MAX_MAGNITUDE:
+                raise ValueError(f"Situations.{name} must be a finite number >= 0 (at most "
+                                 f"{MAX_MAGNITUDE:g}), got {v!r}")
         if isinstance(self.nominal_seed, bool) or not isinstance(self.nominal_seed, int) \
                 or self.nominal_seed < 0:
             raise ValueError(f"Situations.nominal_seed must be an int >= 0, got "
@@ -1155,6 +1156,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                 sc = get_scenario(args.scenario)
             except (ValueError, FileNotFoundError, KeyError) as exc:
                 p.error(str(exc))
+            _check_agents_build(p, args.agents, sc)
             cmd = " ".join([prog or "scripts/reproduce_paper.py",
                             *(sys.argv[1:] if argv is None else list(argv))])
             try:
@@ -1193,6 +1195,17 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
         print(f"error: {res.failed} episode(s) failed (see the summary.md files in "
               f"{str(res.out)!r})", file=sys.stderr)
     return res.exit_code
+
+
+def _check_agents_build(p: ArgumentParser, names: Sequence[str], sc: Scenario) -> None:
+    """Refuse, before any episode, an agent that does not accept ``sc`` (mopso: one robot)."""
+    import agents
+
+    for a in names:
+        try:
+            agents.make(a, sc)
+        except ValueError as exc:
+            p.error(f"agent {a!r} cannot run on scenario {sc.name!r}: {exc}")
 
 
 def _check_agents(p: ArgumentParser, names: Sequence[str]) -> None:

@@ -80,6 +80,8 @@ class SuitePlan:
 
 def plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> SuitePlan:
     """Check the suite options (a bad one ends the program through ``parser.error``)."""
+    if args.max_episodes < 1:  # before the seeds are counted against it
+        parser.error(f"--max-episodes must be >= 1, got {args.max_episodes}")
     ropts: dict[str, Any] = {
         k: getattr(args, k) for k in ("start_noise", "heading_noise", "phase_noise")
         if getattr(args, k) > 0
