@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -62,6 +63,11 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
 
     The disturbance options are checked by :func:`resolve_disturbances`.
     """
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(
+            f"reset options must be None or a dict {{name: value}} of {RESET_OPTIONS}, got "
+            f"{describe(options)}"
+        )
     opts = dict(options or {})
     unknown = set(opts) - set(RESET_OPTIONS)
     if unknown:
