@@ -533,3 +533,25 @@ def test_damaged_trajectories_are_run_again_on_resume(tmp_path, capsys):
     for s, p in traj.items():
         np.testing.assert_array_equal(Episode.from_npz(p).poses, good[s])
     assert_clean(out)
+
+
+def test_failing_episode_in_a_suite_sweep_keeps_the_others(boom_agent, tmp_path, capsys):
+    """An agent raising in one episode of a suite sweep: the other episodes are reported, the
+    failure is listed, exit 1; a resume runs only the failed episode again."""
+    out = tmp_path / "out"
+    argv = ["--agent", "boom", "--suite", "v1:train:0", "--sweep",
+            "obs_noise=0,0.01", "--seeds", "0-1", "--steps", "5", "--quiet", "--no-figures",
+            "--out", str(out)]
+    assert main(argv) == 1
+    recs = finished(out)
+    assert sorted(r["status"] for r in recs.values()) == ["failed"] * 2 + ["ok"] * 2
+    md = (out / "suite.md").read_text()
+    assert "injected controller failure" in md
+    rows = list(csv.DictReader((out / "suite_episodes.csv").open()))
+    assert len(rows) == 4 and sum(r["status"] == "ok" for r in rows) == 2
+    kept = {p.name: p.read_bytes() for p in (out / "trajectories").glob("*.npz")}
+    assert len(kept) == 2
+    assert main(argv + ["--resume"]) == 1  # the ok ones reused: their files (and times) kept
+    assert {p.name: p.read_bytes() for p in (out / "trajectories").glob("*.npz")} == kept
+    assert len(finished(out)) == 4
+    assert_clean(out)
