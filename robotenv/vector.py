@@ -70,7 +70,7 @@ from robotenv.env import (
 )
 from robotenv.scenario import Scenario
 
-__all__ = ["VectorRobotEnv", "vector_env"]
+__all__ = ["MAX_WORLD_BYTES", "VectorRobotEnv", "vector_env", "world_bytes"]
 
 try:  # Gymnasium >= 1.1 names the modes
     from gymnasium.vector import AutoresetMode
@@ -88,6 +88,20 @@ def _seed_value(seed: Any) -> int | None:
     if seed < 0:
         raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
     return int(seed)
+
+
+MAX_WORLD_BYTES = 16 * 2**30
+"""Largest estimated memory of a vector env's arrays (:func:`world_bytes` x worlds) [bytes]."""
+
+
+def world_bytes(n_robots: int, obs_size: int) -> int:
+    """Lower estimate of the memory one world of :class:`VectorRobotEnv` takes [bytes].
+
+    Per observation entry: the float32 observation and the spaces' float32 bounds and bool
+    masks (gymnasium's ``Box`` holds them at full shape), 14 bytes; per robot about 40 float64
+    values of state, step outputs and infos.
+    """
+    return int(n_robots) * (14 * int(obs_size) + 8 * 40) + 64
 
 
 _THREADED_MIN_WORLDS = 64
@@ -115,7 +129,8 @@ class VectorRobotEnv:
     """``num_envs`` worlds of one scenario, stepped together (see the module docstring).
 
     Args:
-        num_envs: number of worlds E (>= 1).
+        num_envs: number of worlds E (>= 1; more than ``MAX_WORLD_BYTES`` would take, by
+            :func:`world_bytes`, is refused before anything is allocated).
         scenario: preset name, TOML path or :class:`~robotenv.scenario.Scenario` (default
             ``"paper"``).
         collision_mode: ``"terminate"`` (a contact ends that world's episode) or ``"continue"``.
@@ -160,6 +175,13 @@ class VectorRobotEnv:
         )
         env = self._env
         sc = env.scenario
+        per_world = world_bytes(sc.n_robots, env.layout.size)
+        if num_envs * per_world > MAX_WORLD_BYTES:
+            raise ValueError(
+                f"num_envs must be an int in [1, {MAX_WORLD_BYTES // per_world}] for this "
+                f"scenario: {num_envs} worlds would take about "
+                f"{num_envs * per_world / 2**30:.3g} GiB (limit {MAX_WORLD_BYTES / 2**30:g} GiB)"
+            )
         self.scenario: Scenario = sc
         self.collision_mode = collision_mode
         self.layout = env.layout

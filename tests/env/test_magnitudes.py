@@ -142,3 +142,13 @@ def test_numbers_at_their_limits_stay_finite(variant):
         for _ in range(5):
             o, r, _, _, _ = venv.step(np.full((3, 2, 2), M))
             assert np.all(np.isfinite(o)) and np.all(np.isfinite(r))
+
+
+def test_too_many_worlds_is_a_named_error():
+    """10**9 worlds used to fail inside gymnasium's Box with numpy's MemoryError."""
+    from robotenv.vector import MAX_WORLD_BYTES, world_bytes
+
+    top = MAX_WORLD_BYTES // world_bytes(2, robotenv.parallel_env("paper-fast").layout.size)
+    with pytest.raises(ValueError, match=rf"num_envs must be an int in \[1, {top}\] for this "
+                       r"scenario: 1000000000 worlds would take about .* GiB \(limit 16 GiB\)"):
+        robotenv.vector_env(10**9, scenario="paper-fast")
