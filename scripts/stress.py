@@ -400,6 +400,27 @@ def run_vector(case: Case, seed: int, steps: int) -> Record:
     return rec
 
 
+def write_tomls(folder: str | Path, case_names: Sequence[str] | None, seed: int) -> int:
+    """Save the scenario of every selected case that builds as ``folder/<case>.toml``."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    for case in cases():
+        if case_names and case.name not in case_names:
+            continue
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                sc = case.build(np.random.default_rng([seed, _index(case.name)]))
+                if case.max_cycles is not None:
+                    sc = sc.replace(max_steps=case.max_cycles)
+        except ValueError as exc:
+            print(f"{case.name}: refused: {exc}")
+            continue
+        sc.replace(name=case.name).save(out / f"{case.name}.toml")
+        print(f"{case.name}: {out / (case.name + '.toml')}")
+    return 0
+
+
 def _index(name: str) -> int:
     return [c.name for c in cases()].index(name)
 
@@ -452,12 +473,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=20, help="steps per episode (at most)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cases, envs and agents")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the records here")
+    p.add_argument("--toml", default=None, metavar="DIR",
+                   help="write each case's scenario to DIR/<case>.toml and exit (run one with "
+                   "scripts/evaluate.py --scenario DIR/<case>.toml)")
     p.add_argument("--list", action="store_true", help="list the cases and exit")
     args = p.parse_args(argv)
     if args.list:
         for c in cases():
             print(f"{c.name:18s} {c.what}")
         return 0
+    if args.toml:
+        return write_tomls(args.toml, args.cases, args.seed)
     bad = [c for c in args.cases or [] if c not in names]
     if bad:
         p.error(f"unknown case(s) {bad}; choose from {', '.join(names)}")

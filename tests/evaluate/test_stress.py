@@ -67,3 +67,22 @@ def test_bad_usage(argv):
     with pytest.raises(SystemExit) as exc:
         stress.main(argv)
     assert exc.value.code == 2
+
+
+def test_cases_round_trip_through_toml(tmp_path, capsys):
+    from robotenv.scenario import load_scenario
+
+    assert stress.main(["--toml", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "on-top: refused" in printed
+    for case in stress.cases():
+        p = tmp_path / f"{case.name}.toml"
+        if case.name in ("on-top", "in-obstacle", "drop-1"):
+            assert not p.exists()
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sc = case.build(np.random.default_rng([0, stress._index(case.name)]))
+            if case.max_cycles is not None:
+                sc = sc.replace(max_steps=case.max_cycles)
+            assert load_scenario(p) == sc.replace(name=case.name)
