@@ -117,7 +117,8 @@ def draw_reset(
     The one definition of the random part of a reset, shared by :class:`RobotTrackingEnv` and
     :class:`robotenv.vector.VectorRobotEnv` so that a world of the vector env seeded like the
     env is the same episode. ``noise`` comes from :func:`check_reset_options`. Start poses are
-    redrawn (up to 1000 times) until no two bodies and no body and obstacle touch.
+    redrawn (up to 1000 times) until no two bodies and no body and obstacle touch; a
+    ``ValueError`` naming ``start_noise`` says when none of the 1000 draws is free.
     """
     sc = scenario
     n = sc.n_robots
@@ -135,10 +136,30 @@ def draw_reset(
             starts = cand
             break
         else:
-            raise RuntimeError("could not draw start poses free of contact in 1000 tries")
+            raise ValueError(
+                f"reset option start_noise = {noise['start_noise']:g} m: could not draw start "
+                f"poses free of contact in 1000 tries for the {n} robots of scenario "
+                f"{sc.name!r} ({_crowding(sc)}); lower start_noise or space the starts"
+            )
     if noise["phase_noise"] > 0:
         phases = phases + rng.uniform(-1, 1, n) * noise["phase_noise"]
     return starts, phases
+
+
+def _crowding(sc: Scenario) -> str:
+    """The tightest gap between the nominal starts and between a start and an obstacle."""
+    xy = np.array([s[:2] for s in sc.starts])
+    parts = []
+    if len(xy) > 1:
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        d[np.diag_indices(len(xy))] = np.inf
+        parts.append(f"closest starts {d.min():.3f} m apart, bodies need "
+                     f"{2 * sc.robot.radius:.3f} m")
+    if sc.obstacles:
+        gap = min(math.hypot(x - o.x, y - o.y) - o.radius - sc.robot.radius
+                  for x, y in xy for o in sc.obstacles)
+        parts.append(f"smallest start-obstacle gap {gap:.3f} m")
+    return "; ".join(parts) or "one robot"
 
 
 def actuate_wheels(req: np.ndarray, last_wheels: np.ndarray, noise: np.ndarray | None,
