@@ -577,18 +577,38 @@ class Scenario:
                 f"{2 * self.robot.radius:.3f} m, got {self.safety_distance}"
             )
         self.check_poses([s[:2] for s in self.starts], what="starts")
+        self._warn_overlaps()
+
+    def _warn_overlaps(self) -> None:
+        """One warning if any two obstacles overlap at t = 0 (touching ones do not)."""
         obs = self.obstacles
-        for k in range(len(obs)):
-            for j in range(k):
-                d = math.hypot(obs[k].x - obs[j].x, obs[k].y - obs[j].y)
-                if d < obs[k].radius + obs[j].radius - 1e-9:  # touching ones do not overlap
-                    warnings.warn(
-                        f"Scenario {self.name!r}: obstacles[{j}] and obstacles[{k}] overlap at "
-                        f"t = 0 (centre distance {d:.3f} m < sum of radii "
-                        f"{obs[k].radius + obs[j].radius:.3f} m)",
-                        UserWarning,
-                        stacklevel=3,
-                    )
+        if len(obs) < 2:
+            return
+        import numpy as np  # vectorised over blocks of rows: 2000 obstacles in milliseconds
+
+        c = np.array([(o.x, o.y) for o in obs])
+        r = np.array([o.radius for o in obs])
+        first, count = None, 0
+        for a in range(0, len(obs), 256):
+            d = np.hypot(c[a : a + 256, None, 0] - c[None, :, 0],
+                         c[a : a + 256, None, 1] - c[None, :, 1])
+            hit = d < r[a : a + 256, None] + r[None, :] - 1e-9
+            hit &= np.arange(len(obs))[None, :] < np.arange(a, a + len(d))[:, None]  # j < k
+            kk, jj = np.nonzero(hit)
+            count += len(kk)
+            if first is None and len(kk):
+                first = (a + int(kk[0]), int(jj[0]), float(d[kk[0], jj[0]]))
+        if first is None:
+            return
+        k, j, dist = first
+        more = f"; and {count - 1} more pair(s)" if count > 1 else ""
+        warnings.warn(
+            f"Scenario {self.name!r}: obstacles[{j}] and obstacles[{k}] overlap at t = 0 "
+            f"(centre distance {dist:.3f} m < sum of radii "
+            f"{obs[k].radius + obs[j].radius:.3f} m){more}",
+            UserWarning,
+            stacklevel=4,
+        )
 
     # --- derived -------------------------------------------------------------------------
     @property

@@ -152,3 +152,21 @@ def test_too_many_worlds_is_a_named_error():
     with pytest.raises(ValueError, match=rf"num_envs must be an int in \[1, {top}\] for this "
                        r"scenario: 1000000000 worlds would take about .* GiB \(limit 16 GiB\)"):
         robotenv.vector_env(10**9, scenario="paper-fast")
+
+
+def test_many_overlapping_obstacles_give_one_warning():
+    """2000 random obstacles (20 overlapping pairs) used to warn 20 times per validation (every
+    ``replace`` again) after a pure-Python pair loop; touching ones warned by rounding."""
+    rng = np.random.default_rng(1)
+    obs = tuple(Obstacle(float(x), float(y), 0.05) for x, y in rng.uniform(-30, 30, (2000, 2)))
+    sc = get_scenario("single")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sc.replace(obstacles=obs)
+    assert [str(w.message) for w in caught] == [
+        "Scenario 'single': obstacles[28] and obstacles[423] overlap at t = 0 (centre distance "
+        "0.056 m < sum of radii 0.100 m); and 19 more pair(s)"]
+    wall = tuple(Obstacle(0.0, 0.5 + 0.2 * k, 0.1) for k in range(6))  # touching, 0.2 apart
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sc.replace(obstacles=wall)
