@@ -136,20 +136,22 @@ def write_summary(
     stage shows a tqdm bar (``progress``) or says one line.
     """
     mine, labels, other = _select(folder, setting, order)
-    ok, episodes = [], []
+    ok, episodes, failures = [], [], []
     for s, lab in zip(mine, labels, strict=True):
-        if not s.ok:
-            continue
-        try:
-            episodes.append(folder.load_episode(s))
-        except Exception as exc:  # noqa: BLE001 - damaged outside the tool: say so, go on
-            say(f"warning: {s.trajectory} is unreadable ({type(exc).__name__}: {exc}); "
-                "left out of the summary")
-            continue
-        ok.append((s, lab))
-    failures = [{"agent": lab, "seed": s.key["seed"], "error": s.error,
-                 "scenario": s.key["scenario"], "steps": s.key["steps"]}
-                for s, lab in zip(mine, labels, strict=True) if not s.ok]
+        error = s.error
+        if s.ok:
+            try:
+                episodes.append(folder.load_episode(s))
+                ok.append((s, lab))
+                continue
+            except Exception as exc:  # noqa: BLE001 - damaged outside the tool: say so, go on
+                why = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+                say(f"warning: {s.trajectory} is unreadable ({why}); left out of the summary "
+                    "(--resume runs it again)")
+                error = f"stored trajectory {s.trajectory} is unreadable ({why})"
+        # the summary lists it with the failed ones, so that its absence is visible there
+        failures.append({"agent": lab, "seed": s.key["seed"], "error": error,
+                         "scenario": s.key["scenario"], "steps": s.key["steps"]})
     summary, records = rp.summarize(
         episodes, labels=[lab for _, lab in ok], failures=failures,
         settling_time=settling_time, skipped=skipped, other_episodes=other,

@@ -250,19 +250,22 @@ def evaluate_suite(
         if s is None:
             continue  # not run (interrupted or fail-fast)
         robots, obstacles = counts.get(task.scenario.name, (None, None))
+        ep, error = None, s.error
         if s.ok:
             try:
                 ep = folder.load_episode(s)
             except Exception as exc:  # noqa: BLE001 - damaged outside the tool: say so, go on
-                say(f"warning: {s.trajectory} is unreadable ({type(exc).__name__}: {exc}); "
-                    "left out of the report")
-                continue
+                why = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+                say(f"warning: {s.trajectory} is unreadable ({why}); reported as failed "
+                    "(--resume runs it again)")
+                error = f"stored trajectory {s.trajectory} is unreadable ({why})"
+        if ep is not None:
             rec = sr.episode_record(ep, level=level, criteria=criteria,
                                     settling_time=settling_time)
             rec["agent"] = task.agent  # as given (with any :variant), like the key
         else:
             rec = sr.failure_record(scenario=task.scenario.name, agent=task.agent,
-                                    seed=task.seed, error=s.error, level=level, robots=robots,
+                                    seed=task.seed, error=error, level=level, robots=robots,
                                     obstacles=obstacles)
             failures.append(rec)
         records.append(rec)

@@ -555,3 +555,26 @@ def test_failing_episode_in_a_suite_sweep_keeps_the_others(boom_agent, tmp_path,
     assert {p.name: p.read_bytes() for p in (out / "trajectories").glob("*.npz")} == kept
     assert len(finished(out)) == 4
     assert_clean(out)
+
+
+def test_unreadable_episode_of_an_earlier_run_is_listed_as_failed(tmp_path, capsys):
+    """The summary of a later run in the same folder covers a damaged earlier episode: it is
+    listed with the failed ones and warned about under --quiet (it used to vanish)."""
+    out = tmp_path / "out"
+    assert main(BASE + ["--seeds", "0-1", "--out", str(out)]) == 0
+    (p,) = (out / "trajectories").glob("tracker_seed1_*.npz")
+    data = bytearray(p.read_bytes())
+    mid = len(data) // 2
+    data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+    p.write_bytes(bytes(data))
+    capsys.readouterr()
+    assert main(BASE + ["--seeds", "2", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {p.relative_to(out)} is unreadable" in err and "--resume" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 2 and summary["seeds"] == [0, 1, 2]
+    md = (out / "summary.md").read_text()
+    assert f"`tracker` seed 1: stored trajectory {p.relative_to(out)} is unreadable" in md
+    assert main(BASE + ["--seeds", "0-2", "--out", str(out), "--resume"]) == 0
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 3
+    assert_clean(out)
