@@ -50,7 +50,16 @@ __all__ = [
     "write_figures",
 ]
 
-_PANEL = "abcdefghijklmnopqrstuvwxyz"
+def _panel(k: int) -> str:
+    """Panel label ``k``: a..z, then aa, ab, ... (three panels per robot: 9 robots pass z)."""
+    letters = ""
+    k += 1
+    while k:
+        k, r = divmod(k - 1, 26)
+        letters = "abcdefghijklmnopqrstuvwxyz"[r] + letters
+    return letters
+
+
 PAIR_COLORS = ("#66c2a5", "#fc8d62", "#8da0cb", "#e78ac3", "#a6d854", "#ffd92f", "#e5c494",
                "#b3b3b3")
 """Colours of robot pairs (crossing windows), distinct from the robots' and agents' colours."""
@@ -221,7 +230,7 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
         ax.set_xlim(*limits[0])
         ax.set_ylim(*limits[1])
         _ticks(ax)
-        ax.set_title(f"({_PANEL[3 * i]}) robot_{i} trajectory"
+        ax.set_title(f"({_panel(3 * i)}) robot_{i} trajectory"
                      + (f": {int(hits.sum())} contact samples" if hits.any() else ""),
                      fontsize=10)
         ax = fig.add_subplot(gs[2 * i, 1])
@@ -252,9 +261,9 @@ def episode_figure(ep: Episode, scenario: Scenario | None = None, title: str | N
         ax.tick_params(labelbottom=False)
         _ticks(ax, 5)
         _ticks(ax_w, 5)
-        ax.set_title(f"({_PANEL[3 * i + 1]}) robot_{i} wheel speeds $v_r$, $v_l$ "
+        ax.set_title(f"({_panel(3 * i + 1)}) robot_{i} wheel speeds $v_r$, $v_l$ "
                      f"(limit \u00b1{vmax:g} m/s{note_v})", fontsize=9)
-        ax_w.set_title(f"({_PANEL[3 * i + 2]}) robot_{i} angular rate $\\omega$ "
+        ax_w.set_title(f"({_panel(3 * i + 2)}) robot_{i} angular rate $\\omega$ "
                        f"(limit \u00b1{wmax:g} rad/s{note_w})", fontsize=9)
     handles = [(Line2D([], [], color=COLORS[j % len(COLORS)], lw=1.8), f"robot_{j}")
                for j in range(n)]

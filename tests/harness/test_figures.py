@@ -99,3 +99,27 @@ def test_write_figures_says_what_it_draws(episodes, tmp_path):
     assert {p.name for p in paths} == {"tracker.png", "mopso.png", "mopso_pareto.png",
                                        "comparison.png"}
     assert said == ["drawing figures: 4 figure(s)"]
+
+
+def test_panel_labels_go_past_z():
+    assert [fg._panel(k) for k in (0, 25, 26, 35, 701, 702)] == ["a", "z", "aa", "aj", "zz",
+                                                                 "aaa"]
+
+
+@pytest.mark.slow
+def test_episode_figure_of_nine_robots(tmp_path):
+    """Three panels per robot ran past the letter z at 9 robots: the episode figure raised
+    IndexError and evaluate.py lost its whole summary (exit 1, a traceback; seen with 12)."""
+    import math
+
+    from robotenv.scenario import Lissajous
+
+    n = 9
+    leaders = tuple(Lissajous(w0=0.2, phase=2 * math.pi * i / n, ax=2.0, ay=2.0, ratio=1.0)
+                    for i in range(n))
+    starts = tuple((2.0 * math.cos(lead.phase), 2.0 * math.sin(lead.phase), 0.0)
+                   for lead in leaders)
+    sc = get_scenario("ring-4").replace(name="ring-9", leaders=leaders, starts=starts)
+    ep = run_episode("tracker", sc, 0, steps=3, warmup=False)
+    p = fg.save_figure(fg.episode_figure(ep), tmp_path / "ep.png")
+    assert p.read_bytes()[:4] == b"\x89PNG"
