@@ -644,19 +644,26 @@ def write_figures(
         jobs.append(("", "comparison"))
     written = []
     for name, kind in _steps(jobs, "drawing figures", "figure", progress, say):
-        if kind == "comparison":
-            written.append(save_figure(comparison_figure(first), d / "comparison.png"))
-            continue
-        ep = first[name]
-        stem = safe_name(name)
-        if kind == "episode":
-            fig = episode_figure(ep, ep.rebuild_scenario(),
-                                 title=f"{name} on {ep.scenario} (seed {ep.seed})")
-            written.append(save_figure(fig, d / f"{stem}.png"))
-        else:
-            fig = pareto_figure(ep)
-            if fig is not None:
-                written.append(save_figure(fig, d / f"{stem}_pareto.png"))
+        try:
+            if kind == "comparison":
+                written.append(save_figure(comparison_figure(first), d / "comparison.png"))
+                continue
+            ep = first[name]
+            stem = safe_name(name)
+            if kind == "episode":
+                fig = episode_figure(ep, ep.rebuild_scenario(),
+                                     title=f"{name} on {ep.scenario} (seed {ep.seed})")
+                written.append(save_figure(fig, d / f"{stem}.png"))
+            else:
+                fig = pareto_figure(ep)
+                if fig is not None:
+                    written.append(save_figure(fig, d / f"{stem}_pareto.png"))
+        except OSError:
+            raise  # the disk: the caller keeps the previous outputs and says so
+        except Exception as exc:  # noqa: BLE001 - a figure never costs the summary
+            if say is not None:
+                say(f"warning: the {kind} figure{' of ' + name if name else ''} could not be "
+                    f"drawn ({type(exc).__name__}: {' '.join(str(exc).split())}); skipped")
     return written
 
 

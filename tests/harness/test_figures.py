@@ -123,3 +123,16 @@ def test_episode_figure_of_nine_robots(tmp_path):
     ep = run_episode("tracker", sc, 0, steps=3, warmup=False)
     p = fg.save_figure(fg.episode_figure(ep), tmp_path / "ep.png")
     assert p.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_figure_that_fails_is_skipped_with_a_warning(episodes, tmp_path, monkeypatch):
+    """A drawing error (like the 9-robot IndexError) used to take the whole summary with it."""
+    def broken(*_a, **_k):
+        raise IndexError("string index out of range")
+
+    monkeypatch.setattr(fg, "episode_figure", broken)
+    said = []
+    written = fg.write_figures(tmp_path, {"tracker": episodes["pair"]}, say=said.append)
+    assert [p.name for p in written] == ["comparison.png"]
+    assert ("warning: the episode figure of tracker could not be drawn (IndexError: string "
+            "index out of range); skipped") in said
