@@ -247,7 +247,9 @@ class MPCController(Controller):
         lp.phase = np.asarray(world.phases, dtype=np.float64)
         lead, _, _ = reference(lp, np.array([[world.time]]))
         e2 = np.sum((world.pose[:, :2] - lead[0]) ** 2, axis=1)
-        self._ema += (self.scenario.dt / RANK_TAU) * (e2 - self._ema)
+        # at most a full step towards e2: with dt > RANK_TAU the average overshot, turned
+        # negative, diverged (dt = 3 s: 1e16), and the swap loop below could cycle for ever
+        self._ema += min(self.scenario.dt / RANK_TAU, 1.0) * (e2 - self._ema)
         r = np.asarray(self.priority)
         ema = self._ema
         wrong = (r[:, None] > r[None, :]) & (ema[None, :] > (1 + RANK_HYSTERESIS) * ema[:, None]
@@ -263,9 +265,9 @@ class MPCController(Controller):
             near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
             pinned = self._head_on_free(world, gap)  # [a, b]: b may swap with a
             seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
-            changed = True
-            while changed:
-                changed = False
+            changed, passes = True, 0
+            while changed and passes < len(seq) ** 2:  # a cap: never a hang on odd numbers
+                changed, passes = False, passes + 1
                 for k in range(len(seq) - 1):
                     a, b = seq[k], seq[k + 1]
                     if (ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4

@@ -425,3 +425,34 @@ def test_mopso_default_inertia_grows_with_the_robots(scenario, n, inertia):
     assert agents.make("mopso", scenario, inertia=0.3).solver.options.w == 0.3
     p = agents.make("mopso:paper", scenario)
     assert p.solver.options.max_iter == 40 and p.solver.options.w == 0.4
+
+
+def test_situation_ranks_with_a_long_sampling_time():
+    """dt = 3 s > RANK_TAU: the running mean used to overshoot, turn negative and diverge
+    (1e16 after 60 steps), and the swap loop could cycle for ever (a hang in act). Now it is a
+    full step towards the new value at most: the mean stays within the errors seen."""
+    from robotenv.leaders import reference
+
+    sc = robotenv.get_scenario("ring-3").replace(dt=3.0)
+    ctrl = PSONMPC(sc, seed=0)
+    lead, _, _ = reference(sc.leaders, 0.0)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        poses = [(*(p + rng.normal(0.0, 0.3, 2)), 0.0) for p in np.array(lead)]
+        ctrl._situation_ranks(_world_at(sc, poses, 0.0))
+        assert np.all(ctrl._ema >= 0) and np.all(ctrl._ema < 2.0)
+
+
+def test_rank_swaps_end_even_on_a_cyclic_order():
+    """A running mean that makes the swap rule cyclic (negative values: both ``a`` before
+    ``b`` and ``b`` before ``a`` wanted) ends after at most n^2 passes instead of hanging."""
+    sc = robotenv.get_scenario("ring-3")
+    ctrl = PSONMPC(sc, seed=0)
+    from robotenv.leaders import reference
+
+    lead, _, _ = reference(sc.leaders, 0.0)
+    far = np.array(lead) * 3.0  # robots far apart: every pair may swap
+    ctrl._ema = np.array([-10.0, -10.5, -11.0])  # both directions of each pair pass the test
+    ctrl.scenario = sc.replace(dt=1e-6)  # keep the mean (almost) as set
+    ctrl._situation_ranks(_world_at(sc, [(*p, 0.0) for p in far], 0.0))
+    assert sorted(ctrl.priority) == [0.0, 1.0, 2.0]
