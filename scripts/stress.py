@@ -2,9 +2,9 @@
 
 The suite covers 2-6 robots, leader speeds 0.02-0.3 m/s and 0-6 obstacles; this draws cases
 outside those ranges (1 and 8-12 robots, leaders at 0.005 m/s and at or above the wheels'
-limit, amplitudes of 0.05 m and 5 m, dt 0.01 and 0.5 s, episodes of 1 and 5 steps, 15 obstacles,
-radii of 0.01 m and 1 m, obstacles crossing at 1 m/s, a wall, robots far from the default
-geometry, every disturbance at its extreme, scenarios that must be refused at load) and runs
+limit, amplitudes of 0.05 m and 5 m, dt 0.01, 0.5 and 3 s, episodes of 1 and 5 steps, 15
+obstacles, radii of 0.01 m and 1 m, obstacles crossing at 1 m/s, a wall, robots far from the
+default geometry, every disturbance at its extreme, scenarios that must be refused at load) and runs
 each agent for a bounded number of steps through the public route,
 ``robotenv.parallel_env(scenario=...)`` and ``agents.make(name, scenario)``. The vector env
 runs with 1 and 4096 worlds under random actions.
@@ -223,6 +223,9 @@ def cases() -> list[Case]:
              lambda rng: _scenario("amplitude-5", 3, 5.0, 0.2, rng=rng)),
         Case("dt-0.01", "dt 0.01 s", lambda rng: _scenario("dt-0.01", 3, rng=rng, dt=0.01)),
         Case("dt-0.5", "dt 0.5 s", lambda rng: _scenario("dt-0.5", 3, rng=rng, dt=0.5)),
+        Case("dt-3", "dt 3 s, longer than the rank averaging time (it hung pso before)",
+             lambda rng: _scenario("dt-3", 4, rng=rng, speed=0.05, dt=3.0),
+             reset_options={"start_noise": 0.1}),
         Case("cycles-1", "an episode of one step", lambda rng: _scenario("cycles-1", 3, rng=rng),
              max_cycles=1),
         Case("cycles-5", "an episode of five steps",
