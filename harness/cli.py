@@ -337,11 +337,11 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True)
             options[name] = opts
     if not chosen:
         parser.error(f"no agent can run; skipped: {skipped}")
-    out = Path(args.out) if args.out else Path("results") / datetime.now().strftime(
+    out = args.out if args.out is not None else Path("results") / datetime.now().strftime(
         "%Y%m%d-%H%M%S"
     )
     try:
-        folder = OutputFolder(out)
+        folder = OutputFolder(out)  # an empty --out is refused there, not the default
     except OutputError as exc:
         _fail(str(exc))
     return _Plan(chosen, options, skipped, sc, seeds, folder, warnings)

@@ -223,8 +223,14 @@ def key_id(key: Mapping[str, Any]) -> str:
 
 def check_output_dir(out: str | Path) -> Path:
     """Create ``out`` if needed and prove it is a writable folder; :class:`OutputError` if not."""
+    if not str(out).strip():  # Path("") is the current folder: an empty variable, surely
+        raise OutputError(f"--out {str(out)!r} is empty; give a folder path")
     p = Path(out)
-    if p.exists() and not p.is_dir():
+    try:
+        is_file = p.exists() and not p.is_dir()
+    except OSError as exc:  # e.g. a name longer than the file system allows
+        raise OutputError(f"--out {str(p)!r} cannot be used: {exc.strerror or exc}") from None
+    if is_file:
         raise OutputError(f"--out {str(p)!r} is a file, not a folder; give a folder path")
     try:
         p.mkdir(parents=True, exist_ok=True)

@@ -58,3 +58,20 @@ def test_paper_cli_bad_values(tmp_path, capsys, argv, match):
     err = capsys.readouterr().err.strip()
     assert match in err and "\n" not in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("cli", ["evaluate", "paper"])
+def test_empty_or_too_long_out(tmp_path, capsys, monkeypatch, cli):
+    """``--out ""`` wrote to results/<timestamp> (evaluate.py) or into the current folder
+    (reproduce_paper.py, Path("") is "."); a name longer than the file system allows raised
+    OSError with a traceback."""
+    monkeypatch.chdir(tmp_path)
+    run = main if cli == "evaluate" else paper.main
+    extra = (["--agent", "tracker", *BASE] if cli == "evaluate" else
+             ["--agents", "tracker", "--seeds", "11", "--steps", "2", "--quiet"])
+    for out, match in (("", "error: --out '' is empty; give a folder path"),
+                       (str(tmp_path / ("x" * 300)), "cannot be used: File name too long")):
+        assert _code(run, extra + ["--out", out]) == 2
+        err = capsys.readouterr().err.strip()
+        assert match in err and "\n" not in err, err
+    assert list(tmp_path.iterdir()) == []
