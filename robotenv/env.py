@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,7 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.observations import ObservationLayout
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import (
+    MAX_MAGNITUDE,
     Disturbances,
     FieldError,
     Scenario,
@@ -61,6 +63,11 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
 
     The disturbance options are checked by :func:`resolve_disturbances`.
     """
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(
+            f"reset options must be None or a dict {{name: value}} of {RESET_OPTIONS}, got "
+            f"{describe(options)}"
+        )
     opts = dict(options or {})
     unknown = set(opts) - set(RESET_OPTIONS)
     if unknown:
@@ -73,8 +80,11 @@ def check_reset_options(options: dict[str, Any] | None) -> dict[str, float]:
     noise = {}
     for k in NOISE_OPTIONS:
         v = opts.get(k, 0.0)
-        if not is_real(v) or not math.isfinite(v) or v < 0:
-            raise ValueError(f"reset option {k} must be a finite number >= 0, got {v!r}")
+        if not is_real(v) or not math.isfinite(v) or not 0 <= v <= MAX_MAGNITUDE:
+            raise ValueError(
+                f"reset option {k} must be a finite number >= 0 (at most {MAX_MAGNITUDE:g}), "
+                f"got {v!r}"
+            )
         noise[k] = float(v)
     return noise
 
@@ -107,7 +117,8 @@ def draw_reset(
     The one definition of the random part of a reset, shared by :class:`RobotTrackingEnv` and
     :class:`robotenv.vector.VectorRobotEnv` so that a world of the vector env seeded like the
     env is the same episode. ``noise`` comes from :func:`check_reset_options`. Start poses are
-    redrawn (up to 1000 times) until no two bodies and no body and obstacle touch.
+    redrawn (up to 1000 times) until no two bodies and no body and obstacle touch; a
+    ``ValueError`` naming ``start_noise`` says when none of the 1000 draws is free.
     """
     sc = scenario
     n = sc.n_robots
@@ -125,10 +136,30 @@ def draw_reset(
             starts = cand
             break
         else:
-            raise RuntimeError("could not draw start poses free of contact in 1000 tries")
+            raise ValueError(
+                f"reset option start_noise = {noise['start_noise']:g} m: could not draw start "
+                f"poses free of contact in 1000 tries for the {n} robots of scenario "
+                f"{sc.name!r} ({_crowding(sc)}); lower start_noise or space the starts"
+            )
     if noise["phase_noise"] > 0:
         phases = phases + rng.uniform(-1, 1, n) * noise["phase_noise"]
     return starts, phases
+
+
+def _crowding(sc: Scenario) -> str:
+    """The tightest gap between the nominal starts and between a start and an obstacle."""
+    xy = np.array([s[:2] for s in sc.starts])
+    parts = []
+    if len(xy) > 1:
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        d[np.diag_indices(len(xy))] = np.inf
+        parts.append(f"closest starts {d.min():.3f} m apart, bodies need "
+                     f"{2 * sc.robot.radius:.3f} m")
+    if sc.obstacles:
+        gap = min(math.hypot(x - o.x, y - o.y) - o.radius - sc.robot.radius
+                  for x, y in xy for o in sc.obstacles)
+        parts.append(f"smallest start-obstacle gap {gap:.3f} m")
+    return "; ".join(parts) or "one robot"
 
 
 def actuate_wheels(req: np.ndarray, last_wheels: np.ndarray, noise: np.ndarray | None,
