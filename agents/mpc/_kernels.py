@@ -84,7 +84,8 @@ P_W_HARD = 16  # penalty per metre of hard violation (PSO scalarization)
 P_W_HEAD = 17  # heading alignment weight
 P_HEAD_LOOK = 18  # look-ahead of the heading's line-of-sight target [m] (0: the leader's heading)
 P_HEAD_GATE = 19  # tracking error [m] at which the heading weight has halved (0: no gate)
-N_PRM = 20
+P_PAIR_SHRINK = 20  # fraction of the soft buffer a pair gives up where its references are closer
+N_PRM = 21
 
 REACH_MARGIN = 1e-6
 """Slack [m] of the travel bound that skips far obstacles and robot pairs (rounding: ~1e-15)."""
@@ -370,6 +371,8 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
     ``pair[i, j, 0]``, the right-hand rule acts below ``pair[i, j, 1]`` and keeps the side
     ``pair[i, j, 2]`` (+1 right, -1 left, mirrored) (the coordination of
     :class:`agents.mpc.problem.NMPCProblem`); the hard distance violation counts for every pair.
+    With ``prm[P_PAIR_SHRINK] > 0`` the soft distance of a step shrinks towards the hard one
+    where the two references are closer than it (``MPCWeights.pair_shrink``).
     Every term needs ``d < pair[i, j, 1]``; a candidate whose pair cannot come that close (the
     start distance minus both robots' ``reach``, see :func:`_eval_swarm`) is skipped.
     """
@@ -381,6 +384,8 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
     d_prox = prm[P_D_PROX]
     d_hard = prm[P_D_HARD]
     w_side = prm[P_W_SIDE]
+    shrink = prm[P_PAIR_SHRINK]
+    buf = d_prox - d_hard
     for c in range(C):
         i = ctrl[b, c]
         for j in range(n):
@@ -430,8 +435,17 @@ def _pair_costs(b, ctrl, x0, ref, fixed, pair, prm, pos, reach, F, G):
                     if d2 < r2:
                         d = math.sqrt(d2)
                         if d < d_prox:
-                            e = d_prox - d
-                            prox += e * e
+                            ds = d_prox
+                            if shrink > 0.0:
+                                # references closer than d_prox: keep only the margin they leave
+                                gx = ref[j, k, 0] - ref[i, k, 0]
+                                gy = ref[j, k, 1] - ref[i, k, 1]
+                                g = math.sqrt(gx * gx + gy * gy)
+                                if g < d_prox:
+                                    ds = d_prox - shrink * min(d_prox - g, buf)
+                            if d < ds:
+                                e = ds - d
+                                prox += e * e
                             if d < d_hard:
                                 hard += d_hard - d
                         # right-hand rule (keep right of an oncoming robot), in the frame of

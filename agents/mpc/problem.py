@@ -19,7 +19,7 @@ after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k``
         + w_head g(e_0) sum_{k=1}^{N} (1 - cos(theta_k - psi_k))           heading
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
         + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m,k|)^2        obstacle intrusion
-        + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
+        + w_prox sum_k sum_j max(0, d_soft,k - |p_k - p^j_k|)^2           robot proximity
         + w_side sum_k sum_j rhr(p_k, psi_k, p^j_k, psi^j_k)              right-hand rule
 
 with ``psi_k`` the leader's direction of motion, ``o_m,k`` obstacle ``m``'s centre at
@@ -27,8 +27,10 @@ with ``psi_k`` the leader's direction of motion, ``o_m,k`` obstacle ``m``'s cent
 :meth:`NMPCProblem.obstacles_at`), ``R_m`` the contact radius (obstacle radius + robot
 radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
 prediction (the candidate's own if ``j`` is controlled by the same sub-problem, else the fixed
-prediction). The hard limits -- obstacle contact radius plus the scenario's ``obstacle_margin``
-and the robots' ``safety_distance`` -- are returned separately as violations ``G`` [m summed
+prediction) and ``d_soft,k = d_safe + m_prox`` (less up to ``m_prox`` where the two references
+are closer than that, ``MPCWeights.pair_shrink``). The hard limits -- obstacle contact radius
+plus the scenario's ``obstacle_margin`` and the robots' ``safety_distance`` -- are returned
+separately as violations ``G`` [m summed
 over the horizon], for feasibility-first optimizers; single-objective solvers add ``hard * G``.
 
 The heading term is not in the paper's position-only cost: without it the heading is free
@@ -224,6 +226,18 @@ class MPCWeights:
     instead of moving round at an even pace; near the centre, where that angle swings, the arc
     keeps the even pace. 0 (the default) keeps the even pace everywhere; 0.5 s is measured
     in ``docs/variants.md``."""
+    pair_shrink: float = 0.0
+    """Fraction in [0, 1] of the buffer beyond the safety distance that a pair's soft distance
+    gives up where the two robots' references are themselves closer than the soft distance:
+    at step ``k`` the soft distance is ``d_soft - pair_shrink * clip(d_soft - g_k, 0,
+    proximity_buffer)`` with ``g_k`` the references' separation, so two robots are not held
+    apart by more than the margin their references leave; 0 keeps ``d_soft`` always."""
+    head_on_lanes: float = 0.0
+    """Fraction in [0, 1] of the lane shift of ``coordination="lanes"`` given under
+    ``"priority"`` to the pairs whose leaders come towards each other and within the safety
+    distance of each other (:meth:`NMPCProblem._lane_offsets`): both references move to their
+    passing side, so the robot of right of way gives half the room too; 0 leaves the whole
+    deviation to the robot that gives way."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -238,8 +252,10 @@ class MPCWeights:
         for name in ("right_hand_range", "yield_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.detour > 1:
-            raise ValueError(f"MPCWeights.detour must be in [0, 1], got {self.detour!r}")
+        for name in ("detour", "pair_shrink", "head_on_lanes"):
+            if getattr(self, name) > 1:
+                raise ValueError(
+                    f"MPCWeights.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.hug_buffer > self.obstacle_buffer:
             raise ValueError(
                 f"MPCWeights.hug_buffer must be in [0, obstacle_buffer={self.obstacle_buffer}], "
@@ -582,6 +598,7 @@ class NMPCProblem:
         p[K.P_W_HEAD] = w.heading
         p[K.P_HEAD_LOOK] = w.heading_lookahead
         p[K.P_HEAD_GATE] = w.heading_gate
+        p[K.P_PAIR_SHRINK] = w.pair_shrink
         return p
 
     def set_priority(self, priority: Sequence[float]) -> None:
@@ -1110,7 +1127,8 @@ class NMPCProblem:
         self, times: np.ndarray, phases: np.ndarray, *, with_speed: bool = False
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """``(n, T, 4)`` references at ``times`` (and ``(n, T)`` speeds with ``with_speed``)."""
-        lanes = self.coordination == "lanes"
+        lanes = self.coordination == "lanes" or (
+            self.coordination == "priority" and self.weights.head_on_lanes > 0)
         T = len(times)
         if lanes and T > 1:  # look further ahead for the passing side of each encounter
             step = times[-1] - times[-2]
@@ -1142,6 +1160,11 @@ class NMPCProblem:
         wins. The shift depends on the leaders only (known in advance), so unlike a penalty on
         the robots' relative position it puts no barrier in the robots' way.
 
+        Under ``coordination="priority"`` (with ``MPCWeights.head_on_lanes`` of the width) only
+        the encounters whose leaders come within ``safety_distance`` of each other at their
+        closest approach shift: there the two references cannot both be tracked, and the robot
+        of right of way gives half the room instead of none.
+
         Args:
             ref: ``(n, T, 4)`` the leaders' positions and directions.
             vel: ``(n, T, 2)`` their velocities.
@@ -1149,6 +1172,7 @@ class NMPCProblem:
         w, sc = self.weights, self.scenario
         lane = 0.5 * (sc.safety_distance + w.proximity_buffer)
         r_in, r_out = 2.0 * lane, 2.0 * lane + w.right_hand_range
+        close_only = self.coordination != "lanes"  # "priority" with head_on_lanes
         n = ref.shape[0]
         amount = np.zeros(ref.shape[:2])
         side = np.ones(ref.shape[:2])
@@ -1173,12 +1197,17 @@ class NMPCProblem:
                 edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
                 for k0, k1 in zip(edges[::2], edges[1::2], strict=True):
                     kc = k0 + int(np.argmin(dist[k0:k1]))
+                    if close_only and dist[kc] >= sc.safety_distance:
+                        a[k0:k1] = 0.0  # the leaders pass clear of each other: priority
+                        continue
                     sd = self.sides(ref[[i, j], kc, :2], vel[[i, j], kc])[0, 1]
                     pass_side[k0:k1] = sd
                 take = a > amount[i]
                 amount[i] = np.where(take, a, amount[i])
                 side[i] = np.where(take, pass_side, side[i])
         right = np.stack([ref[..., 3], -ref[..., 2]], axis=-1)  # direction turned by -90 deg
+        if close_only:
+            lane *= w.head_on_lanes
         return lane * (side * amount)[..., None] * right
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

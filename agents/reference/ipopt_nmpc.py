@@ -185,7 +185,12 @@ class _GroupNLP:
                     soft, side_range = pair[i, j, :2]
                     if soft == 0:
                         continue
-                    prox = ca.fmax(0, d_prox - d) ** 2
+                    d_soft = d_prox
+                    if w.pair_shrink > 0:  # as agents.mpc._kernels: references closer than d_prox
+                        g = dist(p_ref[j][0, k] - ref[0, k], p_ref[j][1, k] - ref[1, k])
+                        d_soft = d_prox - w.pair_shrink * ca.fmin(ca.fmax(0, d_prox - g),
+                                                                   d_prox - d_hard)
+                    prox = ca.fmax(0, d_soft - d) ** 2
                     side = 0
                     w_side = prm[K.P_W_SIDE]  # 0 under "lanes"
                     if w_side > 0:
