@@ -145,7 +145,7 @@ class _GroupNLP:
             pos.append(pk)
 
         h_obs = prm[K.P_H_OBS]
-        d_prox, d_hard = prm[K.P_D_PROX], prm[K.P_D_HARD]
+        d_prox, d_hard = float(prm[K.P_D_PROX]), float(prm[K.P_D_HARD])
         cost = 0
         for c, i in enumerate(group):
             up = p_up[:, c]
@@ -187,8 +187,8 @@ class _GroupNLP:
                         continue
                     d_soft = d_prox
                     if w.pair_shrink > 0:  # as agents.mpc._kernels: references closer than d_prox
-                        g = dist(p_ref[j][0, k] - ref[0, k], p_ref[j][1, k] - ref[1, k])
-                        d_soft = d_prox - w.pair_shrink * ca.fmin(ca.fmax(0, d_prox - g),
+                        gap = dist(p_ref[j][0, k] - ref[0, k], p_ref[j][1, k] - ref[1, k])
+                        d_soft = d_prox - w.pair_shrink * ca.fmin(ca.fmax(0, d_prox - gap),
                                                                    d_prox - d_hard)
                     prox = ca.fmax(0, d_soft - d) ** 2
                     side = 0

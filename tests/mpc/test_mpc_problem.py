@@ -754,3 +754,81 @@ def test_room_sides_off_and_with_an_obstacle():
     prob.ref_speed[:] = 0.2
     prob.set_sides(prob.x0[:, :2])
     assert prob.pair[0, 1, 2] == -1.0
+
+
+# --- pair_shrink and head_on_lanes ------------------------------------------------------------
+@pytest.mark.parametrize("name", ["pair_shrink", "head_on_lanes"])
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), None])
+def test_pair_options_bad_values_name_the_field(name, bad):
+    with pytest.raises(ValueError, match=f"MPCWeights.{name}"):
+        MPCWeights(**{name: bad})
+
+
+def _pair_cost(shrink, gap, dist):
+    """Robot 0's proximity cost against robot 1 standing ``dist`` away, references ``gap`` apart."""
+    sc = get_scenario("paper").replace(obstacles=())
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0,
+                   pair_shrink=shrink)
+    prob = NMPCProblem(sc, [(0,)], weights=w, coordination="symmetric")
+    prob.update(_world(sc, [(0.0, 0.0, 0.0), (dist, 0.0, math.pi)]))
+    prob.ref[0, :, :] = [0.0, 0.0, 1.0, 0.0]
+    prob.ref[1, :, :] = [gap, 0.0, 1.0, 0.0]
+    prob.fixed = np.tile([dist, 0.0], (2, 10, 1))
+    F, G = prob.evaluate(np.zeros((1, 1, prob.n_dims)))  # robot 0 stands still
+    return float(F[0, 0, 0]), float(G[0, 0, 0])
+
+
+def test_pair_shrink_keeps_only_the_margin_the_references_leave():
+    sc = get_scenario("paper")
+    d_soft = sc.safety_distance + MPCWeights().proximity_buffer
+    w_prox, N = MPCWeights().proximity, 10
+    dist = sc.safety_distance + 0.01  # inside the soft zone, outside the hard one
+    full = w_prox * N * (d_soft - dist) ** 2
+    # references far apart: the soft distance holds whatever the option
+    for shrink in (0.0, 0.5, 1.0):
+        assert _pair_cost(shrink, 1.0, dist)[0] == pytest.approx(full, rel=1e-9)
+    # references closer than the safety distance: the whole buffer goes, half of it at 0.5
+    assert _pair_cost(0.0, 0.2, dist)[0] == pytest.approx(full, rel=1e-9)
+    assert _pair_cost(1.0, 0.2, dist)[0] == 0.0
+    half = d_soft - 0.5 * (d_soft - sc.safety_distance)
+    assert _pair_cost(0.5, 0.2, dist)[0] == pytest.approx(w_prox * N * (half - dist) ** 2)
+    # references between the two distances: the soft distance shrinks to their separation
+    gap = sc.safety_distance + 0.03
+    assert _pair_cost(1.0, gap, dist)[0] == pytest.approx(w_prox * N * (gap - dist) ** 2)
+    # the soft distance never goes below the hard one, which never shrinks
+    inside = sc.safety_distance - 0.05
+    F, G = _pair_cost(1.0, 0.2, inside)
+    assert G == pytest.approx(N * 0.05)
+    assert F == pytest.approx(w_prox * N * 0.05**2)
+
+
+def _head_on_refs(prob, lat):
+    """Two leaders 1 m/s towards each other on parallel lines ``lat`` apart, meeting at step 30."""
+    x = 0.1 * np.arange(60)
+    ref = np.zeros((2, 60, 4))
+    ref[0, :, 0], ref[0, :, 2] = -3.0 + x, 1.0
+    ref[1, :, 0], ref[1, :, 1], ref[1, :, 2] = 3.0 - x, lat, -1.0
+    vel = np.zeros((2, 60, 2))
+    vel[0, :, 0], vel[1, :, 0] = 1.0, -1.0
+    return prob._lane_offsets(ref, vel)
+
+
+@pytest.mark.parametrize("frac", [0.5, 1.0])
+def test_head_on_lanes_shift_only_the_pairs_whose_leaders_meet(frac):
+    """Under "priority", leaders that meet within the safety distance shift apart by ``frac``
+    of the lanes' shift (both of them, as under "lanes"); leaders that pass wider do not."""
+    sc = get_scenario("paper")
+    lanes = _head_on_refs(NMPCProblem(sc, [(0,), (1,)], coordination="lanes"), 0.1)
+    prob = NMPCProblem(sc, [(0,), (1,)], coordination="priority",
+                       weights=MPCWeights(head_on_lanes=frac))
+    np.testing.assert_allclose(_head_on_refs(prob, 0.1), frac * lanes, rtol=1e-12)
+    assert abs(lanes[0, 30, 1]) > 0.1 and np.sign(lanes[0, 30, 1]) == -1  # to the right
+    wide = sc.safety_distance + 0.02
+    assert np.all(_head_on_refs(prob, wide) == 0.0)
+    # off by default, and then the priority references are the leaders'
+    t = sc.dt * np.arange(1, 200)
+    ph = np.array([lead.phase for lead in sc.leaders])
+    plain = NMPCProblem(sc, [(0,), (1,)], coordination="priority")._reference_at(t, ph)
+    zero = NMPCProblem(sc, [(0,), (1,)], coordination="priority",
+                       weights=MPCWeights(head_on_lanes=0.0))._reference_at(t, ph)
+    np.testing.assert_array_equal(plain, zero)

@@ -187,3 +187,39 @@ def test_nlp_cost_equals_the_pso_problem_with_narrowed_soft_zones():
         prob.obst = np.ascontiguousarray(np.concatenate([base, z], axis=2))
         costs.append(_assert_costs_agree(ctrl, prob, fixed, plans)[0][0])
     assert costs[0] > costs[1]  # the narrowed zone removed robot 0's obstacle term
+
+
+@pytest.mark.parametrize("shrink", [0.5, 1.0])
+def test_nlp_cost_equals_the_pso_problem_with_pair_shrink(shrink):
+    # MPCWeights.pair_shrink: the soft robot distance from the references' separation
+    from agents.base import read_world
+    from agents.mpc.problem import MPCWeights
+
+    sc_name = "paper-fast"
+    ctrl = agents.make("ipopt-central", sc_name, weights=MPCWeights(pair_shrink=shrink))
+    env = robotenv.parallel_env(scenario=sc_name)
+    sc = env.scenario
+    obs, infos = env.reset(seed=0)
+    prob = ctrl.problem
+    prob.update(read_world(obs, infos, sc, ctrl.layout))
+    prob.x0[0, :2] = [0.0, 0.0]
+    prob.x0[1, :2] = [0.33, 0.0]
+    # robot 1's reference 0.18-0.36 m from robot 0's: shrunk, partly shrunk and full zones
+    prob.ref[1, :, :2] = prob.ref[0, :, :2] + np.c_[np.linspace(0.18, 0.36, prob.horizon),
+                                                    np.zeros(prob.horizon)]
+    rng = np.random.default_rng(1)
+    n, N = sc.n_robots, prob.horizon
+    fixed = prob.predict(prob.hold())[..., :2]
+    prob.fixed = fixed
+    from agents.mpc import _kernels as K
+
+    shrunk = []
+    for _ in range(4):
+        plans = prob.repair(rng.uniform(-0.2, 0.2, (n, N, 2)))
+        got = _assert_costs_agree(ctrl, prob, fixed, plans)[0][0]
+        prob.prm[K.P_PAIR_SHRINK] = 0.0  # the same plans without the option
+        X = prob.to_blocks(plans[None])[None]
+        F, G = prob.evaluate(X)
+        prob.prm[K.P_PAIR_SHRINK] = shrink
+        shrunk.append(got < float(np.sum(F[0, 0] + prob.weights.hard * G[0, 0])) - 1e-6)
+    assert all(shrunk)  # the option acted on every plan
