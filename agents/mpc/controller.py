@@ -16,7 +16,7 @@ import numpy as np
 from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.estimator import PoseEstimator, check_pose_gain
-from agents.mpc.problem import MPCWeights, NMPCProblem, resolve_side_room
+from agents.mpc.problem import MPCWeights, NMPCProblem, resolve_defaults
 from agents.optim.pso import PSOOptions
 from robotenv.leaders import reference
 from robotenv.scenario import Scenario
@@ -116,6 +116,8 @@ class MPCController(Controller):
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
     default_side_room = 0.0
     """``MPCWeights.side_room`` [m] of this controller when the weights leave it ``None``."""
+    default_head_on_lanes = 0.0
+    """``MPCWeights.head_on_lanes`` of this controller when the weights leave it ``None``."""
 
     def __init__(
         self,
@@ -145,7 +147,8 @@ class MPCController(Controller):
         self.iterations = check_int("iterations", iterations, 0, 10_000)
         if seed is not None:
             check_int("seed", seed, 0)
-        weights = resolve_side_room(weights, self.default_side_room)
+        weights = resolve_defaults(weights, side_room=self.default_side_room,
+                                   head_on_lanes=self.default_head_on_lanes)
         n = self.scenario.n_robots
         groups = [(i,) for i in range(n)] if controlled == "each" else [tuple(range(n))]
         try:

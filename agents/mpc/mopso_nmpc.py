@@ -17,6 +17,10 @@ only falls further behind there, and one centralized solve re-plans both robots 
 order turns, so the other one steps aside instead. Elsewhere the order of a head-on pair holds:
 a give-way detour in the open (``paper``'s crossing) reaches running errors of 0.2-0.4 m, and
 swapping there made both robots back off.
+Where the two leaders of a head-on pair themselves meet within the safety distance, both
+references move half a lane to their passing side (``MPCWeights.head_on_lanes``, default
+:data:`~agents.mpc.problem.HEAD_ON_LANES`), so the robot of right of way leaves half the room
+instead of the yielding robot doing the whole deviation.
 
 Decision rules (``decision=``):
 
@@ -91,7 +95,7 @@ import numpy as np
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_choice, check_float, check_int
 from agents.mpc.estimator import POSE_GAIN
-from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
+from agents.mpc.problem import HEAD_ON_LANES, PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmMOPSO
 from agents.optim import pareto
 from agents.optim.mopso import MOPSOOptions
@@ -123,7 +127,9 @@ class MOPSONMPC(MPCController):
         iterations: MOPSO iterations per step.
         weights: cost weights (default :class:`~agents.mpc.problem.MPCWeights`; a
             ``side_room`` of ``None`` stays off: the pinned head-on swap, ``_head_on_free``,
-            acts in the same encounters).
+            acts in the same encounters; a ``head_on_lanes`` of ``None`` becomes
+            :data:`~agents.mpc.problem.HEAD_ON_LANES`: both robots of a head-on pair whose
+            leaders meet within the safety distance shift to their passing side).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
         coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the
@@ -155,6 +161,7 @@ class MOPSONMPC(MPCController):
     """
 
     name = "mopso"
+    default_head_on_lanes = HEAD_ON_LANES
 
     def __init__(
         self,
@@ -355,6 +362,7 @@ class PaperMOPSONMPC(MOPSONMPC):
 
     name = "mopso:paper"
     variant = "paper"
+    default_head_on_lanes = 0.0
 
     def __init__(
         self,

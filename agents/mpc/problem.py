@@ -125,8 +125,9 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights", "NMPCProblem", "avoidance",
-           "check_coordination", "make_blocks", "resolve_side_room"]
+__all__ = ["COORDINATIONS", "HEAD_ON_LANES", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights",
+           "NMPCProblem", "avoidance", "check_coordination", "make_blocks", "resolve_defaults",
+           "resolve_side_room"]
 
 LANE_FADE_BEHIND = 0.5
 """Fraction of the lane's ramp range kept once the other leader is behind (the lane ends sooner
@@ -147,6 +148,9 @@ dt = 0.1 s: a leader at 0.01 m/s crosses a zone of 0.5 m in 50 s)."""
 SIDE_TIE = 0.05
 """Miss distance [m] within which two robots pass each other on the conventional side (keep
 right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
+
+_CONTROLLER_DEFAULTS = ("side_room", "head_on_lanes")
+"""The :class:`MPCWeights` fields whose ``None`` means the controller's own value."""
 
 LANE_LOOKAHEAD = 128
 """Steps beyond the reference table over which an encounter's passing side is looked up, so
@@ -232,20 +236,21 @@ class MPCWeights:
     at step ``k`` the soft distance is ``d_soft - pair_shrink * clip(d_soft - g_k, 0,
     proximity_buffer)`` with ``g_k`` the references' separation, so two robots are not held
     apart by more than the margin their references leave; 0 keeps ``d_soft`` always."""
-    head_on_lanes: float = 0.0
+    head_on_lanes: float | None = None
     """Fraction in [0, 1] of the lane shift of ``coordination="lanes"`` given under
     ``"priority"`` to the pairs whose leaders come towards each other and within the safety
     distance of each other (:meth:`NMPCProblem._lane_offsets`): both references move to their
     passing side, so the robot of right of way gives half the room too; 0 leaves the whole
-    deviation to the robot that gives way."""
+    deviation to the robot that gives way. ``None``: the controller's default
+    (:func:`resolve_defaults`: :data:`HEAD_ON_LANES` for MOPSO-NMPC, 0 for the others)."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name == "side_room":
+            if v is None and f.name in _CONTROLLER_DEFAULTS:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                also = " or None" if f.name == "side_room" else ""
+                also = " or None" if f.name in _CONTROLLER_DEFAULTS else ""
                 raise ValueError(f"MPCWeights.{f.name} must be a finite number{also}, got {v!r}")
             if v < 0:
                 raise ValueError(f"MPCWeights.{f.name} must be >= 0, got {v!r}")
@@ -253,7 +258,7 @@ class MPCWeights:
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("detour", "pair_shrink", "head_on_lanes"):
-            if getattr(self, name) > 1:
+            if getattr(self, name) is not None and getattr(self, name) > 1:
                 raise ValueError(
                     f"MPCWeights.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.hug_buffer > self.obstacle_buffer:
@@ -265,7 +270,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, side_room=0.0)
+                           arc_follow=0.0, side_room=0.0, head_on_lanes=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -275,14 +280,30 @@ zone; MOPSO-NMPC leaves it off, its pinned head-on swap acts in the same encount
 (``docs/robustness.md``, fourth pass)."""
 
 
-def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
-    """``weights`` (default :class:`MPCWeights`) with ``side_room=None`` replaced by ``default``."""
+HEAD_ON_LANES = 1.0
+"""MOPSO-NMPC's ``MPCWeights.head_on_lanes``; the other controllers leave it off
+(``docs/robustness.md``, seventh session, ``pair``)."""
+
+
+def resolve_defaults(weights: MPCWeights | None, *, side_room: float,
+                     head_on_lanes: float) -> MPCWeights:
+    """``weights`` (default :class:`MPCWeights`) with the controller's values for ``None``.
+
+    The fields that each controller sets for itself (``side_room``, ``head_on_lanes``) are
+    ``None`` in :class:`MPCWeights` unless given, so weights passed to one controller do not
+    turn on another's rule.
+    """
     weights = MPCWeights() if weights is None else weights
     if not isinstance(weights, MPCWeights):
         raise ValueError(f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}")
-    if weights.side_room is None:
-        weights = dataclasses.replace(weights, side_room=default)
-    return weights
+    given = {"side_room": side_room, "head_on_lanes": head_on_lanes}
+    fill = {k: v for k, v in given.items() if getattr(weights, k) is None}
+    return dataclasses.replace(weights, **fill) if fill else weights
+
+
+def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
+    """``weights`` with ``side_room=None`` replaced by ``default`` (``head_on_lanes``: 0)."""
+    return resolve_defaults(weights, side_room=default, head_on_lanes=0.0)
 
 
 COORDINATIONS = ("priority", "right-hand", "lanes", "symmetric")

@@ -758,10 +758,34 @@ def test_room_sides_off_and_with_an_obstacle():
 
 # --- pair_shrink and head_on_lanes ------------------------------------------------------------
 @pytest.mark.parametrize("name", ["pair_shrink", "head_on_lanes"])
-@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), None])
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), "0.5", True])
 def test_pair_options_bad_values_name_the_field(name, bad):
     with pytest.raises(ValueError, match=f"MPCWeights.{name}"):
         MPCWeights(**{name: bad})
+    if name == "pair_shrink":
+        with pytest.raises(ValueError, match="MPCWeights.pair_shrink must be a finite number,"):
+            MPCWeights(pair_shrink=None)
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [("mopso", 1.0), ("pso", 0.0), ("ipopt", 0.0), ("ws", 0.0), ("ipopt-central", 0.0),
+     ("pso:paper", 0.0), ("mopso:paper", 0.0), ("ws:paper", 0.0)],
+)
+def test_head_on_lanes_none_takes_each_controllers_default(name, expected):
+    """``head_on_lanes=None`` resolves per controller (MOPSO-NMPC: HEAD_ON_LANES), also in
+    weights a user passes; a number is kept; a bare problem leaves it off."""
+    import agents
+    from agents.mpc.problem import HEAD_ON_LANES
+
+    assert HEAD_ON_LANES == 1.0
+    for weights in (None, MPCWeights(tracking=2.0)):
+        ctrl = agents.make(name, scenario="paper", weights=weights)
+        assert ctrl.problem.weights.head_on_lanes == expected
+        assert ctrl.problem.weights.side_room is not None
+    assert agents.make(name, scenario="paper",
+                       weights=MPCWeights(head_on_lanes=0.5)).problem.weights.head_on_lanes == 0.5
+    assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.head_on_lanes == 0.0
 
 
 def _pair_cost(shrink, gap, dist):
