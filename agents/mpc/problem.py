@@ -239,9 +239,10 @@ class MPCWeights:
     head_on_lanes: float | None = None
     """Fraction in [0, 1] of the lane shift of ``coordination="lanes"`` given under
     ``"priority"`` to the pairs whose leaders come towards each other and within the safety
-    distance of each other (:meth:`NMPCProblem._lane_offsets`): both references move to their
-    passing side, so the robot of right of way gives half the room too; 0 leaves the whole
-    deviation to the robot that gives way. ``None``: the controller's default
+    distance of each other where a third robot or an obstacle leaves no room to give way
+    (:meth:`NMPCProblem._lane_offsets`): both references move to their passing side, so the
+    robot of right of way gives half the room too; 0 leaves the whole deviation to the robot
+    that gives way. ``None``: the controller's default
     (:func:`resolve_defaults`: :data:`HEAD_ON_LANES` for MOPSO-NMPC, 0 for the others)."""
 
     def __post_init__(self) -> None:
@@ -1163,11 +1164,12 @@ class NMPCProblem:
         ref[..., 2] = np.where(speed > 0, vel[..., 0].T / safe, 1.0)  # heading of the velocity
         ref[..., 3] = np.where(speed > 0, vel[..., 1].T / safe, 0.0)
         if lanes:
-            ref[..., :2] += self._lane_offsets(ref, vel.transpose(1, 0, 2))
+            ref[..., :2] += self._lane_offsets(ref, vel.transpose(1, 0, 2), times=times)
         ref, speed = ref[:, :T], speed[:, :T]
         return (ref, speed) if with_speed else ref
 
-    def _lane_offsets(self, ref: np.ndarray, vel: np.ndarray) -> np.ndarray:
+    def _lane_offsets(self, ref: np.ndarray, vel: np.ndarray,
+                      times: np.ndarray | None = None) -> np.ndarray:
         """``(n, T, 2)`` shift of each reference to the side it keeps, across its direction.
 
         Robot ``i``'s reference moves ``lane = (safety_distance + proximity_buffer) / 2``
@@ -1183,12 +1185,17 @@ class NMPCProblem:
 
         Under ``coordination="priority"`` (with ``MPCWeights.head_on_lanes`` of the width) only
         the encounters whose leaders come within ``safety_distance`` of each other at their
-        closest approach shift: there the two references cannot both be tracked, and the robot
-        of right of way gives half the room instead of none.
+        closest approach, at a point where a third body leaves the robot that gives way no room
+        to step aside alone (:meth:`_crowded`), shift: there the robot of right of way gives
+        half the room instead of none. In the open (``paper``'s crossings) the robot that gives
+        way does the whole deviation, briefly, instead of both robots keeping a lane for the
+        whole ramp.
 
         Args:
             ref: ``(n, T, 4)`` the leaders' positions and directions.
             vel: ``(n, T, 2)`` their velocities.
+            times: ``(T,)`` the times of ``ref`` [s] (for the moving obstacles of
+                :meth:`_crowded`; needed under ``"priority"``).
         """
         w, sc = self.weights, self.scenario
         lane = 0.5 * (sc.safety_distance + w.proximity_buffer)
@@ -1218,8 +1225,9 @@ class NMPCProblem:
                 edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
                 for k0, k1 in zip(edges[::2], edges[1::2], strict=True):
                     kc = k0 + int(np.argmin(dist[k0:k1]))
-                    if close_only and dist[kc] >= sc.safety_distance:
-                        a[k0:k1] = 0.0  # the leaders pass clear of each other: priority
+                    if close_only and (dist[kc] >= sc.safety_distance
+                                       or not self._crowded(ref, i, j, kc, times[kc])):
+                        a[k0:k1] = 0.0  # clear of each other, or room to give way: priority
                         continue
                     sd = self.sides(ref[[i, j], kc, :2], vel[[i, j], kc])[0, 1]
                     pass_side[k0:k1] = sd
@@ -1230,6 +1238,30 @@ class NMPCProblem:
         if close_only:
             lane *= w.head_on_lanes
         return lane * (side * amount)[..., None] * right
+
+    def _crowded(self, ref: np.ndarray, i: int, j: int, k: int, t: float) -> bool:
+        """Whether a third body crowds the point where leaders ``i`` and ``j`` meet at step ``k``.
+
+        Crowded: another leader within ``2 d_soft`` of the midpoint of the two (a robot there
+        takes the side room the one giving way needs), or an obstacle's soft zone (the zone of
+        the obstacle term) within ``d_soft`` of it, ``d_soft = safety_distance +
+        proximity_buffer``. ``t``: the time of step ``k`` [s], for moving obstacles.
+        """
+        sc = self.scenario
+        d_soft = sc.safety_distance + self.weights.proximity_buffer
+        mid = 0.5 * (ref[i, k, :2] + ref[j, k, :2])
+        others = np.delete(ref[:, k, :2], [i, j], axis=0)
+        if len(others) and np.min(np.hypot(*(others - mid).T)) < 2.0 * d_soft:
+            return True
+        if not sc.obstacles:
+            return False
+        if self._motion.static:
+            cen = np.array([[o.x, o.y] for o in sc.obstacles])
+        else:
+            cen = self._motion.states(np.array([t]))[0][0]
+        zone = (np.array([o.radius for o in sc.obstacles]) + sc.robot.radius
+                + self.prm[K.P_R_OBS])
+        return bool(np.min(np.hypot(*(cen - mid).T) - zone) < d_soft)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objectives and hard violations of candidates.

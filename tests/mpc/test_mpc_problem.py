@@ -826,22 +826,37 @@ def test_pair_shrink_keeps_only_the_margin_the_references_leave():
     assert F == pytest.approx(w_prox * N * 0.05**2)
 
 
-def _head_on_refs(prob, lat):
-    """Two leaders 1 m/s towards each other on parallel lines ``lat`` apart, meeting at step 30."""
+def _head_on_refs(prob, lat, third=None):
+    """Two leaders 1 m/s towards each other on parallel lines ``lat`` apart, meeting at step 30
+    near the origin; ``third``: a third leader standing there, else none."""
     x = 0.1 * np.arange(60)
-    ref = np.zeros((2, 60, 4))
-    ref[0, :, 0], ref[0, :, 2] = -3.0 + x, 1.0
+    n = prob.scenario.n_robots
+    ref = np.zeros((n, 60, 4))
+    ref[:, :, 0], ref[:, :, 1], ref[:, :, 2] = 50.0, 50.0, 1.0  # far away
+    ref[0, :, 0], ref[0, :, 1] = -3.0 + x, 0.0
     ref[1, :, 0], ref[1, :, 1], ref[1, :, 2] = 3.0 - x, lat, -1.0
-    vel = np.zeros((2, 60, 2))
+    if third is not None:
+        ref[2, :, :2] = third
+    vel = np.zeros((n, 60, 2))
     vel[0, :, 0], vel[1, :, 0] = 1.0, -1.0
-    return prob._lane_offsets(ref, vel)
+    return prob._lane_offsets(ref, vel, times=0.1 * np.arange(60))
+
+
+def _lanes_scenario(n=2, obstacle_y=None):
+    sc = get_scenario("paper")
+    leaders = tuple(sc.leaders) + tuple(
+        dataclasses.replace(sc.leaders[0], cx=50.0 + k) for k in range(n - 2))
+    starts = tuple(sc.starts) + tuple((50.0 + k, 50.0, 0.0) for k in range(n - 2))
+    obst = () if obstacle_y is None else (Obstacle(x=0.0, y=obstacle_y, radius=0.1),)
+    return sc.replace(leaders=leaders, starts=starts, obstacles=obst)
 
 
 @pytest.mark.parametrize("frac", [0.5, 1.0])
-def test_head_on_lanes_shift_only_the_pairs_whose_leaders_meet(frac):
-    """Under "priority", leaders that meet within the safety distance shift apart by ``frac``
-    of the lanes' shift (both of them, as under "lanes"); leaders that pass wider do not."""
-    sc = get_scenario("paper")
+def test_head_on_lanes_shift_only_where_a_third_body_leaves_no_room(frac):
+    """Under "priority", leaders that meet within the safety distance next to an obstacle's
+    zone or a third leader shift apart by ``frac`` of the lanes' shift (both of them, as under
+    "lanes"); in the open, or where the leaders pass wider, they do not."""
+    sc = _lanes_scenario(obstacle_y=-0.45)  # the soft zone's edge 0.19 m from the meeting
     lanes = _head_on_refs(NMPCProblem(sc, [(0,), (1,)], coordination="lanes"), 0.1)
     prob = NMPCProblem(sc, [(0,), (1,)], coordination="priority",
                        weights=MPCWeights(head_on_lanes=frac))
@@ -849,6 +864,18 @@ def test_head_on_lanes_shift_only_the_pairs_whose_leaders_meet(frac):
     assert abs(lanes[0, 30, 1]) > 0.1 and np.sign(lanes[0, 30, 1]) == -1  # to the right
     wide = sc.safety_distance + 0.02
     assert np.all(_head_on_refs(prob, wide) == 0.0)
+    # the obstacle farther away: room to give way, no shift
+    far = NMPCProblem(_lanes_scenario(obstacle_y=-0.9), [(0,), (1,)], coordination="priority",
+                      weights=MPCWeights(head_on_lanes=frac))
+    assert np.all(_head_on_refs(far, 0.1) == 0.0)
+    # a third leader 0.5 m beside the meeting point (within twice the soft distance) crowds it
+    sc3 = _lanes_scenario(n=3)
+    prob3 = NMPCProblem(sc3, [(0,), (1,), (2,)], coordination="priority",
+                        weights=MPCWeights(head_on_lanes=frac))
+    assert np.all(_head_on_refs(prob3, 0.1) == 0.0)  # the third leader far away
+    near = _head_on_refs(prob3, 0.1, third=(0.0, -0.5))
+    assert abs(near[0, 30, 1]) == pytest.approx(frac * abs(lanes[0, 30, 1]))
+    assert np.all(_head_on_refs(prob3, 0.1, third=(0.0, -0.9)) == 0.0)
     # off by default, and then the priority references are the leaders'
     t = sc.dt * np.arange(1, 200)
     ph = np.array([lead.phase for lead in sc.leaders])
