@@ -17,10 +17,11 @@ only falls further behind there, and one centralized solve re-plans both robots 
 order turns, so the other one steps aside instead. Elsewhere the order of a head-on pair holds:
 a give-way detour in the open (``paper``'s crossing) reaches running errors of 0.2-0.4 m, and
 swapping there made both robots back off.
-Where the two leaders of a head-on pair themselves meet within the safety distance, both
-references move half a lane to their passing side (``MPCWeights.head_on_lanes``, default
-:data:`~agents.mpc.problem.HEAD_ON_LANES`), so the robot of right of way leaves half the room
-instead of the yielding robot doing the whole deviation.
+Where the two leaders of a head-on pair themselves meet within the safety distance, next to a
+third robot or an obstacle, both references move half a lane to their passing side
+(``MPCWeights.head_on_lanes``, default :data:`~agents.mpc.problem.HEAD_ON_LANES`), so the robot
+of right of way leaves half the room instead of the yielding robot doing the whole deviation
+where it has no room for it.
 
 Decision rules (``decision=``):
 
@@ -129,7 +130,8 @@ class MOPSONMPC(MPCController):
             ``side_room`` of ``None`` stays off: the pinned head-on swap, ``_head_on_free``,
             acts in the same encounters; a ``head_on_lanes`` of ``None`` becomes
             :data:`~agents.mpc.problem.HEAD_ON_LANES`: both robots of a head-on pair whose
-            leaders meet within the safety distance shift to their passing side).
+            leaders meet within the safety distance at a crowded point shift to their
+            passing side).
         decision: decision rule, one of :data:`DECISIONS`.
         decision_tolerance: score band of the ``"stable"`` compromise (normalised objectives).
         coordination: ``"priority"``, ``"lanes"``, ``"right-hand"`` or ``"symmetric"`` (see the

@@ -30,8 +30,8 @@ prediction (the candidate's own if ``j`` is controlled by the same sub-problem, 
 prediction) and ``d_soft,k = d_safe + m_prox`` (less up to ``m_prox`` where the two references
 are closer than that, ``MPCWeights.pair_shrink``). The hard limits -- obstacle contact radius
 plus the scenario's ``obstacle_margin`` and the robots' ``safety_distance`` -- are returned
-separately as violations ``G`` [m summed
-over the horizon], for feasibility-first optimizers; single-objective solvers add ``hard * G``.
+separately as violations ``G`` [m summed over the horizon], for feasibility-first optimizers;
+single-objective solvers add ``hard * G``.
 
 The heading term is not in the paper's position-only cost: without it the heading is free
 wherever the position error is small, and on the slow ``paper`` scenario the optimizer let the
