@@ -39,7 +39,7 @@ from harness.args import (
 from harness.evaluation import evaluate
 from harness.storage import OutputError, OutputFolder
 from harness.sweep import BACKENDS, Interrupted, import_ray, interrupts
-from robotenv.scenario import Scenario, get_scenario, preset_names
+from robotenv.scenario import MAX_MAGNITUDE, Scenario, get_scenario, preset_names
 
 __all__ = [
     "MAX_EPISODES",
@@ -213,8 +213,11 @@ class _Plan:
     """One-line warnings to show."""
 
 
-def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
-    """Check every argument before anything runs; exit 2 with one line on the first bad one."""
+def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True) -> _Plan:
+    """Check every argument before anything runs; exit 2 with one line on the first bad one.
+
+    ``single``: a run on the one scenario (not a suite or sweep): every agent is built on it.
+    """
     import agents
 
     names = agents.available()
@@ -239,8 +242,9 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
         parser.error(f"--settling-time must be a number >= 0, got {args.settling_time}")
     for k in ("start_noise", "heading_noise", "phase_noise"):
         v = getattr(args, k)
-        if not (math.isfinite(v) and v >= 0):
-            parser.error(f"--{k.replace('_', '-')} must be a number >= 0, got {v}")
+        if not (math.isfinite(v) and 0 <= v <= MAX_MAGNITUDE):
+            parser.error(f"--{k.replace('_', '-')} must be a number >= 0 (at most "
+                         f"{MAX_MAGNITUDE:g}), got {v}")
     if args.backend == "ray":
         try:
             import_ray()
@@ -313,9 +317,10 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
             inspect.signature(cls).bind(sc, **opts)
         except TypeError as exc:
             parser.error(f"agent {name!r}: bad options {sorted(opts)}: {exc}")
-        if (use_all and name not in explicit) or opts or name not in names:
+        if single or (use_all and name not in explicit) or opts or name not in names:
             # build it once now: 'all' means every agent that can be built here, a --model
-            # must load, a variant must be known, before the first episode
+            # must load, a variant must be known, and an agent must accept the scenario
+            # (mopso needs two robots) before the first episode
             try:
                 agents.make(name, sc, **opts)
             except Exception as exc:  # noqa: BLE001
@@ -323,6 +328,8 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
                 if use_all and name not in explicit:
                     skipped[name] = f"cannot be built: {why}"
                     continue
+                if isinstance(exc, ValueError) and "model" not in opts:
+                    _fail(f"agent {name!r} cannot run on scenario {sc.name!r}: {exc}")
                 what = f"--model {opts['model']!r}" if "model" in opts else "it"
                 _fail(f"agent {name!r}: {what} cannot be loaded: {why}")
         chosen.append(name)
@@ -330,11 +337,11 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser) -> _Plan:
             options[name] = opts
     if not chosen:
         parser.error(f"no agent can run; skipped: {skipped}")
-    out = Path(args.out) if args.out else Path("results") / datetime.now().strftime(
+    out = args.out if args.out is not None else Path("results") / datetime.now().strftime(
         "%Y%m%d-%H%M%S"
     )
     try:
-        folder = OutputFolder(out)
+        folder = OutputFolder(out)  # an empty --out is refused there, not the default
     except OutputError as exc:
         _fail(str(exc))
     return _Plan(chosen, options, skipped, sc, seeds, folder, warnings)
@@ -346,8 +353,12 @@ def _run(argv: list[str], prog: str | None) -> int:
     from harness import suite_cli
 
     suite = suite_cli.plan(args, parser)  # before _plan makes the output folder
-    plan = _plan(args, parser)
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
+    plan = _plan(args, parser, single=not suite.is_suite)
+
+    def say(*a: Any) -> None:  # --quiet keeps the warnings (damaged or unreadable files)
+        if not args.quiet or str(a[0] if a else "").startswith("warning:"):
+            print(*a, file=sys.stderr)
+
     for w in plan.warnings:
         print(w, file=sys.stderr)
     for name, why in plan.skipped.items():

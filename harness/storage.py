@@ -223,8 +223,14 @@ def key_id(key: Mapping[str, Any]) -> str:
 
 def check_output_dir(out: str | Path) -> Path:
     """Create ``out`` if needed and prove it is a writable folder; :class:`OutputError` if not."""
+    if not str(out).strip():  # Path("") is the current folder: an empty variable, surely
+        raise OutputError(f"--out {str(out)!r} is empty; give a folder path")
     p = Path(out)
-    if p.exists() and not p.is_dir():
+    try:
+        is_file = p.exists() and not p.is_dir()
+    except OSError as exc:  # e.g. a name longer than the file system allows
+        raise OutputError(f"--out {str(p)!r} cannot be used: {exc.strerror or exc}") from None
+    if is_file:
         raise OutputError(f"--out {str(p)!r} is a file, not a folder; give a folder path")
     try:
         p.mkdir(parents=True, exist_ok=True)
@@ -450,6 +456,22 @@ class OutputFolder:
     def load_episode(self, stored: StoredEpisode) -> Episode:
         """The recorded episode of a finished record."""
         return Episode.from_npz(self._target(stored.trajectory))
+
+    def check_episode(self, stored: StoredEpisode) -> str | None:
+        """Why a finished record's trajectory cannot be reused, or None if it can.
+
+        It must load completely (every member read, so a damaged byte inside a still valid
+        zip archive is found, not only a truncated file) and be the episode of its key.
+        """
+        try:
+            ep = self.load_episode(stored)
+        except Exception as exc:  # noqa: BLE001 - any damage: the episode is run again
+            return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        k = stored.key
+        if (ep.agent, ep.seed, ep.n_steps) != (k.get("agent"), k.get("seed"), k.get("steps")):
+            return (f"it holds agent {ep.agent!r}, seed {ep.seed}, {ep.n_steps} steps, not "
+                    f"those of its record")
+        return None
 
     # --- staging and summary outputs -----------------------------------------------------
     def _clean_stale_staging(self) -> list[str]:

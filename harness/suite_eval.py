@@ -27,7 +27,7 @@ from harness.criteria import DEFAULT_CRITERIA, SuccessCriteria
 from harness.evaluation import SUITE_OUTPUTS, RunCounts, run_tasks
 from harness.runner import EpisodeTask
 from harness.storage import OutputFolder, check_free, key_id, safe_name
-from robotenv.scenario import Disturbances, FieldError, Scenario
+from robotenv.scenario import MAX_MAGNITUDE, Disturbances, FieldError, Scenario
 
 __all__ = [
     "NOISE_OPTIONS",
@@ -73,8 +73,9 @@ def reset_option_value(name: str, text: str | float) -> float | int:
         kind = "an integer" if name == "delay_steps" else "a number"
         raise ValueError(f"{name}={text!r}: expected {kind}") from None
     if name in NOISE_OPTIONS.values():
-        if not math.isfinite(value) or value < 0:
-            raise ValueError(f"{name}={text!r}: must be a finite number >= 0")
+        if not math.isfinite(value) or not 0 <= value <= MAX_MAGNITUDE:
+            raise ValueError(f"{name}={text!r}: must be a finite number >= 0 (at most "
+                             f"{MAX_MAGNITUDE:g})")
         return value
     try:
         Disturbances(**{name: value})
@@ -249,19 +250,22 @@ def evaluate_suite(
         if s is None:
             continue  # not run (interrupted or fail-fast)
         robots, obstacles = counts.get(task.scenario.name, (None, None))
+        ep, error = None, s.error
         if s.ok:
             try:
                 ep = folder.load_episode(s)
             except Exception as exc:  # noqa: BLE001 - damaged outside the tool: say so, go on
-                say(f"warning: {s.trajectory} is unreadable ({type(exc).__name__}: {exc}); "
-                    "left out of the report")
-                continue
+                why = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+                say(f"warning: {s.trajectory} is unreadable ({why}); reported as failed "
+                    "(--resume runs it again)")
+                error = f"stored trajectory {s.trajectory} is unreadable ({why})"
+        if ep is not None:
             rec = sr.episode_record(ep, level=level, criteria=criteria,
                                     settling_time=settling_time)
             rec["agent"] = task.agent  # as given (with any :variant), like the key
         else:
             rec = sr.failure_record(scenario=task.scenario.name, agent=task.agent,
-                                    seed=task.seed, error=s.error, level=level, robots=robots,
+                                    seed=task.seed, error=error, level=level, robots=robots,
                                     obstacles=obstacles)
             failures.append(rec)
         records.append(rec)

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 import uuid
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -503,3 +504,77 @@ def test_resume_does_not_reuse_episodes_of_other_code(tmp_path, monkeypatch):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == [0] and summary["episodes"] == 1
     assert summary["other_episodes"] == 1
+
+
+def test_damaged_trajectories_are_run_again_on_resume(tmp_path, capsys):
+    """A stored .npz that is truncated, damaged inside a still valid zip, or another episode's
+    file is found on --resume and run again (the damaged zip used to be reused, then left out
+    of the summary with a warning that --quiet hid)."""
+    out = tmp_path / "out"
+    assert main(BASE + ["--seeds", "0-3", "--out", str(out)]) == 0
+    traj = {s: next((out / "trajectories").glob(f"tracker_seed{s}_*.npz")) for s in range(4)}
+    good = {s: Episode.from_npz(p).poses for s, p in traj.items()}
+    data = bytearray(traj[1].read_bytes())
+    mid = len(data) // 2
+    data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+    traj[1].write_bytes(bytes(data))  # a CRC error inside the archive
+    assert zipfile.is_zipfile(traj[1])
+    traj[2].write_bytes(traj[2].read_bytes()[: mid // 2])  # truncated
+    traj[3].write_bytes(traj[0].read_bytes())  # a readable episode of another seed
+    capsys.readouterr()
+    assert main(BASE + ["--seeds", "0-3", "--out", str(out), "--resume"]) == 0
+    err = capsys.readouterr().err
+    for s in (1, 2, 3):
+        assert f"warning: {traj[s].relative_to(out)} is damaged" in err
+        assert "running its episode again" in err
+    assert "seed 0, " in err  # the swapped file is named by what it holds
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 4
+    for s, p in traj.items():
+        np.testing.assert_array_equal(Episode.from_npz(p).poses, good[s])
+    assert_clean(out)
+
+
+def test_failing_episode_in_a_suite_sweep_keeps_the_others(boom_agent, tmp_path, capsys):
+    """An agent raising in one episode of a suite sweep: the other episodes are reported, the
+    failure is listed, exit 1; a resume runs only the failed episode again."""
+    out = tmp_path / "out"
+    argv = ["--agent", "boom", "--suite", "v1:train:0", "--sweep",
+            "obs_noise=0,0.01", "--seeds", "0-1", "--steps", "5", "--quiet", "--no-figures",
+            "--out", str(out)]
+    assert main(argv) == 1
+    recs = finished(out)
+    assert sorted(r["status"] for r in recs.values()) == ["failed"] * 2 + ["ok"] * 2
+    md = (out / "suite.md").read_text()
+    assert "injected controller failure" in md
+    rows = list(csv.DictReader((out / "suite_episodes.csv").open()))
+    assert len(rows) == 4 and sum(r["status"] == "ok" for r in rows) == 2
+    kept = {p.name: p.read_bytes() for p in (out / "trajectories").glob("*.npz")}
+    assert len(kept) == 2
+    assert main(argv + ["--resume"]) == 1  # the ok ones reused: their files (and times) kept
+    assert {p.name: p.read_bytes() for p in (out / "trajectories").glob("*.npz")} == kept
+    assert len(finished(out)) == 4
+    assert_clean(out)
+
+
+def test_unreadable_episode_of_an_earlier_run_is_listed_as_failed(tmp_path, capsys):
+    """The summary of a later run in the same folder covers a damaged earlier episode: it is
+    listed with the failed ones and warned about under --quiet (it used to vanish)."""
+    out = tmp_path / "out"
+    assert main(BASE + ["--seeds", "0-1", "--out", str(out)]) == 0
+    (p,) = (out / "trajectories").glob("tracker_seed1_*.npz")
+    data = bytearray(p.read_bytes())
+    mid = len(data) // 2
+    data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+    p.write_bytes(bytes(data))
+    capsys.readouterr()
+    assert main(BASE + ["--seeds", "2", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {p.relative_to(out)} is unreadable" in err and "--resume" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 2 and summary["seeds"] == [0, 1, 2]
+    md = (out / "summary.md").read_text()
+    assert f"`tracker` seed 1: stored trajectory {p.relative_to(out)} is unreadable" in md
+    assert main(BASE + ["--seeds", "0-2", "--out", str(out), "--resume"]) == 0
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 3
+    assert_clean(out)
