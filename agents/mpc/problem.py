@@ -19,7 +19,7 @@ after step ``k``, ``r_k`` its own leader's reference at ``t + k dt`` and ``u_k``
         + w_head g(e_0) sum_{k=1}^{N} (1 - cos(theta_k - psi_k))           heading
         + sum_{k=0}^{N-1} r |u_k|^2 + r_d |u_k - u_{k-1}|^2                 effort, rate
         + w_obs  sum_k sum_m max(0, R_m + m_obs - |p_k - o_m,k|)^2        obstacle intrusion
-        + w_prox sum_k sum_j max(0, d_safe + m_prox - |p_k - p^j_k|)^2    robot proximity
+        + w_prox sum_k sum_j max(0, d_soft,k - |p_k - p^j_k|)^2           robot proximity
         + w_side sum_k sum_j rhr(p_k, psi_k, p^j_k, psi^j_k)              right-hand rule
 
 with ``psi_k`` the leader's direction of motion, ``o_m,k`` obstacle ``m``'s centre at
@@ -27,9 +27,11 @@ with ``psi_k`` the leader's direction of motion, ``o_m,k`` obstacle ``m``'s cent
 :meth:`NMPCProblem.obstacles_at`), ``R_m`` the contact radius (obstacle radius + robot
 radius), ``u_{-1}`` the wheels applied in the last env step and ``p^j_k`` robot ``j``'s
 prediction (the candidate's own if ``j`` is controlled by the same sub-problem, else the fixed
-prediction). The hard limits -- obstacle contact radius plus the scenario's ``obstacle_margin``
-and the robots' ``safety_distance`` -- are returned separately as violations ``G`` [m summed
-over the horizon], for feasibility-first optimizers; single-objective solvers add ``hard * G``.
+prediction) and ``d_soft,k = d_safe + m_prox`` (less up to ``m_prox`` where the two references
+are closer than that, ``MPCWeights.pair_shrink``). The hard limits -- obstacle contact radius
+plus the scenario's ``obstacle_margin`` and the robots' ``safety_distance`` -- are returned
+separately as violations ``G`` [m summed over the horizon], for feasibility-first optimizers;
+single-objective solvers add ``hard * G``.
 
 The heading term is not in the paper's position-only cost: without it the heading is free
 wherever the position error is small, and on the slow ``paper`` scenario the optimizer let the
@@ -123,8 +125,9 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights", "NMPCProblem", "avoidance",
-           "check_coordination", "make_blocks", "resolve_side_room"]
+__all__ = ["COORDINATIONS", "HEAD_ON_LANES", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights",
+           "NMPCProblem", "avoidance", "check_coordination", "make_blocks", "resolve_defaults",
+           "resolve_side_room"]
 
 LANE_FADE_BEHIND = 0.5
 """Fraction of the lane's ramp range kept once the other leader is behind (the lane ends sooner
@@ -145,6 +148,9 @@ dt = 0.1 s: a leader at 0.01 m/s crosses a zone of 0.5 m in 50 s)."""
 SIDE_TIE = 0.05
 """Miss distance [m] within which two robots pass each other on the conventional side (keep
 right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
+
+_CONTROLLER_DEFAULTS = ("side_room", "head_on_lanes")
+"""The :class:`MPCWeights` fields whose ``None`` means the controller's own value."""
 
 LANE_LOOKAHEAD = 128
 """Steps beyond the reference table over which an encounter's passing side is looked up, so
@@ -224,22 +230,38 @@ class MPCWeights:
     instead of moving round at an even pace; near the centre, where that angle swings, the arc
     keeps the even pace. 0 (the default) keeps the even pace everywhere; 0.5 s is measured
     in ``docs/variants.md``."""
+    pair_shrink: float = 0.0
+    """Fraction in [0, 1] of the buffer beyond the safety distance that a pair's soft distance
+    gives up where the two robots' references are themselves closer than the soft distance:
+    at step ``k`` the soft distance is ``d_soft - pair_shrink * clip(d_soft - g_k, 0,
+    proximity_buffer)`` with ``g_k`` the references' separation, so two robots are not held
+    apart by more than the margin their references leave; 0 keeps ``d_soft`` always."""
+    head_on_lanes: float | None = None
+    """Fraction in [0, 1] of the lane shift of ``coordination="lanes"`` given under
+    ``"priority"`` to the pairs whose leaders come towards each other and within the safety
+    distance of each other where a third robot or an obstacle leaves no room to give way
+    (:meth:`NMPCProblem._lane_offsets`): both references move to their passing side, so the
+    robot of right of way gives half the room too; 0 leaves the whole deviation to the robot
+    that gives way. ``None``: the controller's default
+    (:func:`resolve_defaults`: :data:`HEAD_ON_LANES` for MOPSO-NMPC, 0 for the others)."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name == "side_room":
+            if v is None and f.name in _CONTROLLER_DEFAULTS:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                also = " or None" if f.name == "side_room" else ""
+                also = " or None" if f.name in _CONTROLLER_DEFAULTS else ""
                 raise ValueError(f"MPCWeights.{f.name} must be a finite number{also}, got {v!r}")
             if v < 0:
                 raise ValueError(f"MPCWeights.{f.name} must be >= 0, got {v!r}")
         for name in ("right_hand_range", "yield_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.detour > 1:
-            raise ValueError(f"MPCWeights.detour must be in [0, 1], got {self.detour!r}")
+        for name in ("detour", "pair_shrink", "head_on_lanes"):
+            if getattr(self, name) is not None and getattr(self, name) > 1:
+                raise ValueError(
+                    f"MPCWeights.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.hug_buffer > self.obstacle_buffer:
             raise ValueError(
                 f"MPCWeights.hug_buffer must be in [0, obstacle_buffer={self.obstacle_buffer}], "
@@ -249,7 +271,7 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, side_room=0.0)
+                           arc_follow=0.0, side_room=0.0, head_on_lanes=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -259,14 +281,30 @@ zone; MOPSO-NMPC leaves it off, its pinned head-on swap acts in the same encount
 (``docs/robustness.md``, fourth pass)."""
 
 
-def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
-    """``weights`` (default :class:`MPCWeights`) with ``side_room=None`` replaced by ``default``."""
+HEAD_ON_LANES = 1.0
+"""MOPSO-NMPC's ``MPCWeights.head_on_lanes``; the other controllers leave it off
+(``docs/robustness.md``, seventh session, ``pair``)."""
+
+
+def resolve_defaults(weights: MPCWeights | None, *, side_room: float,
+                     head_on_lanes: float) -> MPCWeights:
+    """``weights`` (default :class:`MPCWeights`) with the controller's values for ``None``.
+
+    The fields that each controller sets for itself (``side_room``, ``head_on_lanes``) are
+    ``None`` in :class:`MPCWeights` unless given, so weights passed to one controller do not
+    turn on another's rule.
+    """
     weights = MPCWeights() if weights is None else weights
     if not isinstance(weights, MPCWeights):
         raise ValueError(f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}")
-    if weights.side_room is None:
-        weights = dataclasses.replace(weights, side_room=default)
-    return weights
+    given = {"side_room": side_room, "head_on_lanes": head_on_lanes}
+    fill = {k: v for k, v in given.items() if getattr(weights, k) is None}
+    return dataclasses.replace(weights, **fill) if fill else weights
+
+
+def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
+    """``weights`` with ``side_room=None`` replaced by ``default`` (``head_on_lanes``: 0)."""
+    return resolve_defaults(weights, side_room=default, head_on_lanes=0.0)
 
 
 COORDINATIONS = ("priority", "right-hand", "lanes", "symmetric")
@@ -582,6 +620,7 @@ class NMPCProblem:
         p[K.P_W_HEAD] = w.heading
         p[K.P_HEAD_LOOK] = w.heading_lookahead
         p[K.P_HEAD_GATE] = w.heading_gate
+        p[K.P_PAIR_SHRINK] = w.pair_shrink
         return p
 
     def set_priority(self, priority: Sequence[float]) -> None:
@@ -1110,7 +1149,8 @@ class NMPCProblem:
         self, times: np.ndarray, phases: np.ndarray, *, with_speed: bool = False
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """``(n, T, 4)`` references at ``times`` (and ``(n, T)`` speeds with ``with_speed``)."""
-        lanes = self.coordination == "lanes"
+        lanes = self.coordination == "lanes" or (
+            self.coordination == "priority" and self.weights.head_on_lanes > 0)
         T = len(times)
         if lanes and T > 1:  # look further ahead for the passing side of each encounter
             step = times[-1] - times[-2]
@@ -1124,11 +1164,12 @@ class NMPCProblem:
         ref[..., 2] = np.where(speed > 0, vel[..., 0].T / safe, 1.0)  # heading of the velocity
         ref[..., 3] = np.where(speed > 0, vel[..., 1].T / safe, 0.0)
         if lanes:
-            ref[..., :2] += self._lane_offsets(ref, vel.transpose(1, 0, 2))
+            ref[..., :2] += self._lane_offsets(ref, vel.transpose(1, 0, 2), times=times)
         ref, speed = ref[:, :T], speed[:, :T]
         return (ref, speed) if with_speed else ref
 
-    def _lane_offsets(self, ref: np.ndarray, vel: np.ndarray) -> np.ndarray:
+    def _lane_offsets(self, ref: np.ndarray, vel: np.ndarray,
+                      times: np.ndarray | None = None) -> np.ndarray:
         """``(n, T, 2)`` shift of each reference to the side it keeps, across its direction.
 
         Robot ``i``'s reference moves ``lane = (safety_distance + proximity_buffer) / 2``
@@ -1142,13 +1183,24 @@ class NMPCProblem:
         wins. The shift depends on the leaders only (known in advance), so unlike a penalty on
         the robots' relative position it puts no barrier in the robots' way.
 
+        Under ``coordination="priority"`` (with ``MPCWeights.head_on_lanes`` of the width) only
+        the encounters whose leaders come within ``safety_distance`` of each other at their
+        closest approach, at a point where a third body leaves the robot that gives way no room
+        to step aside alone (:meth:`_crowded`), shift: there the robot of right of way gives
+        half the room instead of none. In the open (``paper``'s crossings) the robot that gives
+        way does the whole deviation, briefly, instead of both robots keeping a lane for the
+        whole ramp.
+
         Args:
             ref: ``(n, T, 4)`` the leaders' positions and directions.
             vel: ``(n, T, 2)`` their velocities.
+            times: ``(T,)`` the times of ``ref`` [s] (for the moving obstacles of
+                :meth:`_crowded`; needed under ``"priority"``).
         """
         w, sc = self.weights, self.scenario
         lane = 0.5 * (sc.safety_distance + w.proximity_buffer)
         r_in, r_out = 2.0 * lane, 2.0 * lane + w.right_hand_range
+        close_only = self.coordination != "lanes"  # "priority" with head_on_lanes
         n = ref.shape[0]
         amount = np.zeros(ref.shape[:2])
         side = np.ones(ref.shape[:2])
@@ -1173,13 +1225,43 @@ class NMPCProblem:
                 edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
                 for k0, k1 in zip(edges[::2], edges[1::2], strict=True):
                     kc = k0 + int(np.argmin(dist[k0:k1]))
+                    if close_only and (dist[kc] >= sc.safety_distance
+                                       or not self._crowded(ref, i, j, kc, times[kc])):
+                        a[k0:k1] = 0.0  # clear of each other, or room to give way: priority
+                        continue
                     sd = self.sides(ref[[i, j], kc, :2], vel[[i, j], kc])[0, 1]
                     pass_side[k0:k1] = sd
                 take = a > amount[i]
                 amount[i] = np.where(take, a, amount[i])
                 side[i] = np.where(take, pass_side, side[i])
         right = np.stack([ref[..., 3], -ref[..., 2]], axis=-1)  # direction turned by -90 deg
+        if close_only:
+            lane *= w.head_on_lanes
         return lane * (side * amount)[..., None] * right
+
+    def _crowded(self, ref: np.ndarray, i: int, j: int, k: int, t: float) -> bool:
+        """Whether a third body crowds the point where leaders ``i`` and ``j`` meet at step ``k``.
+
+        Crowded: another leader within ``2 d_soft`` of the midpoint of the two (a robot there
+        takes the side room the one giving way needs), or an obstacle's soft zone (the zone of
+        the obstacle term) within ``d_soft`` of it, ``d_soft = safety_distance +
+        proximity_buffer``. ``t``: the time of step ``k`` [s], for moving obstacles.
+        """
+        sc = self.scenario
+        d_soft = sc.safety_distance + self.weights.proximity_buffer
+        mid = 0.5 * (ref[i, k, :2] + ref[j, k, :2])
+        others = np.delete(ref[:, k, :2], [i, j], axis=0)
+        if len(others) and np.min(np.hypot(*(others - mid).T)) < 2.0 * d_soft:
+            return True
+        if not sc.obstacles:
+            return False
+        if self._motion.static:
+            cen = np.array([[o.x, o.y] for o in sc.obstacles])
+        else:
+            cen = self._motion.states(np.array([t]))[0][0]
+        zone = (np.array([o.radius for o in sc.obstacles]) + sc.robot.radius
+                + self.prm[K.P_R_OBS])
+        return bool(np.min(np.hypot(*(cen - mid).T) - zone) < d_soft)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objectives and hard violations of candidates.

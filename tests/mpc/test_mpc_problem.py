@@ -754,3 +754,132 @@ def test_room_sides_off_and_with_an_obstacle():
     prob.ref_speed[:] = 0.2
     prob.set_sides(prob.x0[:, :2])
     assert prob.pair[0, 1, 2] == -1.0
+
+
+# --- pair_shrink and head_on_lanes ------------------------------------------------------------
+@pytest.mark.parametrize("name", ["pair_shrink", "head_on_lanes"])
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan"), "0.5", True])
+def test_pair_options_bad_values_name_the_field(name, bad):
+    with pytest.raises(ValueError, match=f"MPCWeights.{name}"):
+        MPCWeights(**{name: bad})
+    if name == "pair_shrink":
+        with pytest.raises(ValueError, match="MPCWeights.pair_shrink must be a finite number,"):
+            MPCWeights(pair_shrink=None)
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [("mopso", 1.0), ("pso", 0.0), ("ipopt", 0.0), ("ws", 0.0), ("ipopt-central", 0.0),
+     ("pso:paper", 0.0), ("mopso:paper", 0.0), ("ws:paper", 0.0)],
+)
+def test_head_on_lanes_none_takes_each_controllers_default(name, expected):
+    """``head_on_lanes=None`` resolves per controller (MOPSO-NMPC: HEAD_ON_LANES), also in
+    weights a user passes; a number is kept; a bare problem leaves it off."""
+    import agents
+    from agents.mpc.problem import HEAD_ON_LANES
+
+    assert HEAD_ON_LANES == 1.0
+    for weights in (None, MPCWeights(tracking=2.0)):
+        ctrl = agents.make(name, scenario="paper", weights=weights)
+        assert ctrl.problem.weights.head_on_lanes == expected
+        assert ctrl.problem.weights.side_room is not None
+    assert agents.make(name, scenario="paper",
+                       weights=MPCWeights(head_on_lanes=0.5)).problem.weights.head_on_lanes == 0.5
+    assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.head_on_lanes == 0.0
+
+
+def _pair_cost(shrink, gap, dist):
+    """Robot 0's proximity cost against robot 1 standing ``dist`` away, references ``gap`` apart."""
+    sc = get_scenario("paper").replace(obstacles=())
+    w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0,
+                   pair_shrink=shrink)
+    prob = NMPCProblem(sc, [(0,)], weights=w, coordination="symmetric")
+    prob.update(_world(sc, [(0.0, 0.0, 0.0), (dist, 0.0, math.pi)]))
+    prob.ref[0, :, :] = [0.0, 0.0, 1.0, 0.0]
+    prob.ref[1, :, :] = [gap, 0.0, 1.0, 0.0]
+    prob.fixed = np.tile([dist, 0.0], (2, 10, 1))
+    F, G = prob.evaluate(np.zeros((1, 1, prob.n_dims)))  # robot 0 stands still
+    return float(F[0, 0, 0]), float(G[0, 0, 0])
+
+
+def test_pair_shrink_keeps_only_the_margin_the_references_leave():
+    sc = get_scenario("paper")
+    d_soft = sc.safety_distance + MPCWeights().proximity_buffer
+    w_prox, N = MPCWeights().proximity, 10
+    dist = sc.safety_distance + 0.01  # inside the soft zone, outside the hard one
+    full = w_prox * N * (d_soft - dist) ** 2
+    # references far apart: the soft distance holds whatever the option
+    for shrink in (0.0, 0.5, 1.0):
+        assert _pair_cost(shrink, 1.0, dist)[0] == pytest.approx(full, rel=1e-9)
+    # references closer than the safety distance: the whole buffer goes, half of it at 0.5
+    assert _pair_cost(0.0, 0.2, dist)[0] == pytest.approx(full, rel=1e-9)
+    assert _pair_cost(1.0, 0.2, dist)[0] == 0.0
+    half = d_soft - 0.5 * (d_soft - sc.safety_distance)
+    assert _pair_cost(0.5, 0.2, dist)[0] == pytest.approx(w_prox * N * (half - dist) ** 2)
+    # references between the two distances: the soft distance shrinks to their separation
+    gap = sc.safety_distance + 0.03
+    assert _pair_cost(1.0, gap, dist)[0] == pytest.approx(w_prox * N * (gap - dist) ** 2)
+    # the soft distance never goes below the hard one, which never shrinks
+    inside = sc.safety_distance - 0.05
+    F, G = _pair_cost(1.0, 0.2, inside)
+    assert G == pytest.approx(N * 0.05)
+    assert F == pytest.approx(w_prox * N * 0.05**2)
+
+
+def _head_on_refs(prob, lat, third=None):
+    """Two leaders 1 m/s towards each other on parallel lines ``lat`` apart, meeting at step 30
+    near the origin; ``third``: a third leader standing there, else none."""
+    x = 0.1 * np.arange(60)
+    n = prob.scenario.n_robots
+    ref = np.zeros((n, 60, 4))
+    ref[:, :, 0], ref[:, :, 1], ref[:, :, 2] = 50.0, 50.0, 1.0  # far away
+    ref[0, :, 0], ref[0, :, 1] = -3.0 + x, 0.0
+    ref[1, :, 0], ref[1, :, 1], ref[1, :, 2] = 3.0 - x, lat, -1.0
+    if third is not None:
+        ref[2, :, :2] = third
+    vel = np.zeros((n, 60, 2))
+    vel[0, :, 0], vel[1, :, 0] = 1.0, -1.0
+    return prob._lane_offsets(ref, vel, times=0.1 * np.arange(60))
+
+
+def _lanes_scenario(n=2, obstacle_y=None):
+    sc = get_scenario("paper")
+    leaders = tuple(sc.leaders) + tuple(
+        dataclasses.replace(sc.leaders[0], cx=50.0 + k) for k in range(n - 2))
+    starts = tuple(sc.starts) + tuple((50.0 + k, 50.0, 0.0) for k in range(n - 2))
+    obst = () if obstacle_y is None else (Obstacle(x=0.0, y=obstacle_y, radius=0.1),)
+    return sc.replace(leaders=leaders, starts=starts, obstacles=obst)
+
+
+@pytest.mark.parametrize("frac", [0.5, 1.0])
+def test_head_on_lanes_shift_only_where_a_third_body_leaves_no_room(frac):
+    """Under "priority", leaders that meet within the safety distance next to an obstacle's
+    zone or a third leader shift apart by ``frac`` of the lanes' shift (both of them, as under
+    "lanes"); in the open, or where the leaders pass wider, they do not."""
+    sc = _lanes_scenario(obstacle_y=-0.45)  # the soft zone's edge 0.19 m from the meeting
+    lanes = _head_on_refs(NMPCProblem(sc, [(0,), (1,)], coordination="lanes"), 0.1)
+    prob = NMPCProblem(sc, [(0,), (1,)], coordination="priority",
+                       weights=MPCWeights(head_on_lanes=frac))
+    np.testing.assert_allclose(_head_on_refs(prob, 0.1), frac * lanes, rtol=1e-12)
+    assert abs(lanes[0, 30, 1]) > 0.1 and np.sign(lanes[0, 30, 1]) == -1  # to the right
+    wide = sc.safety_distance + 0.02
+    assert np.all(_head_on_refs(prob, wide) == 0.0)
+    # the obstacle farther away: room to give way, no shift
+    far = NMPCProblem(_lanes_scenario(obstacle_y=-0.9), [(0,), (1,)], coordination="priority",
+                      weights=MPCWeights(head_on_lanes=frac))
+    assert np.all(_head_on_refs(far, 0.1) == 0.0)
+    # a third leader 0.5 m beside the meeting point (within twice the soft distance) crowds it
+    sc3 = _lanes_scenario(n=3)
+    prob3 = NMPCProblem(sc3, [(0,), (1,), (2,)], coordination="priority",
+                        weights=MPCWeights(head_on_lanes=frac))
+    assert np.all(_head_on_refs(prob3, 0.1) == 0.0)  # the third leader far away
+    near = _head_on_refs(prob3, 0.1, third=(0.0, -0.5))
+    assert abs(near[0, 30, 1]) == pytest.approx(frac * abs(lanes[0, 30, 1]))
+    assert np.all(_head_on_refs(prob3, 0.1, third=(0.0, -0.9)) == 0.0)
+    # off by default, and then the priority references are the leaders'
+    t = sc.dt * np.arange(1, 200)
+    ph = np.array([lead.phase for lead in sc.leaders])
+    plain = NMPCProblem(sc, [(0,), (1,)], coordination="priority")._reference_at(t, ph)
+    zero = NMPCProblem(sc, [(0,), (1,)], coordination="priority",
+                       weights=MPCWeights(head_on_lanes=0.0))._reference_at(t, ph)
+    np.testing.assert_array_equal(plain, zero)
