@@ -16,7 +16,7 @@ import numpy as np
 from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.estimator import PoseEstimator, check_pose_gain
-from agents.mpc.problem import MPCWeights, NMPCProblem, resolve_side_room
+from agents.mpc.problem import MPCWeights, NMPCProblem, resolve_defaults
 from agents.optim.pso import PSOOptions
 from robotenv.leaders import reference
 from robotenv.scenario import Scenario
@@ -116,6 +116,8 @@ class MPCController(Controller):
     """``"default"`` (the improved controller) or ``"paper"`` (the paper's formulation)."""
     default_side_room = 0.0
     """``MPCWeights.side_room`` [m] of this controller when the weights leave it ``None``."""
+    default_head_on_lanes = 0.0
+    """``MPCWeights.head_on_lanes`` of this controller when the weights leave it ``None``."""
 
     def __init__(
         self,
@@ -145,7 +147,8 @@ class MPCController(Controller):
         self.iterations = check_int("iterations", iterations, 0, 10_000)
         if seed is not None:
             check_int("seed", seed, 0)
-        weights = resolve_side_room(weights, self.default_side_room)
+        weights = resolve_defaults(weights, side_room=self.default_side_room,
+                                   head_on_lanes=self.default_head_on_lanes)
         n = self.scenario.n_robots
         groups = [(i,) for i in range(n)] if controlled == "each" else [tuple(range(n))]
         try:
@@ -247,7 +250,9 @@ class MPCController(Controller):
         lp.phase = np.asarray(world.phases, dtype=np.float64)
         lead, _, _ = reference(lp, np.array([[world.time]]))
         e2 = np.sum((world.pose[:, :2] - lead[0]) ** 2, axis=1)
-        self._ema += (self.scenario.dt / RANK_TAU) * (e2 - self._ema)
+        # at most a full step towards e2: with dt > RANK_TAU the average overshot, turned
+        # negative, diverged (dt = 3 s: 1e16), and the swap loop below could cycle for ever
+        self._ema += min(self.scenario.dt / RANK_TAU, 1.0) * (e2 - self._ema)
         r = np.asarray(self.priority)
         ema = self._ema
         wrong = (r[:, None] > r[None, :]) & (ema[None, :] > (1 + RANK_HYSTERESIS) * ema[:, None]
@@ -263,9 +268,9 @@ class MPCController(Controller):
             near = (gap <= max(w.right_hand_range, w.yield_range)) & (-(head @ head.T) > 0)
             pinned = self._head_on_free(world, gap)  # [a, b]: b may swap with a
             seq = list(np.argsort(-r, kind="stable"))  # highest rank (right of way) first
-            changed = True
-            while changed:
-                changed = False
+            changed, passes = True, 0
+            while changed and passes < len(seq) ** 2:  # a cap: never a hang on odd numbers
+                changed, passes = False, passes + 1
                 for k in range(len(seq) - 1):
                     a, b = seq[k], seq[k + 1]
                     if (ema[b] > (1 + RANK_HYSTERESIS) * ema[a] + 1e-4
