@@ -876,10 +876,10 @@ def test_head_on_lanes_shift_only_where_a_third_body_leaves_no_room(frac):
     near = _head_on_refs(prob3, 0.1, third=(0.0, -0.5))
     assert abs(near[0, 30, 1]) == pytest.approx(frac * abs(lanes[0, 30, 1]))
     assert np.all(_head_on_refs(prob3, 0.1, third=(0.0, -0.9)) == 0.0)
-    # off by default, and then the priority references are the leaders'
+    # off by default, and then the priority references are the leaders' (no lane shift, as
+    # under "symmetric", which never shifts)
     t = sc.dt * np.arange(1, 200)
     ph = np.array([lead.phase for lead in sc.leaders])
     plain = NMPCProblem(sc, [(0,), (1,)], coordination="priority")._reference_at(t, ph)
-    zero = NMPCProblem(sc, [(0,), (1,)], coordination="priority",
-                       weights=MPCWeights(head_on_lanes=0.0))._reference_at(t, ph)
-    np.testing.assert_array_equal(plain, zero)
+    leaders = NMPCProblem(sc, [(0,), (1,)], coordination="symmetric")._reference_at(t, ph)
+    np.testing.assert_array_equal(plain, leaders)

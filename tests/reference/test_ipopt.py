@@ -80,6 +80,13 @@ def test_bad_options(options, match):
         agents.make("ipopt", "paper-fast", **options)
 
 
+def _hold_fixed(prob):
+    """Fix the other robots' predictions at those of holding still; returns them."""
+    fixed = prob.predict(prob.hold())[..., :2]
+    prob.fixed = fixed
+    return fixed
+
+
 def _assert_costs_agree(ctrl, prob, fixed, plans):
     """Every sub-problem's NLP cost of ``plans`` equals NMPCProblem.evaluate's ``F + hard * G``.
 
@@ -120,8 +127,7 @@ def test_nlp_cost_equals_the_pso_problem(name, scenario):
     prob.x0[0, :2] = [0.55, 0.95]
     prob.x0[1, :2] = [0.75, 1.0]
     n, N = sc.n_robots, prob.horizon
-    fixed = prob.predict(prob.hold())[..., :2]
-    prob.fixed = fixed
+    fixed = _hold_fixed(prob)
     active = []
     for trial in range(6):
         if trial == 3:  # the mirrored right-hand rule too (robots passing right to right)
@@ -150,8 +156,7 @@ def test_nlp_cost_equals_the_pso_problem_with_moving_obstacles():
     prob.x0[0, :2] = prob.obst[moving, 4, :2]  # robot 0 where the obstacle will be
     rng = np.random.default_rng(1)
     n, N = sc.n_robots, prob.horizon
-    fixed = prob.predict(prob.hold())[..., :2]
-    prob.fixed = fixed
+    fixed = _hold_fixed(prob)
     active = []
     for _ in range(3):
         plans = prob.repair(rng.uniform(-0.1, 0.1, (n, N, 2)))
@@ -176,8 +181,7 @@ def test_nlp_cost_equals_the_pso_problem_with_narrowed_soft_zones():
     base = np.ascontiguousarray(prob.obst[..., :3])
     hard = base[0, 0, 2] + sc.obstacle_margin
     prob.x0[0, :2] = base[0, 0, :2] + [0.0, hard + 0.01]
-    fixed = prob.predict(prob.hold())[..., :2]
-    prob.fixed = fixed
+    fixed = _hold_fixed(prob)
     plans = np.zeros((n, N, 2))  # standing still: robot 0 stays in the full zone
     costs = []
     for narrow in (False, True):
@@ -209,8 +213,7 @@ def test_nlp_cost_equals_the_pso_problem_with_pair_shrink(shrink):
                                                     np.zeros(prob.horizon)]
     rng = np.random.default_rng(1)
     n, N = sc.n_robots, prob.horizon
-    fixed = prob.predict(prob.hold())[..., :2]
-    prob.fixed = fixed
+    fixed = _hold_fixed(prob)
     from agents.mpc import _kernels as K
 
     shrunk = []
