@@ -11,12 +11,15 @@ per 1,000 timesteps in SB3's ``collect_rollouts`` and ``train``), ``timesteps`` 
 
 Every run gets a fresh process so none inherits another's compiled kernels, torch state or
 allocator; the env kernels are loaded (one reset and step of a parallel env) before the clock
-starts, so a numba cache load does not count against one tree and not the other.
+starts, so a numba cache load does not count against one tree and not the other. SB3's
+fallback logger (used when ``learn()`` has none, as in 303c608) would leave an empty
+``/tmp/SB3-<date>`` folder per run; ``$SB3_LOGDIR`` points it into the run's temporary folder.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import tempfile
 import time
@@ -64,6 +67,7 @@ def main(argv: list[str]) -> int:
             if name in vars(LeanPPO):
                 setattr(LeanPPO, name, timed(name, vars(LeanPPO)[name]))
     with tempfile.TemporaryDirectory() as out:
+        os.environ["SB3_LOGDIR"] = str(Path(out) / "sb3-fallback-log")
         res = train(TrainConfig(out=out, **spec))
     per_k = 1000.0 / max(res.timesteps, 1)
     print(

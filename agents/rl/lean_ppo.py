@@ -213,7 +213,8 @@ def _policy_step(policy: Any, obs: Any, cache: _Scale) -> tuple[Any, Any, Any]:
     The same operations in SB3's order: the value head first, then the Gaussian of
     ``DiagGaussianDistribution`` sampled by ``Normal.rsample`` (one ``normal_`` of torch's
     generator into a fresh tensor shaped like the mean) and its summed log-probability, with
-    the terms that depend on ``log_std`` alone from ``cache``.
+    the terms that depend on ``log_std`` alone from ``cache``. (The rollout on CPU runs
+    :class:`_RolloutPolicy`, the same numbers with less Python; this serves other devices.)
     """
     latent_pi, latent_vf = _latents(policy, obs)
     values = _run_layers(policy.value_net, latent_vf)
@@ -231,6 +232,117 @@ def _predict_values(policy: Any, obs: Any) -> Any:
     features = _features(policy, obs, policy.vf_features_extractor)
     latent_vf = _run_layers(policy.mlp_extractor.value_net, features)
     return _run_layers(policy.value_net, latent_vf)
+
+
+_LINEAR, _TANH, _RELU, _CALL = range(4)
+
+
+def _flat_calls(module: Any, out: list[tuple[int, Any, Any]]) -> list[tuple[int, Any, Any]]:
+    """Append to ``out`` the calls :func:`_run_layers` makes for ``module``, in order.
+
+    ``(_LINEAR, weight, bias)``, ``(_TANH, None, None)``, ``(_RELU, inplace, None)`` or
+    ``(_CALL, module, None)`` for any other module (called as it is); ``Identity`` adds nothing.
+    The parameters are referenced, not copied: optimizer steps update them in place.
+    """
+    kind = type(module)
+    if kind is _nn.Linear:
+        out.append((_LINEAR, module.weight, module.bias))
+    elif kind is _nn.Sequential:
+        for child in module._modules.values():
+            _flat_calls(child, out)
+    elif kind is _nn.Tanh:
+        out.append((_TANH, None, None))
+    elif kind is _nn.ReLU:
+        out.append((_RELU, module.inplace, None))
+    elif kind is not _nn.Identity:
+        out.append((_CALL, module, None))
+    return out
+
+
+def _run_calls(calls: list[tuple[int, Any, Any]], x: Any) -> Any:
+    """Run :func:`_flat_calls`' list on ``x``: what :func:`_run_layers` computes."""
+    linear, tanh, relu = _F.linear, _th.tanh, _F.relu
+    for kind, a, b in calls:
+        if kind == _LINEAR:
+            x = linear(x, a, b)
+        elif kind == _TANH:
+            x = tanh(x)
+        elif kind == _RELU:
+            x = relu(x, inplace=a)
+        else:
+            x = a(x)
+    return x
+
+
+_LOG_SQRT_2PI_F32 = np.float32(_LOG_SQRT_2PI)
+"""The constant as torch subtracts it from a float32 tensor (cast to float32 first)."""
+
+
+class _RolloutPolicy:
+    """``forward`` and ``predict_values`` of a plain MLP policy on CPU, for one rollout.
+
+    The same kernels on the same operands as :func:`_policy_step` and :func:`_predict_values`,
+    with the module tree flattened once per rollout (:func:`_flat_calls`) instead of walked at
+    every step, and the Gaussian's arithmetic on the samples (``mean + eps * std``, the
+    log-density and its sum over two or fewer action dimensions) in NumPy on views of the
+    tensors: additions, products, quotients and negations are correctly rounded in both
+    libraries, so the results are the same bits, and a NumPy call on 8 x 2 numbers costs a
+    fraction of a torch call. The draw is torch's ``normal_``, the ``log_std`` terms are
+    torch's (:class:`_Scale`), and the log-probability goes back to the caller as NumPy.
+    """
+
+    def __init__(self, policy: Any):
+        self.policy = policy
+        mlp = policy.mlp_extractor
+        self.pi_calls = _flat_calls(policy.action_net, _flat_calls(mlp.policy_net, []))
+        self.vf_calls = _flat_calls(policy.value_net, _flat_calls(mlp.value_net, []))
+        space = policy.observation_space
+        flat_box = type(space) is _spaces.Box and len(space.shape) == 1 and (
+            space.dtype == np.float32
+        )
+        self.pi_identity = flat_box and (
+            type(policy.pi_features_extractor) is _torch_layers.FlattenExtractor
+        )
+        self.vf_identity = flat_box and (
+            type(policy.vf_features_extractor) is _torch_layers.FlattenExtractor
+        )
+        self.action_shape = (-1, *policy.action_space.shape)
+        self.scale = _Scale()
+        self._torch_terms: tuple[Any, Any, Any] | None = None
+        self.terms: tuple[Any, Any, Any] = (None, None, None)
+
+    def _inputs(self, obs: Any, identity: bool, extractor: Any) -> Any:
+        # a flat float32 Box through FlattenExtractor: obs.float().flatten(1) is obs itself
+        if identity and obs.dtype == _th.float32 and obs.dim() == 2:
+            return obs
+        return _features(self.policy, obs, extractor)
+
+    def values(self, obs: Any) -> Any:
+        """``predict_values(obs)`` as a tensor."""
+        x = self._inputs(obs, self.vf_identity, self.policy.vf_features_extractor)
+        return _run_calls(self.vf_calls, x)
+
+    def step(self, obs: Any) -> tuple[np.ndarray, Any, np.ndarray]:
+        """Actions (NumPy, the action space's shape), values (tensor), log-probs (NumPy)."""
+        policy = self.policy
+        values = self.values(obs)
+        x = self._inputs(obs, self.pi_identity, policy.pi_features_extractor)
+        mean_t = _run_calls(self.pi_calls, x)
+        scale_t = self.scale.get(policy.log_std, mean_t)
+        if scale_t is not self._torch_terms:  # recomputed: new NumPy views of them
+            self._torch_terms = scale_t
+            self.terms = tuple(t.numpy() for t in scale_t)
+        scale, two_var, log_scale = self.terms
+        eps = _th.empty(mean_t.shape, dtype=mean_t.dtype, device=mean_t.device)
+        eps.normal_()
+        mean = mean_t.numpy()
+        actions = mean + eps.numpy() * scale
+        terms = -((actions - mean) ** 2) / two_var - log_scale - _LOG_SQRT_2PI_F32
+        if terms.shape[1] <= 2:  # one addition (or none): any order gives torch's sum
+            log_prob = terms.sum(axis=1)
+        else:
+            log_prob = _th.from_numpy(terms).sum(dim=1).numpy()
+        return actions.reshape(self.action_shape), values, log_prob
 
 
 class LeanPPO(_sb3.PPO):
@@ -280,13 +392,21 @@ class LeanPPO(_sb3.PPO):
         buf.reset()
         callback.on_rollout_start()
         new_obs = dones = None
+        # CPU: the flattened policy and NumPy Gaussian (_RolloutPolicy); else the torch calls
+        fast = _RolloutPolicy(policy) if device.type == "cpu" else None
         cache = _Scale()
         while n_steps < n_rollout_steps:
             with th.no_grad():
                 obs_tensor = th.as_tensor(self._last_obs, device=device)
-                actions, values, log_probs = _policy_step(policy, obs_tensor, cache)
-            actions = actions.cpu().numpy()
-            clipped_actions = np.clip(actions, low, high)
+                if fast is not None:
+                    actions, values, log_probs_np = fast.step(obs_tensor)
+                    log_probs = th.from_numpy(log_probs_np)
+                else:
+                    actions, values, log_probs = _policy_step(policy, obs_tensor, cache)
+                    actions = actions.cpu().numpy()
+                    log_probs_np = log_probs.cpu().numpy()
+            # np.clip's loop without its dispatch (float32 bounds, NaN kept as np.clip keeps it)
+            clipped_actions = np.minimum(np.maximum(actions, low), high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += n_envs
             # the names SB3's callbacks find in ``self.locals`` after env.step
@@ -306,16 +426,20 @@ class LeanPPO(_sb3.PPO):
             n_steps += 1
             # timeouts: bootstrap with the value of the terminal observation, one env at a time
             # as SB3 does (the same (1, d) forwards and the same in-place sum)
-            for idx in np.flatnonzero(dones).tolist():
-                info = infos[idx]
-                if (
-                    info.get("terminal_observation") is not None
-                    and info.get("TimeLimit.truncated", False)
-                ):
-                    terminal_obs = policy.obs_to_tensor(info["terminal_observation"])[0]
-                    with th.no_grad():
-                        terminal_value = _predict_values(policy, terminal_obs)[0]
-                    rewards[idx] += gamma * terminal_value
+            if dones.any():
+                for idx in np.flatnonzero(dones).tolist():
+                    info = infos[idx]
+                    if (
+                        info.get("terminal_observation") is not None
+                        and info.get("TimeLimit.truncated", False)
+                    ):
+                        terminal_obs = policy.obs_to_tensor(info["terminal_observation"])[0]
+                        with th.no_grad():
+                            terminal_value = (
+                                fast.values(terminal_obs) if fast is not None
+                                else _predict_values(policy, terminal_obs)
+                            )[0]
+                        rewards[idx] += gamma * terminal_value
             # RolloutBuffer.add without its intermediate copies (the stores cast alike)
             pos = buf.pos
             buf.observations[pos] = self._last_obs
@@ -323,7 +447,7 @@ class LeanPPO(_sb3.PPO):
             buf.rewards[pos] = rewards
             buf.episode_starts[pos] = self._last_episode_starts
             buf.values[pos] = values.cpu().numpy().reshape(-1)
-            buf.log_probs[pos] = log_probs.cpu().numpy()
+            buf.log_probs[pos] = log_probs_np
             buf.pos = pos + 1
             if buf.pos == buf.buffer_size:
                 buf.full = True
@@ -331,7 +455,11 @@ class LeanPPO(_sb3.PPO):
             self._last_episode_starts = dones
 
         with th.no_grad():
-            values = _predict_values(policy, th.as_tensor(new_obs, device=device))
+            last_obs = th.as_tensor(new_obs, device=device)
+            if fast is not None:
+                values = fast.values(last_obs)
+            else:
+                values = _predict_values(policy, last_obs)
         buf.compute_returns_and_advantage(last_values=values, dones=dones)
         callback.update_locals(
             {"self": self, "env": env, "callback": callback, "rollout_buffer": rollout_buffer,
