@@ -27,6 +27,8 @@ several scenarios then acts in any scenario's env, whatever its own layout.
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import Any
 
 import numpy as np
@@ -59,35 +61,53 @@ def feature_size(layout: ObservationLayout, observation: str) -> int:
     return layout.size + 4 + 2 * k + 4 * n_others + 4 * m
 
 
-def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """World-frame vectors ``(..., p, 2)`` into the body frame of headings ``(cos, sin)``."""
-    c = c[..., None]
-    s = s[..., None]
-    x, y = v[..., 0], v[..., 1]
-    return np.stack([c * x + s * y, -s * x + c * y], axis=-1)
+@functools.lru_cache(maxsize=64)
+def _body_columns(shapes: tuple[tuple[str, tuple[int, ...]], ...]) -> tuple[Any, ...]:
+    """Columns of the heading's cos and sin and of every rotated vector's x and y components.
+
+    The vectors in :func:`add_body_frame`'s order: leader offset, leader velocity, the
+    lookahead points, every other robot's offset, then their velocities, every obstacle's
+    offset, then their velocities (the layout of ``shapes``, :attr:`ObservationLayout.shapes`).
+    """
+    starts: dict[str, int] = {}
+    start = 0
+    for name, shape in shapes:
+        starts[name] = start
+        start += math.prod(shape)
+    dims = dict(shapes)
+    xs: list[int] = [starts["leader_rel"], starts["leader_vel"]]
+    xs += [starts["lookahead"] + 2 * j for j in range(dims["lookahead"][0])]
+    n_other, w_other = dims["others"]
+    for field in (0, 4):  # offsets (dx, dy), then velocities (vx, vy)
+        xs += [starts["others"] + w_other * j + field for j in range(n_other)]
+    n_obs, w_obs = dims["obstacles"]
+    for field in (0, 2):  # centre offsets, then velocities
+        xs += [starts["obstacles"] + w_obs * j + field for j in range(n_obs)]
+    x = np.array(xs, dtype=np.intp)
+    pose = starts["pose"]
+    return x, x + 1, slice(pose + 2, pose + 3), slice(pose + 3, pose + 4)
 
 
 def add_body_frame(obs: np.ndarray, layout: ObservationLayout) -> np.ndarray:
-    """``(..., size)`` env observations -> ``(..., feature_size(layout, "body"))`` float32."""
+    """``(..., size)`` env observations -> ``(..., feature_size(layout, "body"))`` float32.
+
+    The observation, then each world-frame vector ``(x, y)`` rotated by ``-theta``:
+    ``(c x + s y, -s x + c y)`` with ``(c, s)`` the own heading's cosine and sine, in float32.
+    """
     obs = np.asarray(obs, dtype=np.float32)
-    f = layout.decode(obs)
-    lead = obs.shape[:-1]
-    c, s = f["pose"][..., 2], f["pose"][..., 3]
-    others = f["others"]  # (..., n-1, 6) dx, dy, cos, sin, vx, vy (or (..., R, 7): + present)
-    vecs = np.concatenate(
-        [
-            f["leader_rel"][..., None, :],
-            f["leader_vel"][..., None, :],
-            f["lookahead"],
-            others[..., 0:2],
-            others[..., 4:6],
-            f["obstacles"][..., 0:2],
-            f["obstacles"][..., 2:4],
-        ],
-        axis=-2,
-    )
-    body = _rotate(vecs, c, s).reshape(*lead, -1)
-    return np.concatenate([obs, body.astype(np.float32)], axis=-1)
+    size = layout.size
+    if obs.shape[-1] != size:
+        raise ValueError(f"observation has length {obs.shape[-1]}, this layout expects {size}")
+    ix, iy, col_c, col_s = _body_columns(tuple(layout.shapes.items()))
+    c = obs[..., col_c]
+    s = obs[..., col_s]
+    x = obs[..., ix]
+    y = obs[..., iy]
+    out = np.empty((*obs.shape[:-1], size + 2 * len(ix)), dtype=np.float32)
+    out[..., :size] = obs
+    out[..., size::2] = c * x + s * y
+    out[..., size + 1 :: 2] = -s * x + c * y
+    return out
 
 
 class BodyFrameWrapper(BaseParallelWrapper):

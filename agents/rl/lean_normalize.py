@@ -45,32 +45,25 @@ def _plain_float(arr: Any) -> bool:
     )
 
 
-def _mean0(arr: np.ndarray) -> Any:
-    """``np.mean(arr, axis=0)`` for a float array, as ``_methods._mean`` computes it."""
-    rcount = np.intp(arr.shape[0])
-    ret = _add_reduce(arr, 0)
-    if isinstance(ret, np.ndarray):
-        return np.true_divide(ret, rcount, out=ret, casting="unsafe")
-    return ret.dtype.type(ret / rcount)
+def _update(rms: Any, arr: np.ndarray) -> None:
+    """``RunningMeanStd.update(arr)`` with the lean reductions (``update_from_moments`` as is).
 
-
-def _var0(arr: np.ndarray) -> Any:
-    """``np.var(arr, axis=0)`` for a float array, as ``_methods._var`` computes it."""
+    The mean is reduced once and serves as both ``np.mean``'s result and ``_var``'s ``arrmean``
+    (the same reduction with ``keepdims``); ``_var``'s ``max(count - ddof, 0)`` is the count
+    itself, since ``_plain_float`` guarantees a row.
+    """
     rcount = np.intp(arr.shape[0])
     arrmean = _add_reduce(arr, 0, keepdims=True)
     arrmean = np.true_divide(arrmean, rcount, out=arrmean, casting="unsafe")
     x = np.subtract(arr, arrmean)
     x = np.square(x, out=x)
     ret = _add_reduce(x, 0)
-    rcount = np.maximum(rcount - 0, 0)  # ddof 0, as _var
     if isinstance(ret, np.ndarray):
-        return np.true_divide(ret, rcount, out=ret, casting="unsafe")
-    return ret.dtype.type(ret / rcount)
-
-
-def _update(rms: Any, arr: np.ndarray) -> None:
-    """``RunningMeanStd.update(arr)`` with the lean reductions (``update_from_moments`` as is)."""
-    rms.update_from_moments(_mean0(arr), _var0(arr), arr.shape[0])
+        var = np.true_divide(ret, rcount, out=ret, casting="unsafe")
+    else:
+        var = ret.dtype.type(ret / rcount)
+    # np.mean's result: an array for 2-D input, a NumPy scalar of the dtype for 1-D
+    rms.update_from_moments(arrmean[0], var, arr.shape[0])
 
 
 class LeanVecNormalize(VecNormalize):
@@ -94,7 +87,7 @@ class LeanVecNormalize(VecNormalize):
             and type(self.ret_rms) is RunningMeanStd
             and _plain_float(np.asarray(rewards))
             and type(self).normalize_obs is LeanVecNormalize.normalize_obs
-            and type(self).normalize_reward is VecNormalize.normalize_reward
+            and type(self).normalize_reward is LeanVecNormalize.normalize_reward
             and type(self)._update_reward is VecNormalize._update_reward
         ):
             return self._sb3_step_wait(obs, rewards, dones, infos)
@@ -148,5 +141,16 @@ class LeanVecNormalize(VecNormalize):
         if not (self.norm_obs and self._lean_obs(obs)):
             return super().normalize_obs(obs)
         rms = self.obs_rms
-        x = (obs - rms.mean) / np.sqrt(rms.var + self.epsilon)
-        return np.minimum(np.maximum(x, -self.clip_obs), self.clip_obs).astype(np.float32)
+        x = np.subtract(obs, rms.mean)
+        x = np.true_divide(x, np.sqrt(rms.var + self.epsilon), out=x)
+        x = np.maximum(x, -self.clip_obs, out=x)
+        x = np.minimum(x, self.clip_obs, out=x)
+        return x.astype(np.float32)
+
+    def normalize_reward(self, reward: Any) -> Any:
+        """``VecNormalize.normalize_reward``, the clip as ``minimum(maximum())``; float32 out."""
+        if not (self.norm_reward and _plain_float(reward) and type(self.ret_rms) is RunningMeanStd):
+            return super().normalize_reward(reward)
+        x = reward / np.sqrt(self.ret_rms.var + self.epsilon)
+        x = np.maximum(x, -self.clip_reward, out=x)
+        return np.minimum(x, self.clip_reward, out=x).astype(np.float32)

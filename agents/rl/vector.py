@@ -225,7 +225,7 @@ class VectorVecEnv(VecEnv):
         self._stats.add(step_infos, env_reward)
         n = self.n_agents
         rewards = reward.astype(np.float32).reshape(-1)
-        dones = np.repeat(done, n)
+        dones = done.repeat(n)
         infos_out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done.any():
             ended = np.flatnonzero(done)

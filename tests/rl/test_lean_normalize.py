@@ -7,9 +7,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from stable_baselines3.common.running_mean_std import RunningMeanStd  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
-from agents.rl.lean_normalize import LeanVecNormalize, _mean0, _var0  # noqa: E402
+from agents.rl.lean_normalize import LeanVecNormalize, _update  # noqa: E402
 from agents.rl.rewards import ShapedReward  # noqa: E402
 from agents.rl.vec_env import make_vec_env  # noqa: E402
 from robotenv import get_scenario  # noqa: E402
@@ -18,13 +19,20 @@ from robotenv import get_scenario  # noqa: E402
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("rows", [1, 2, 3, 6, 7, 8, 9, 16, 17, 127, 128, 129, 300, 1000])
 @pytest.mark.parametrize("cols", [None, 1, 5, 22])
-def test_reductions_are_numpys(dtype, rows, cols):
+def test_statistics_updates_are_sb3s(dtype, rows, cols):
+    """``_update`` leaves the statistics ``RunningMeanStd.update`` leaves (np.mean / np.var)."""
     rng = np.random.default_rng(rows * 31 + (cols or 0))
     shape = (rows,) if cols is None else (rows, cols)
-    arr = (rng.standard_normal(shape) * 10.0 ** rng.uniform(-3, 3, shape) + 3.0).astype(dtype)
-    for lean, ref in ((_mean0(arr), np.mean(arr, axis=0)), (_var0(arr), np.var(arr, axis=0))):
-        assert type(lean) is type(ref) and lean.dtype == ref.dtype
-        assert np.array_equal(lean, ref), (lean, ref)
+    rms_shape = () if cols is None else (cols,)
+    ref, lean = RunningMeanStd(shape=rms_shape), RunningMeanStd(shape=rms_shape)
+    for _ in range(3):
+        arr = (rng.standard_normal(shape) * 10.0 ** rng.uniform(-3, 3, shape) + 3.0).astype(dtype)
+        ref.update(arr)
+        _update(lean, arr)
+        for name in ("mean", "var", "count"):
+            a, b = getattr(ref, name), getattr(lean, name)
+            assert type(a) is type(b) and np.asarray(a).dtype == np.asarray(b).dtype, name
+            assert np.array_equal(a, b), (name, a, b)
 
 
 def _pair(n_worlds, seed=0):

@@ -44,3 +44,50 @@ def test_wrapper_passes_parallel_api_test(scenario):
 def test_feature_size_rejects_unknown_kind():
     with pytest.raises(ValueError, match="observation must be one of"):
         feature_size(ObservationLayout(get_scenario("single")), "image")
+
+
+def _reference_body_frame(obs, layout):
+    """The rotation as first written (decode, concatenate, stack): the cached columns' check."""
+    obs = np.asarray(obs, dtype=np.float32)
+    f = layout.decode(obs)
+    c, s = f["pose"][..., 2, None], f["pose"][..., 3, None]
+    others = f["others"]
+    vecs = np.concatenate(
+        [
+            f["leader_rel"][..., None, :], f["leader_vel"][..., None, :], f["lookahead"],
+            others[..., 0:2], others[..., 4:6],
+            f["obstacles"][..., 0:2], f["obstacles"][..., 2:4],
+        ],
+        axis=-2,
+    )
+    x, y = vecs[..., 0], vecs[..., 1]
+    body = np.stack([c * x + s * y, -s * x + c * y], axis=-1).reshape(*obs.shape[:-1], -1)
+    return np.concatenate([obs, body.astype(np.float32)], axis=-1)
+
+
+@pytest.mark.parametrize(
+    "scenario, n_robot_obs",
+    [("paper-fast", None), ("single", None), ("suite:v1/train/2", None),
+     ("suite:v1/train/2", 4), ("suite:v1/train/5", 2)],
+)
+@pytest.mark.parametrize("lead", [(), (1,), (7,), (3, 5)])
+def test_body_frame_is_the_reference_rotation_bit_for_bit(scenario, n_robot_obs, lead):
+    sc = get_scenario(scenario)
+    if n_robot_obs is not None:
+        sc = sc.replace(n_robot_obs=n_robot_obs)
+    layout = ObservationLayout(sc)
+    rng = np.random.default_rng(len(lead) + layout.size)
+    obs = rng.normal(size=(*lead, layout.size)).astype(np.float32)
+    angle = rng.uniform(-np.pi, np.pi, size=lead)
+    pose = layout.slices["pose"]
+    obs[..., pose.start + 2] = np.cos(angle)
+    obs[..., pose.start + 3] = np.sin(angle)
+    got = add_body_frame(obs, layout)
+    want = _reference_body_frame(obs, layout)
+    assert got.shape == want.shape == (*lead, feature_size(layout, "body"))
+    assert got.dtype == np.float32
+    assert got.tobytes() == want.tobytes()
+    # float64 input is converted first, as before
+    assert add_body_frame(obs.astype(np.float64), layout).tobytes() == want.tobytes()
+    with pytest.raises(ValueError, match="this layout expects"):
+        add_body_frame(obs[..., :-1], layout)
