@@ -12,8 +12,9 @@ per 1,000 timesteps in SB3's ``collect_rollouts`` and ``train``), ``timesteps`` 
 Every run gets a fresh process so none inherits another's compiled kernels, torch state or
 allocator; the env kernels are loaded (one reset and step of a parallel env) before the clock
 starts, so a numba cache load does not count against one tree and not the other. SB3's
-fallback logger (used when ``learn()`` has none, as in 303c608) would leave an empty
-``/tmp/SB3-<date>`` folder per run; ``$SB3_LOGDIR`` points it into the run's temporary folder.
+fallback logger (``learn()`` on a model without ``set_logger``, in a tree that trains so) would
+leave an empty ``/tmp/SB3-<date>`` folder per run; ``$SB3_LOGDIR`` points it into the run's
+temporary folder.
 """
 
 from __future__ import annotations

@@ -36,6 +36,10 @@ route), e.g. the commit issue 15 was filed at::
         --ppo-baseline /tmp/base303 --ppo-timesteps 20480 --ppo-repeats 3
     git worktree remove /tmp/base303
 
+``--ppo-compare PATH`` adds, after it, the default row (vector route, lean update and rollout)
+of another source tree, e.g. an export of ``main`` (``git archive main | tar -x -C /tmp/m``),
+to measure a change of this tree end to end against the same code before it, in the same runs.
+
 The other rows are this tree: the ``"robotenv"`` route (one parallel env per copy) as it
 trained before ``TrainConfig.check_distributions``, ``fused_optimizer``, ``lean_update`` and
 ``lean_rollouts`` (``torch.distributions``' argument checks on, Adam's per-tensor loop, SB3's
@@ -203,6 +207,11 @@ def _ppo_table(args: argparse.Namespace) -> None:
         )
     n = args.ppo_n_envs
     head = f"n_envs={n}, n_steps={n_steps}"
+    if args.ppo_compare is not None:
+        other = Path(args.ppo_compare).resolve()
+        rows[f"compare {_git_label(other)}: route vector, {head}, lean update + rollout"] = (
+            other, {"route": "vector", "n_envs": n}
+        )
     sb3 = {"lean_update": False}
     sb3_roll = {"lean_rollouts": False}
     every = args.ppo_rows == "all"
@@ -255,7 +264,9 @@ def _ppo_table(args: argparse.Namespace) -> None:
     cpu = {k: cpu_roll[k] + cpu_upd[k] for k in runs}
     keys = list(rows)
     ref = keys[0]
-    per_copy = keys[1] if args.ppo_baseline is not None and every else keys[0]
+    # the per-copy route with checks on (the old settings) when it runs, else the first line
+    per_copy = next((k for k in keys if k.startswith("route robotenv") and "checks on" in k),
+                    keys[0])
     print(
         f"\nPPO end to end (paper-fast, default hyperparameters, {args.ppo_timesteps} "
         f"timesteps, torch on {', '.join(map(str, threads))} thread(s), {args.ppo_repeats} "
@@ -319,6 +330,11 @@ def main(argv: list[str] | None = None) -> int:
         "training pipeline (its default route) is timed first, alternating with ours",
     )
     p.add_argument(
+        "--ppo-compare", default=None, metavar="PATH",
+        help="another source tree (e.g. an export of main) whose default row (vector route, "
+        "lean update and rollout) runs alongside ours",
+    )
+    p.add_argument(
         "--ppo-threads", default="1",
         help="torch CPU threads of PPO, comma-separated: every row once per count (alternated), "
         "each count's table against the baseline on as many threads",
@@ -343,10 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         sizes = [int(s) for s in args.num_envs.split(",") if s.strip()]
     except ValueError:
         p.error(f"--num-envs takes comma-separated integers, got {args.num_envs!r}")
-    if args.ppo_baseline is not None and not (
-        Path(args.ppo_baseline, "agents", "rl", "train.py").is_file()
-    ):
-        p.error(f"--ppo-baseline {args.ppo_baseline!r} holds no agents/rl/train.py")
+    for flag, tree in (("--ppo-baseline", args.ppo_baseline), ("--ppo-compare", args.ppo_compare)):
+        if tree is not None and not Path(tree, "agents", "rl", "train.py").is_file():
+            p.error(f"{flag} {tree!r} holds no agents/rl/train.py")
     try:
         thread_counts = [int(s) for s in args.threads.split(",") if s.strip()]
     except ValueError:

@@ -73,7 +73,10 @@ class EpisodeMetricsCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         dones = self.locals.get("dones")
-        if dones is None or not np.any(dones):
+        if dones is None:
+            return True
+        # the method, not np.any's dispatch: this runs at every vector step
+        if not (dones.any() if isinstance(dones, np.ndarray) else np.any(dones)):
             return True
         infos = self.locals.get("infos", [])
         new = False
