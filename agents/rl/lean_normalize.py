@@ -8,8 +8,9 @@ checks it in training, ``tests/rl/test_lean_normalize.py`` the pieces). Per step
 the reductions on a few rows, deep-copies the observations it then replaces, and clips through
 ``np.clip``'s dispatch. Here the reductions are the ufunc calls ``_methods._mean`` and
 ``_methods._var`` make, in their order and with their operand types (the count as an
-``np.intp``, the same ``out`` and ``casting``), the copy is skipped, and the clip is
-``minimum(maximum(x, lo), hi)`` (``np.clip``'s loop, NaN included).
+``np.intp``, the same ``out`` and ``casting``; the mean is reduced once for both), the copy is
+skipped, and the clips of observations and rewards are ``minimum(maximum(x, lo), hi)``
+(``np.clip``'s loop, NaN included).
 
 Anything else (dict observations, statistics that are not plain ``RunningMeanStd``, integer
 or half-precision arrays) runs SB3's code. Saved statistics pickle as a plain

@@ -29,11 +29,14 @@ the same points, and draws the same actions from torch's generator (``Normal.rsa
 
 * the ``nn.Module`` call machinery: the policy's ``Sequential`` MLPs of ``Linear`` / ``Tanh`` /
   ``ReLU`` and its heads run as the functional calls their ``forward`` makes (same kernels,
-  same operands); any other module is called as it is;
+  same operands), from a flat list built once per rollout; any other module is called as it
+  is;
 * the distribution objects (the Gaussian's sample and log-probability are written out as in
   the lean update; its ``std``, ``2 * var`` and ``log(std)`` are computed again only when
-  ``log_std`` changes, by the same operations) and the buffer's extra ``np.array`` /
-  ``clone`` copies before its stores.
+  ``log_std`` changes, by the same operations; on CPU the sample's arithmetic, ``mean + eps *
+  std`` and the log-density, runs in NumPy on views of the tensors, whose additions,
+  products, quotients and negations round as torch's do) and the buffer's extra ``np.array``
+  / ``clone`` copies before its stores.
 
 Note that SB3 samples with ``Normal.rsample`` (``mean + normal_() * std``), not ``sample``
 (``torch.normal(mean, std)``); both draw from torch's generator, in different ways, and the
