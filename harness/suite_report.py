@@ -17,6 +17,7 @@ from typing import Any
 
 from harness.criteria import CAUSES, DEFAULT_CRITERIA, SuccessCriteria, wilson_interval
 from harness.report import finite_or_none
+from robotenv import metrics
 from robotenv.metrics import Episode
 
 __all__ = [
@@ -44,6 +45,7 @@ def episode_record(ep: Episode, *, level: Any = None, criteria: SuccessCriteria 
         "robot_contacts": v.robot_contacts, "obstacle_contacts": v.obstacle_contacts,
         "longest_standstill_s": v.longest_standstill_s,
         "worst_settled_rmse_m": v.worst_settled_rmse_m, "settling_time_s": v.settling_time_s,
+        "settled_rmse_bound_m": metrics.tracking_rmse_bound(ep, v.settling_time_s),
     }
 
 
@@ -84,7 +86,9 @@ def scenario_rows(records: Sequence[Mapping[str, Any]], *,
 
     ``successes`` of ``episodes`` (finished ones; ``errors`` counts the others), ``contacts``
     summed, ``longest_standstill_s`` and ``worst_settled_rmse_m`` the worst over seeds,
-    ``mean_worst_settled_rmse_m`` the mean over seeds of the worst robot's settled RMSE.
+    ``mean_worst_settled_rmse_m`` the mean over seeds of the worst robot's settled RMSE,
+    ``settled_rmse_bound_m`` the largest over seeds of the least worst-robot RMSE the safety
+    limits allow (:func:`robotenv.metrics.tracking_rmse_bound`; from the leaders alone).
     """
     rows = []
     orders = {"scenario": scenario_order or [], "agent": agent_order or []}
@@ -92,6 +96,7 @@ def scenario_rows(records: Sequence[Mapping[str, Any]], *,
                                                  orders):
         ok = [r for r in recs if r["status"] == "ok"]
         rmse = _finite(r["worst_settled_rmse_m"] for r in ok)
+        bound = _finite(r.get("settled_rmse_bound_m") for r in ok)
         rows.append({
             "level": level, "scenario": scenario, "robots": recs[0].get("robots"),
             "obstacles": recs[0].get("obstacles"), "agent": agent, "episodes": len(ok),
@@ -101,6 +106,7 @@ def scenario_rows(records: Sequence[Mapping[str, Any]], *,
                                         default=math.nan),
             "worst_settled_rmse_m": max(rmse) if rmse else math.nan,
             "mean_worst_settled_rmse_m": sum(rmse) / len(rmse) if rmse else math.nan,
+            "settled_rmse_bound_m": max(bound) if bound else math.nan,
             "causes": ";".join(sorted({c for r in ok for c in r["causes"].split(";") if c},
                                       key=CAUSES.index)),
         })
@@ -197,12 +203,12 @@ def scenario_table(rows: Sequence[Mapping[str, Any]], *, field: str | None = Non
     sweep = any(r["level"] is not None for r in rows)
     header = [*([field or "level"] if sweep else []), "scenario", "robots", "obstacles", "agent",
               "success", "contacts", "longest standstill [s]", "worst-robot settled RMSE [m]",
-              "failed for"]
+              "RMSE bound [m]", "failed for"]
     body = [[*([fmt_level(r["level"])] if sweep else []), r["scenario"], fmt(r["robots"]),
              fmt(r["obstacles"]), r["agent"], f"{r['successes']}/{r['episodes']}"
              + (f" ({r['errors']} errors)" if r["errors"] else ""), str(r["contacts"]),
              fmt(r["longest_standstill_s"], 1), fmt(r["worst_settled_rmse_m"]),
-             r["causes"] or "-"] for r in rows]
+             fmt(r.get("settled_rmse_bound_m")), r["causes"] or "-"] for r in rows]
     return "\n".join(_md(header, body))
 
 

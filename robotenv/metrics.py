@@ -65,6 +65,7 @@ __all__ = [
     "crossing_behaviour",
     "crossing_windows",
     "episode_metrics",
+    "forced_tracking_errors",
     "longest_standstill",
     "max_tracking_error",
     "mean_control_change",
@@ -83,6 +84,8 @@ __all__ = [
     "step_times",
     "tracking_errors",
     "tracking_rmse",
+    "tracking_rmse_bound",
+    "unforced_tracking_rmse",
 ]
 
 DEFAULT_SETTLING_FRACTION = 0.10
@@ -434,6 +437,36 @@ def unforced_tracking_rmse(ep: Episode, after: float = 0.0) -> np.ndarray:
     if not len(e):
         return np.full(ep.n_robots, np.nan)
     return np.sqrt(np.mean(e * e, axis=0))
+
+
+def tracking_rmse_bound(ep: Episode, after: float = 0.0) -> float:
+    """Least worst-robot tracking RMSE the safety limits allow any controller, [m].
+
+    A lower bound from the leaders alone, whatever the robots do: a robot that keeps the
+    obstacle margin is at least ``f_i = max(0, max_m (R_m + r + margin - |ref_i - o_m|))``
+    from its leader, and of two robots that keep the safety distance one is at least
+    ``b_ij = max(0, (d_safe - |ref_i - ref_j|) / 2)`` from its own (``e_i + e_j >= 2 b_ij``,
+    so ``max(sum e_i^2, sum e_j^2) >= sum b_ij^2``). Returns the larger of
+    ``max_i sqrt(mean f_i^2)`` and ``max_ij sqrt(mean b_ij^2)`` over the samples with
+    ``t >= after``; NaN when no sample qualifies. A worst-robot RMSE far above it is the
+    controller's, not the scenario's.
+    """
+    mask = _after(ep, after)
+    if not mask.any():
+        return math.nan
+    ref = ep.references[mask]
+    bound = 0.0
+    if len(ep.obstacles):
+        d = np.sqrt(np.sum((ref[:, :, None, :] - ep.obstacle_centres[mask][:, None]) ** 2,
+                           axis=-1))
+        f = np.maximum(ep.obstacles[:, 2] + ep.robot_radius + ep.obstacle_margin - d, 0.0)
+        bound = max(bound, float(np.sqrt(np.mean(f.max(axis=-1) ** 2, axis=0)).max()))
+    for i in range(ep.n_robots):
+        for j in range(i + 1, ep.n_robots):
+            d = np.sqrt(np.sum((ref[:, i] - ref[:, j]) ** 2, axis=-1))
+            b = np.maximum(0.5 * (ep.safety_distance - d), 0.0)
+            bound = max(bound, float(np.sqrt(np.mean(b * b))))
+    return bound
 
 
 def final_tracking_error(ep: Episode, fraction: float = 0.05) -> np.ndarray:

@@ -409,6 +409,28 @@ def test_forced_error_from_the_other_robot():
     np.testing.assert_allclose(metrics.unforced_tracking_rmse(ep)[0], 0.5 - sc.safety_distance)
 
 
+def test_tracking_rmse_bound():
+    # a leader parked on an obstacle's centre for half the samples: sqrt(1/2) R
+    sc = one_robot(obstacles=(Obstacle(2.0, 0.0, 0.1),))
+    R = 0.1 + sc.robot.radius + sc.obstacle_margin
+    refs = np.tile([[2.0, 0.0]], (5, 1, 1))
+    refs = np.concatenate([refs, np.tile([[9.0, 9.0]], (4, 1, 1))])  # k = 1..4 on it, 5..8 off
+    ep = episode(sc, still_poses(8, [[0.0, 0.0]]), references=refs)
+    assert metrics.tracking_rmse_bound(ep) == pytest.approx(R / math.sqrt(2))
+    # whatever the robot did: the bound depends on the leaders only
+    ep2 = episode(sc, still_poses(8, [[2.0 + R, 0.0]]), references=refs)
+    assert metrics.tracking_rmse_bound(ep2) == metrics.tracking_rmse_bound(ep)
+    # after the leader has left: nothing is forced; no sample at all: NaN
+    assert metrics.tracking_rmse_bound(ep, after=5 * DT) == 0.0
+    assert math.isnan(metrics.tracking_rmse_bound(ep, after=100.0))
+    # two leaders 0.1 m apart: together the robots give up d_safe - 0.1, the worse at least half
+    sc2 = two_robots()
+    refs2 = np.zeros((6, 2, 2))
+    refs2[:, 1] = [0.1, 0.0]
+    ep3 = episode(sc2, still_poses(5, [[0.0, 0.0], [1.0, 0.0]]), references=refs2)
+    assert metrics.tracking_rmse_bound(ep3) == pytest.approx(0.5 * (sc2.safety_distance - 0.1))
+
+
 def test_final_error_and_obstacle_recovery():
     # leader parked at an obstacle for steps 0-4, then 1 m away; the robot arrives 2 steps later
     sc = one_robot(obstacles=(Obstacle(0.5, 1.0, 0.1),))

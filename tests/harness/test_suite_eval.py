@@ -11,7 +11,7 @@ import pytest
 from harness.cli import main
 from harness.criteria import CAUSES, SuccessCriteria, wilson_interval
 from harness.suite_eval import parse_disturbances, parse_reset_noise, parse_suite, parse_sweep
-from harness.suite_report import agent_rows, episode_record, scenario_rows
+from harness.suite_report import agent_rows, episode_record, scenario_rows, scenario_table
 from robotenv.metrics import Episode
 from robotenv.scenario import Lissajous, Obstacle, Scenario
 
@@ -156,6 +156,10 @@ def test_agent_and_scenario_rows_count_successes_and_causes():
     per = scenario_rows(recs, agent_order=["b", "a"])
     assert [r["agent"] for r in per] == ["b", "a"]
     assert per[0]["causes"] == "contact;standstill" and per[1]["successes"] == 1
+    # the leaders-only RMSE bound: 0 with the leaders apart; b's leaders come 0.1 m close
+    assert recs[0]["settled_rmse_bound_m"] == recs[1]["settled_rmse_bound_m"] == 0.0
+    assert 0.0 < recs[2]["settled_rmse_bound_m"] == per[0]["settled_rmse_bound_m"] < 0.1
+    assert "RMSE bound [m]" in scenario_table(per)
 
 
 # --- parsing ---------------------------------------------------------------------------------
