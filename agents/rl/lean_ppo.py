@@ -277,10 +277,6 @@ def _run_calls(calls: list[tuple[int, Any, Any]], x: Any) -> Any:
     return x
 
 
-_LOG_SQRT_2PI_F32 = np.float32(_LOG_SQRT_2PI)
-"""The constant as torch subtracts it from a float32 tensor (cast to float32 first)."""
-
-
 class _RolloutPolicy:
     """``forward`` and ``predict_values`` of a plain MLP policy on CPU, for one rollout.
 
@@ -340,7 +336,8 @@ class _RolloutPolicy:
         eps.normal_()
         mean = mean_t.numpy()
         actions = mean + eps.numpy() * scale
-        terms = -((actions - mean) ** 2) / two_var - log_scale - _LOG_SQRT_2PI_F32
+        # torch subtracts the Python float in the tensor's dtype
+        terms = -((actions - mean) ** 2) / two_var - log_scale - mean.dtype.type(_LOG_SQRT_2PI)
         if terms.shape[1] <= 2:  # one addition (or none): any order gives torch's sum
             log_prob = terms.sum(axis=1)
         else:
