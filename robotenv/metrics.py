@@ -398,6 +398,19 @@ def max_tracking_error(ep: Episode, after: float = 0.0) -> np.ndarray:
     return e.max(axis=0)
 
 
+def _obstacle_intrusion(ep: Episode, ref: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """``(K, n)`` depth of the points ``ref (K, n, 2)`` inside the obstacles' margin disks.
+
+    ``max(0, max_m (R_m + r + margin - |ref_i - o_m|))`` with the centres ``(K, m, 2)`` [m].
+    """
+    out = np.zeros(ref.shape[:2])
+    if len(ep.obstacles):
+        d = np.sqrt(np.sum((ref[:, :, None, :] - centres[:, None]) ** 2, axis=-1))
+        need = ep.obstacles[:, 2] + ep.robot_radius + ep.obstacle_margin - d
+        out = np.maximum(out, need.max(axis=-1))
+    return out
+
+
 def forced_tracking_errors(ep: Episode) -> np.ndarray:
     """The part of the tracking error the safety limits force, ``(T + 1, n)`` [m].
 
@@ -411,11 +424,7 @@ def forced_tracking_errors(ep: Episode) -> np.ndarray:
     recorded positions. It is zero wherever the leader is clear of every forbidden disk.
     """
     ref = ep.references
-    forced = np.zeros(ref.shape[:2])
-    if len(ep.obstacles):
-        d = np.sqrt(np.sum((ref[:, :, None, :] - ep.obstacle_centres[:, None]) ** 2, axis=-1))
-        need = ep.obstacles[:, 2] + ep.robot_radius + ep.obstacle_margin - d
-        forced = np.maximum(forced, need.max(axis=-1))
+    forced = _obstacle_intrusion(ep, ref, ep.obstacle_centres)
     n = ep.n_robots
     for i in range(n):
         for j in range(n):
@@ -455,12 +464,8 @@ def tracking_rmse_bound(ep: Episode, after: float = 0.0) -> float:
     if not mask.any():
         return math.nan
     ref = ep.references[mask]
-    bound = 0.0
-    if len(ep.obstacles):
-        d = np.sqrt(np.sum((ref[:, :, None, :] - ep.obstacle_centres[mask][:, None]) ** 2,
-                           axis=-1))
-        f = np.maximum(ep.obstacles[:, 2] + ep.robot_radius + ep.obstacle_margin - d, 0.0)
-        bound = max(bound, float(np.sqrt(np.mean(f.max(axis=-1) ** 2, axis=0)).max()))
+    f = _obstacle_intrusion(ep, ref, ep.obstacle_centres[mask])
+    bound = float(np.sqrt(np.mean(f * f, axis=0)).max())
     for i in range(ep.n_robots):
         for j in range(i + 1, ep.n_robots):
             d = np.sqrt(np.sum((ref[:, i] - ref[:, j]) ** 2, axis=-1))
