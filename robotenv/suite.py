@@ -1,4 +1,4 @@
-"""A procedural scenario suite: ``train`` and ``val`` splits (for choosing defaults), ``test``.
+"""A procedural scenario suite: ``train``, ``val`` and ``dev`` (for choosing defaults), ``test``.
 
 ``suite("v1", split="train")`` returns the same list of validated :class:`Scenario` on every
 call: scenario ``k`` of a split is drawn from ``numpy.random.default_rng([master, k])`` with the
@@ -7,6 +7,8 @@ disjoint). Names are ``"suite:v1/<split>/<k>"`` and resolve through
 :func:`robotenv.scenario.get_scenario`. ``train`` and ``test`` hold 32 scenarios; ``val`` holds
 64, drawn the same way: it checks that a default chosen on ``train`` carries over to scenarios
 it was not chosen on, before anything is reported on ``test`` (which no default may look at).
+``dev`` holds 256, drawn the same way: a pool large enough to count the rarer failure kinds
+of the controllers and to tell a small gain from noise when a default is chosen.
 
 The generator (parameters in :class:`SuiteParams`), per scenario:
 
@@ -66,17 +68,18 @@ __all__ = [
     "suite_names",
 ]
 
-SPLITS = ("train", "val", "test")
+SPLITS = ("train", "val", "dev", "test")
 """The splits of every suite version."""
 
 MASTER_SEEDS: dict[tuple[str, str], int] = {
     ("v1", "train"): 20261216_1,
     ("v1", "test"): 20261216_2,
     ("v1", "val"): 20261216_3,
+    ("v1", "dev"): 20261217_4,
 }
 """Fixed master seed of each (version, split)."""
 
-SPLIT_SIZES: dict[tuple[str, str], int] = {("v1", "val"): 64}
+SPLIT_SIZES: dict[tuple[str, str], int] = {("v1", "val"): 64, ("v1", "dev"): 256}
 """Scenarios of a (version, split) that does not hold :attr:`SuiteParams.n_scenarios`."""
 
 ENCOUNTERS = ("head-on", "crossing", "following")
@@ -260,7 +263,7 @@ def _suite(version: str, split: str) -> tuple[Scenario, ...]:
     return tuple(_scenario(version, split, k) for k in range(_size(version, split)))
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=1024)
 def _scenario(version: str, split: str, k: int) -> Scenario:
     """Scenario ``k`` of a split: its own generator, so it can be made alone."""
     params = _params(version, split)

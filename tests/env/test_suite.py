@@ -30,11 +30,12 @@ SUITE_HASHES = {
     "train": "d9f22246a1cc599007aa142e34ce87915b1f8054497b74c0168d232cd7a535ee",
     "test": "3cd2df2618efdde67673041893bc5b347b160bfa47ac2841b1cdf71181179d4f",
     "val": "4c27170f4e0861c000d972195e0d66e8fc14c4feba47cd975274e88467b2bd50",
+    "dev": "072ebeac965f9d8fc707b2b21d6850aed7d1686420799a53177750d1e93bb957",
 }
 P = SuiteParams()
 
 
-@pytest.fixture(scope="module", params=["train", "val", "test"])
+@pytest.fixture(scope="module", params=["train", "val", "dev", "test"])
 def split(request):
     return request.param, robotenv.suite("v1", split=request.param)
 
@@ -56,7 +57,11 @@ def test_suite_is_deterministic_without_the_cache(split):
         assert fresh == scenarios[k]
 
 
-@pytest.mark.parametrize(("a", "b"), [("train", "test"), ("val", "test"), ("train", "val")])
+@pytest.mark.parametrize(
+    ("a", "b"),
+    [("train", "test"), ("val", "test"), ("train", "val"), ("dev", "test"), ("dev", "train"),
+     ("dev", "val")],
+)
 def test_splits_are_disjoint(a, b):
     first = robotenv.suite("v1", a)
     second = robotenv.suite("v1", b)
@@ -66,6 +71,13 @@ def test_splits_are_disjoint(a, b):
     # not even one leader curve is shared between the splits
     first_leaders = {lead for sc in first for lead in sc.leaders}
     assert not any(lead in first_leaders for sc in second for lead in sc.leaders)
+
+
+def test_dev_split_is_the_large_pool():
+    assert len(robotenv.suite("v1", "dev")) == 256 == len(suite_names("v1", "dev"))
+    assert parse_suite_name("suite:v1/dev/255") == ("v1", "dev", 255)
+    with pytest.raises(ValueError, match=r"has scenarios 0\.\.255, got 256"):
+        parse_suite_name("suite:v1/dev/256")
 
 
 def test_val_split_is_larger():
@@ -155,7 +167,7 @@ def test_names_resolve_everywhere():
     "name,match",
     [
         ("suite:v9/test/1", "unknown suite version 'v9'"),
-        ("suite:v1/dev/1", "split must be one of"),
+        ("suite:v1/holdout/1", "split must be one of"),
         ("suite:v1/test", "must look like"),
         ("suite:v1/test/x", "must look like"),
         ("suite:v1/test/99", r"has scenarios 0\.\.31, got 99"),
