@@ -26,6 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.rl.policy import model_paths  # noqa: E402
 from agents.rl.rewards import ShapedReward  # noqa: E402
 from agents.rl.train import ALGOS, TrainConfig, check_output_dir  # noqa: E402
 
@@ -148,6 +149,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "less overhead)",
     )
     p.add_argument(
+        "--bc-agent",
+        default=d.bc_agent,
+        help="PPO warm start: clone this agent's demonstrations (e.g. pso) before PPO; its "
+        "time counts in --max-minutes",
+    )
+    p.add_argument("--bc-episodes", type=int, default=d.bc_episodes,
+                   help="demonstration episodes")
+    p.add_argument("--bc-epochs", type=int, default=d.bc_epochs, help="cloning passes")
+    p.add_argument("--bc-batch-size", type=int, default=d.bc_batch_size)
+    p.add_argument("--bc-learning-rate", type=float, default=d.bc_learning_rate)
+    p.add_argument(
+        "--bc-log-std",
+        type=float,
+        default=d.bc_log_std,
+        help="log_std PPO starts from after cloning (default: log of the clone's residual RMS)",
+    )
+    p.add_argument("--bc-critic", action=argparse.BooleanOptionalAction, default=d.bc_critic,
+                   help="fit the critic to the demonstrations' returns too")
+    p.add_argument("--bc-val-fraction", type=float, default=d.bc_val_fraction,
+                   help="share of demo robot-episodes held out to measure the fit")
+    p.add_argument(
         "--progress-bar",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -202,6 +224,14 @@ def main(argv: list[str] | None = None) -> int:
             fused_optimizer=a.fused_optimizer,
             lean_update=a.lean_update,
             lean_rollouts=a.lean_rollouts,
+            bc_agent=a.bc_agent,
+            bc_episodes=a.bc_episodes,
+            bc_epochs=a.bc_epochs,
+            bc_batch_size=a.bc_batch_size,
+            bc_learning_rate=a.bc_learning_rate,
+            bc_log_std=a.bc_log_std,
+            bc_critic=a.bc_critic,
+            bc_val_fraction=a.bc_val_fraction,
             progress_bar=progress_bar,
             verbose=a.verbose,
         )
@@ -235,6 +265,18 @@ def main(argv: list[str] | None = None) -> int:
                 "learned from"
             )
     result = train(config)
+    if config.bc_agent is not None:
+        bc = json.loads(model_paths(result.model_path)[2].read_text())["bc"]
+        fit = bc["fit"]
+        print(
+            f"warm start from {bc['agent']}: {bc['episodes']} episodes, {bc['samples']} samples "
+            f"in {bc['demo_seconds']:.1f} s; held-out action MSE {fit['action_mse_before']:.4g} "
+            f"-> {fit['action_mse_after']:.4g} (m/s)^2, value MSE {fit['value_mse_before']:.4g} "
+            f"-> {fit['value_mse_after']:.4g}; log_std {fit['log_std']}; "
+            f"{bc['seconds']:.1f} s in all"
+            + (f"; evaluation: settled RMSE {bc['eval']['steady_rmse']:.4f} m, collision rate "
+               f"{bc['eval']['collision_rate']:.0%}" if "eval" in bc else "")
+        )
     if result.interrupted:
         print(
             f"interrupted by {result.interrupted} after {result.timesteps} timesteps: saved "

@@ -196,7 +196,8 @@ class TrainConfig:
     policy: a suite split (``"suite:v1/train"``) or a comma-separated list of names (see
     :func:`training_scenarios`)."""
     timesteps: int = 7_000_000
-    """SB3 timesteps: one per robot per env step (the default takes ~25 min on 2 cores)."""
+    """SB3 timesteps: one per robot per env step (the default takes ~25 min on 2 cores); 0
+    with ``bc_agent``: the cloned policy alone, no PPO."""
     seed: int = 0
     """Seed of the model, the training envs and the evaluation env."""
     out: str = "models"
@@ -274,6 +275,26 @@ class TrainConfig:
     :class:`~agents.rl.lean_normalize.LeanVecNormalize` (SB3's ``VecNormalize`` with fewer
     NumPy wrappers; saved as a plain ``VecNormalize``). ``False`` runs SB3's own
     ``collect_rollouts`` and ``VecNormalize``."""
+    bc_agent: str | None = None
+    """PPO warm start: an agent of :mod:`agents` (e.g. ``"pso"``) whose demonstrations the
+    policy, its critic and its ``VecNormalize`` statistics are fitted to before ``learn``
+    (:mod:`agents.rl.bc`); ``None``: no warm start. Its time counts in ``max_minutes``."""
+    bc_episodes: int = 64
+    """Demonstration episodes (round robin over the training scenarios; fewer if
+    ``max_minutes`` runs out)."""
+    bc_epochs: int = 50
+    """Passes of the behaviour-cloning fit over the demonstrations."""
+    bc_batch_size: int = 256
+    """Minibatch of the behaviour-cloning fit."""
+    bc_learning_rate: float = 1e-3
+    """Adam step size of the behaviour-cloning fit."""
+    bc_log_std: float | None = None
+    """``log_std`` PPO starts from after cloning; ``None``: the log of the clone's held-out
+    residual RMS per action dimension (the Gaussian likelihood's choice)."""
+    bc_critic: bool = True
+    """Fit the critic to the demonstrations' discounted training returns as well."""
+    bc_val_fraction: float = 0.1
+    """Share of the demonstration robot-episodes held out to measure the fit."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
     verbose: int = 0
@@ -292,10 +313,17 @@ class TrainConfig:
             )
         if self.reward not in ("shaped", "env"):
             raise ValueError(f"TrainConfig.reward must be 'shaped' or 'env', got {self.reward!r}")
-        for name in ("timesteps", "n_envs", "n_eval_episodes", "n_threads"):
+        for name in ("n_envs", "n_eval_episodes", "n_threads", "bc_episodes", "bc_epochs",
+                     "bc_batch_size"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")
+        t = self.timesteps
+        if isinstance(t, bool) or not isinstance(t, int) or t < (0 if self.bc_agent else 1):
+            raise ValueError(
+                f"TrainConfig.timesteps must be an int >= 1 (>= 0 with bc_agent), got {t!r}"
+            )
+        self._check_bc()
         for name in ("eval_freq", "checkpoint_freq"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -351,6 +379,44 @@ class TrainConfig:
                 f"TrainConfig.route must be 'vector' to train on several scenarios "
                 f"({len(scenarios)} in {self.scenario!r}), got {self.route!r}"
             )
+
+    def _check_bc(self) -> None:
+        if self.bc_agent is not None:
+            import agents
+
+            if self.algo != "ppo":
+                raise ValueError(
+                    f"TrainConfig.bc_agent: the warm start is for PPO (an actor-critic with a "
+                    f"Gaussian policy), got algo={self.algo!r}"
+                )
+            allowed = agents.available(with_variants=True)
+            if not isinstance(self.bc_agent, str) or self.bc_agent not in allowed or (
+                self.bc_agent.partition(":")[0] in ALGOS
+            ):
+                raise ValueError(
+                    f"TrainConfig.bc_agent must be None or an agent name other than the RL "
+                    f"ones, got {self.bc_agent!r}; allowed: "
+                    f"{', '.join(a for a in allowed if a.partition(':')[0] not in ALGOS)}"
+                )
+        lr = self.bc_learning_rate
+        if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not (
+            math.isfinite(lr) and lr > 0
+        ):
+            raise ValueError(f"TrainConfig.bc_learning_rate must be a number > 0, got {lr!r}")
+        ls = self.bc_log_std
+        if ls is not None and (
+            isinstance(ls, bool) or not isinstance(ls, (int, float)) or not -20 <= ls <= 2
+        ):
+            raise ValueError(
+                f"TrainConfig.bc_log_std must be None or a number in [-20, 2], got {ls!r}"
+            )
+        vf = self.bc_val_fraction
+        if isinstance(vf, bool) or not isinstance(vf, (int, float)) or not 0 <= vf <= 0.5:
+            raise ValueError(
+                f"TrainConfig.bc_val_fraction must be a number in [0, 0.5], got {vf!r}"
+            )
+        if not isinstance(self.bc_critic, bool):
+            raise ValueError(f"TrainConfig.bc_critic must be True or False, got {self.bc_critic!r}")
 
     @property
     def scenarios(self) -> list[Scenario]:
@@ -692,16 +758,30 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
                 save_vecnormalize=config.normalize,
             )
         )
+    t_budget = time.perf_counter()
+    bc_meta = None
+    if config.bc_agent is not None:
+        bc_meta = _warm_start(
+            config, model, scenarios, shaping,
+            eval_env if config.eval_freq else None, run_dir,
+            deadline=None if config.max_minutes is None else t_budget + 60.0 * config.max_minutes,
+        )
+    # the warm start's time counts in the wall-time budget: PPO gets what is left
+    left = None
     if config.max_minutes is not None:
-        callbacks.append(WallTimeLimitCallback(60.0 * config.max_minutes))
+        left = max(0.0, 60.0 * config.max_minutes - (time.perf_counter() - t_budget))
+        callbacks.append(WallTimeLimitCallback(left))
+        if isinstance(model.learning_rate, LinearSchedule):
+            model.learning_rate.seconds = left
     if config.progress_bar:
         callbacks.append(ProgressBarCallback(config.timesteps))
 
     if isinstance(model.learning_rate, LinearSchedule):
         model.learning_rate.start_clock()
     t0 = time.perf_counter()
-    with distribution_checks(config.check_distributions):
-        model.learn(config.timesteps, callback=CallbackList(callbacks))
+    if config.timesteps > 0 and (left is None or left > 0):
+        with distribution_checks(config.check_distributions):
+            model.learn(config.timesteps, callback=CallbackList(callbacks))
     wall = time.perf_counter() - t0
     done = int(model.num_timesteps)
     signum = flag["signal"]
@@ -741,6 +821,7 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
         "env_steps_per_second": result.env_steps_per_second,
         "best_model": str(result.best_model_path) if result.best_model_path else None,
         "interrupted": interrupted,
+        "bc": bc_meta,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     json_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
@@ -754,6 +835,101 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     except (FileNotFoundError, ValueError):
         pass  # too short a run to have logged anything
     return result
+
+
+def _warm_start(
+    config: TrainConfig,
+    model: Any,
+    scenarios: list[Scenario],
+    shaping: ShapedReward | None,
+    eval_env: Any,
+    run_dir: Path,
+    *,
+    deadline: float | None,
+) -> dict[str, Any]:
+    """Collect ``config.bc_agent``'s demonstrations, clone them into ``model`` and evaluate.
+
+    Returns the record saved in the run's JSON under ``"bc"``: the demos' size and time, the
+    fit's errors (:class:`~agents.rl.bc.BCResult`), ``seconds`` (the whole warm start, which
+    :mod:`scripts.plot_rl_curve` adds to PPO's wall time) and, with an evaluation env, the
+    cloned policy's evaluation as the periodic ones log it. The demos go to ``demos.npz``.
+    """
+    import numpy as np
+
+    from agents.rl.bc import collect_demos, pretrain
+    from robotenv.io import atomic_write
+
+    t0 = time.perf_counter()
+    demos = collect_demos(
+        scenarios,
+        agent=config.bc_agent,
+        episodes=config.bc_episodes,
+        seed=config.seed,
+        reset_options=config.reset_options,
+        shaping=shaping,
+        observation=config.observation,
+        collision_mode=config.collision_mode,
+        deadline=deadline,
+    )
+    fit = pretrain(
+        model,
+        demos,
+        epochs=config.bc_epochs,
+        batch_size=config.bc_batch_size,
+        learning_rate=config.bc_learning_rate,
+        val_fraction=config.bc_val_fraction,
+        log_std=config.bc_log_std,
+        critic=config.bc_critic,
+        seed=config.seed,
+    )
+    atomic_write(
+        run_dir / "demos.npz",
+        lambda f: np.savez_compressed(f, **{k: getattr(demos, k) for k in (
+            "obs", "actions", "rewards", "segment", "final_obs", "truncated", "seeds",
+            "scenario_index")}),
+        mode="wb",
+    )
+    record: dict[str, Any] = {
+        "agent": config.bc_agent,
+        "episodes": int(demos.seeds.size),
+        "samples": int(demos.obs.shape[0]),
+        "clipped_actions": demos.clipped,
+        "demo_seconds": demos.seconds,
+        "fit": fit._asdict(),
+    }
+    if eval_env is not None:
+        record["eval"] = _evaluate_now(model, eval_env, config.n_eval_episodes)
+        # the periodic evaluations then run the episodes they would run without a warm start
+        eval_env.seed(config.seed + 10_000)
+    record["seconds"] = time.perf_counter() - t0
+    return record
+
+
+def _evaluate_now(model: Any, eval_env: Any, n_episodes: int) -> dict[str, float]:
+    """The periodic evaluation's metrics of ``model`` now (the same env, episodes, means)."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
+    from agents.rl.callbacks import _episode_metrics, summarize_episodes
+
+    if model.get_vec_normalize_env() is not None:
+        sync_envs_normalization(model.get_env(), eval_env)
+    episodes: list[dict[str, float]] = []
+
+    def grab(locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        if locals_.get("done"):
+            m = _episode_metrics(locals_.get("info", {}))
+            if m is not None:
+                episodes.append(m)
+
+    n_episodes = max(n_episodes, eval_env.num_envs)
+    rewards, _ = evaluate_policy(
+        model, eval_env, n_eval_episodes=n_episodes, deterministic=True, callback=grab,
+        return_episode_rewards=True,
+    )
+    out = summarize_episodes(episodes)
+    out["mean_reward"] = float(sum(rewards) / max(len(rewards), 1))
+    return out
 
 
 def plot_learning_curve(progress_csv: str | Path, png: str | Path, title: str = "") -> Path:
