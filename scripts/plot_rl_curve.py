@@ -13,6 +13,11 @@ at their timestep (linear interpolation of ``time/time_elapsed`` over
 episode on, but the training evaluates its own episodes: compare levels, not single points.
 ``--x timesteps`` puts the evaluations at their timestep instead (runs of different speeds
 compared per sample).
+
+A run warm-started from demonstrations (``train_rl.py --bc-agent``) spent ``bc.seconds`` of
+its wall-time budget before PPO's clock started; when the run's JSON beside its folder
+(``NAME.json`` next to ``NAME/progress.csv``) records that, the evaluations are shifted by it
+and the cloned policy's own evaluation (``bc.eval``) is drawn at that time and timestep 0.
 """
 
 from __future__ import annotations
@@ -45,12 +50,31 @@ def eval_curve(progress_csv: Path) -> dict[str, np.ndarray]:
     es = np.array([_float(r.get("time/total_timesteps")) for r in ev])
     order = np.argsort(steps[timed])
     t = np.interp(es, steps[timed][order], wall[timed][order]) / 60.0
-    return {
-        "minutes": t,
-        "timesteps": es,
-        "steady_rmse": np.array([_float(r["eval/steady_rmse"]) for r in ev]),
-        "collision_rate": np.array([_float(r.get("eval/collision_rate")) for r in ev]),
-    }
+    rmse = np.array([_float(r["eval/steady_rmse"]) for r in ev])
+    coll = np.array([_float(r.get("eval/collision_rate")) for r in ev])
+    bc = _warm_start(progress_csv)
+    if bc is not None:
+        offset = float(bc["seconds"]) / 60.0
+        t = t + offset
+        if bc.get("eval"):
+            t = np.r_[offset, t]
+            es = np.r_[0.0, es]
+            rmse = np.r_[_float(bc["eval"].get("steady_rmse")), rmse]
+            coll = np.r_[_float(bc["eval"].get("collision_rate")), coll]
+    return {"minutes": t, "timesteps": es, "steady_rmse": rmse, "collision_rate": coll}
+
+
+def _warm_start(progress_csv: Path) -> dict | None:
+    """The ``bc`` record of the run's JSON (``NAME.json`` beside ``NAME/``), if any."""
+    run_dir = Path(progress_csv).parent
+    meta_path = run_dir.parent / f"{run_dir.name}.json"
+    if not meta_path.is_file():
+        return None
+    try:
+        bc = json.loads(meta_path.read_text()).get("bc")
+    except ValueError:
+        return None
+    return bc if isinstance(bc, dict) and "seconds" in bc else None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -157,6 +157,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--bc-episodes", type=int, default=d.bc_episodes,
                    help="demonstration episodes")
     p.add_argument("--bc-epochs", type=int, default=d.bc_epochs, help="cloning passes")
+    p.add_argument("--bc-dagger-rounds", type=int, default=d.bc_dagger_rounds,
+                   help="DAgger rounds: the clone drives, the agent labels, refit")
+    p.add_argument("--bc-dagger-episodes", type=int, default=d.bc_dagger_episodes,
+                   help="episodes per DAgger round")
     p.add_argument("--bc-batch-size", type=int, default=d.bc_batch_size)
     p.add_argument("--bc-learning-rate", type=float, default=d.bc_learning_rate)
     p.add_argument(
@@ -227,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             bc_agent=a.bc_agent,
             bc_episodes=a.bc_episodes,
             bc_epochs=a.bc_epochs,
+            bc_dagger_rounds=a.bc_dagger_rounds,
+            bc_dagger_episodes=a.bc_dagger_episodes,
             bc_batch_size=a.bc_batch_size,
             bc_learning_rate=a.bc_learning_rate,
             bc_log_std=a.bc_log_std,

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -35,7 +35,16 @@ from agents.rl._deps import require
 from agents.rl.rewards import ShapedReward
 from robotenv.scenario import Scenario
 
-__all__ = ["BCResult", "Demos", "collect_demos", "demo_seed", "pretrain", "world_infos"]
+__all__ = [
+    "BCResult",
+    "Demos",
+    "collect_demos",
+    "concat_demos",
+    "demo_seed",
+    "policy_actor",
+    "pretrain",
+    "world_infos",
+]
 
 
 class Demos(NamedTuple):
@@ -137,14 +146,19 @@ def collect_demos(
     collision_mode: str = "terminate",
     deadline: float | None = None,
     agent_options: dict[str, Any] | None = None,
+    actor: Callable[[np.ndarray], np.ndarray] | None = None,
+    first_episode: int = 0,
 ) -> Demos:
     """Roll ``agent`` out for ``episodes`` episodes and record what the policy would see and do.
 
-    Episode ``j`` runs scenario ``j % len(scenarios)`` with env and agent seed
-    ``demo_seed(seed, j)`` in a one-world :class:`~agents.rl.vector.VectorVecEnv` built as the
-    training builds its envs (``reset_options``, ``shaping``, ``observation``,
-    ``collision_mode``). The agent acts from the env's own observations and infos, as in an
-    evaluation. Collection stops early, after at least one episode, once
+    Episode ``j`` (counted from ``first_episode``) runs scenario ``j % len(scenarios)`` with
+    env and agent seed ``demo_seed(seed, j)`` in a one-world
+    :class:`~agents.rl.vector.VectorVecEnv` built as the training builds its envs
+    (``reset_options``, ``shaping``, ``observation``, ``collision_mode``). The agent acts from
+    the env's own observations and infos, as in an evaluation. With ``actor`` (policy inputs
+    ``(n, d)`` -> wheel speeds ``(n, 2)``) the env is stepped with the actor's actions instead
+    and the agent only labels the states the actor visits (DAgger); rewards and episode ends
+    are then the actor's. Collection stops early, after at least one episode, once
     ``time.perf_counter()`` passes ``deadline``.
 
     Raises:
@@ -169,8 +183,8 @@ def collect_demos(
     seeds, which = [], []
     clipped = 0
     n_seg = 0
-    for j in range(episodes):
-        if j and deadline is not None and time.perf_counter() >= deadline:
+    for j in range(first_episode, first_episode + episodes):
+        if j > first_episode and deadline is not None and time.perf_counter() >= deadline:
             break
         si = j % len(scenarios)
         if si not in envs:
@@ -203,7 +217,8 @@ def collect_demos(
             clipped += int(np.any(a_clip != a, axis=1).sum())
             ep_obs.append(feats)
             ep_act.append(a_clip)
-            feats, rewards, dones, infos = env.step(a_clip)
+            applied = a_clip if actor is None else np.clip(actor(feats), low, high)
+            feats, rewards, dones, infos = env.step(applied)
             ep_rew.append(rewards)
             if dones.any():
                 break
@@ -230,6 +245,26 @@ def collect_demos(
         scenario_index=np.array(which, dtype=np.int64),
         clipped=clipped,
         seconds=time.perf_counter() - t0,
+    )
+
+
+def concat_demos(parts: Sequence[Demos]) -> Demos:
+    """Several demo sets as one (robot-episodes renumbered in order)."""
+    parts = list(parts)
+    if not parts:
+        raise ValueError("concat_demos needs at least one demo set")
+    offsets = np.cumsum([0] + [p.n_segments for p in parts[:-1]])
+    return Demos(
+        obs=np.concatenate([p.obs for p in parts]),
+        actions=np.concatenate([p.actions for p in parts]),
+        rewards=np.concatenate([p.rewards for p in parts]),
+        segment=np.concatenate([p.segment + o for p, o in zip(parts, offsets, strict=True)]),
+        final_obs=np.concatenate([p.final_obs for p in parts]),
+        truncated=np.concatenate([p.truncated for p in parts]),
+        seeds=np.concatenate([p.seeds for p in parts]),
+        scenario_index=np.concatenate([p.scenario_index for p in parts]),
+        clipped=sum(p.clipped for p in parts),
+        seconds=sum(p.seconds for p in parts),
     )
 
 
@@ -403,3 +438,14 @@ def pretrain(
         epochs=epochs,
         seconds=time.perf_counter() - t0,
     )
+
+
+def policy_actor(model: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """``model``'s deterministic action for raw policy inputs, normalized as it normalizes them."""
+    vn = model.get_vec_normalize_env()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        x = vn.normalize_obs(obs).astype(np.float32) if vn is not None else obs
+        return model.predict(x, deterministic=True)[0]
+
+    return act

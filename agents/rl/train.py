@@ -282,8 +282,14 @@ class TrainConfig:
     bc_episodes: int = 64
     """Demonstration episodes (round robin over the training scenarios; fewer if
     ``max_minutes`` runs out)."""
+    bc_dagger_rounds: int = 0
+    """DAgger rounds after the first fit: the clone drives ``bc_dagger_episodes`` episodes,
+    ``bc_agent`` labels the states it visits, and the clone is fitted again to all the samples
+    so far (0: plain behaviour cloning)."""
+    bc_dagger_episodes: int = 16
+    """Episodes per DAgger round."""
     bc_epochs: int = 50
-    """Passes of the behaviour-cloning fit over the demonstrations."""
+    """Passes of the behaviour-cloning fit over the demonstrations (in every fit)."""
     bc_batch_size: int = 256
     """Minibatch of the behaviour-cloning fit."""
     bc_learning_rate: float = 1e-3
@@ -314,7 +320,7 @@ class TrainConfig:
         if self.reward not in ("shaped", "env"):
             raise ValueError(f"TrainConfig.reward must be 'shaped' or 'env', got {self.reward!r}")
         for name in ("n_envs", "n_eval_episodes", "n_threads", "bc_episodes", "bc_epochs",
-                     "bc_batch_size"):
+                     "bc_batch_size", "bc_dagger_episodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")
@@ -415,6 +421,9 @@ class TrainConfig:
             raise ValueError(
                 f"TrainConfig.bc_val_fraction must be a number in [0, 0.5], got {vf!r}"
             )
+        r = self.bc_dagger_rounds
+        if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r <= 100:
+            raise ValueError(f"TrainConfig.bc_dagger_rounds must be an int in [0, 100], got {r!r}")
         if not isinstance(self.bc_critic, bool):
             raise ValueError(f"TrainConfig.bc_critic must be True or False, got {self.bc_critic!r}")
 
@@ -856,32 +865,53 @@ def _warm_start(
     """
     import numpy as np
 
-    from agents.rl.bc import collect_demos, pretrain
+    from agents.rl.bc import collect_demos, concat_demos, policy_actor, pretrain
     from robotenv.io import atomic_write
 
     t0 = time.perf_counter()
-    demos = collect_demos(
-        scenarios,
-        agent=config.bc_agent,
-        episodes=config.bc_episodes,
-        seed=config.seed,
-        reset_options=config.reset_options,
-        shaping=shaping,
-        observation=config.observation,
-        collision_mode=config.collision_mode,
-        deadline=deadline,
-    )
-    fit = pretrain(
-        model,
-        demos,
-        epochs=config.bc_epochs,
-        batch_size=config.bc_batch_size,
-        learning_rate=config.bc_learning_rate,
-        val_fraction=config.bc_val_fraction,
-        log_std=config.bc_log_std,
-        critic=config.bc_critic,
-        seed=config.seed,
-    )
+    common = {
+        "agent": config.bc_agent,
+        "seed": config.seed,
+        "reset_options": config.reset_options,
+        "shaping": shaping,
+        "observation": config.observation,
+        "collision_mode": config.collision_mode,
+        "deadline": deadline,
+    }
+    fit_kw = {
+        "epochs": config.bc_epochs,
+        "batch_size": config.bc_batch_size,
+        "learning_rate": config.bc_learning_rate,
+        "val_fraction": config.bc_val_fraction,
+        "log_std": config.bc_log_std,
+        "critic": config.bc_critic,
+        "seed": config.seed,
+    }
+    parts = [collect_demos(scenarios, episodes=config.bc_episodes, **common)]
+    expert_samples = int(parts[0].obs.shape[0])
+    demos = parts[0]
+    fit = expert_fit = pretrain(model, demos, **fit_kw)
+    rounds: list[dict[str, Any]] = []
+    for r in range(config.bc_dagger_rounds):
+        if deadline is not None and time.perf_counter() >= deadline:
+            break
+        first = int(sum(p.seeds.size for p in parts))
+        part = collect_demos(
+            scenarios, episodes=config.bc_dagger_episodes, actor=policy_actor(model),
+            first_episode=first, **common,
+        )
+        parts.append(part)
+        rounds.append({
+            "round": r + 1,
+            "episodes": int(part.seeds.size),
+            "samples": int(part.obs.shape[0]),
+            # how far the clone drove before a contact ended an episode
+            "contact_share": float(1.0 - part.truncated.mean()),
+            "mean_length": float(part.obs.shape[0] / max(part.n_segments, 1)),
+        })
+        demos = concat_demos(parts)
+        fit = pretrain(model, demos, **fit_kw)
+        rounds[-1]["fit"] = fit._asdict()
     atomic_write(
         run_dir / "demos.npz",
         lambda f: np.savez_compressed(f, **{k: getattr(demos, k) for k in (
@@ -893,8 +923,11 @@ def _warm_start(
         "agent": config.bc_agent,
         "episodes": int(demos.seeds.size),
         "samples": int(demos.obs.shape[0]),
+        "expert_samples": expert_samples,
         "clipped_actions": demos.clipped,
         "demo_seconds": demos.seconds,
+        "expert_fit": expert_fit._asdict(),
+        "dagger": rounds,
         "fit": fit._asdict(),
     }
     if eval_env is not None:

@@ -62,3 +62,18 @@ def test_bad_run_argument_exits_2(tmp_path):
     with pytest.raises(SystemExit) as exc:
         plot_rl_curve.main(["--run", "no-equals-sign", "--out", str(tmp_path / "x.png")])
     assert exc.value.code == 2
+
+
+def test_a_warm_started_run_is_shifted_by_its_warm_start(tmp_path):
+    run = tmp_path / "ppo_x_s0"
+    run.mkdir()
+    _progress(run / "progress.csv")
+    bc = {"seconds": 30.0, "eval": {"steady_rmse": 0.3, "collision_rate": 1.0}}
+    (tmp_path / "ppo_x_s0.json").write_text(json.dumps({"bc": bc}))
+    c = plot_rl_curve.eval_curve(run / "progress.csv")
+    np.testing.assert_allclose(c["minutes"], [0.5, 2.5])  # the clone, then PPO's 2 min + 0.5
+    np.testing.assert_allclose(c["timesteps"], [0, 200])
+    np.testing.assert_allclose(c["steady_rmse"], [0.3, 0.5])
+    np.testing.assert_allclose(c["collision_rate"], [1.0, 0.2])
+    (tmp_path / "ppo_x_s0.json").write_text(json.dumps({"bc": None}))
+    np.testing.assert_allclose(plot_rl_curve.eval_curve(run / "progress.csv")["minutes"], [2.0])
