@@ -37,6 +37,11 @@ TINY = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
         (["--shaping-tracking", "nan"], "ShapedReward.tracking"),
         (["--device", "bogus"], "TrainConfig.device"),
         (["--eval-episodes", "-1"], "--eval-episodes"),
+        (["--bc-agent", "nope"], "TrainConfig.bc_agent must be None or an agent name"),
+        (["--bc-agent", "pso", "--algo", "td3"], "the warm start is for PPO"),
+        (["--bc-agent", "pso", "--bc-dagger-rounds", "-1"], "TrainConfig.bc_dagger_rounds"),
+        (["--bc-log-std", "9"], "TrainConfig.bc_log_std"),
+        (["--timesteps", "0"], r"timesteps must be an int >= 1 \(>= 0 with bc_agent\)"),
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(args, match, tmp_path, capsys):
@@ -157,3 +162,23 @@ def test_signal_saves_model_and_statistics(tmp_path, sig):
     assert (tmp_path / "ppo_paper-fast_s0.vecnormalize.pkl").is_file()
     meta = json.loads((tmp_path / "ppo_paper-fast_s0.json").read_text())
     assert meta["interrupted"] == sig.name and meta["timesteps"] < 100000000
+
+
+def test_bc_flags_reach_the_config_and_the_summary(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = train_rl.main([
+        "--timesteps", "0", "--bc-agent", "pso", "--bc-episodes", "1", "--bc-epochs", "1",
+        "--bc-batch-size", "128", "--bc-learning-rate", "0.002", "--bc-log-std", "-2",
+        "--no-bc-critic", "--bc-val-fraction", "0.5", "--eval-freq", "0", "--out", str(out),
+        "--no-progress-bar",
+    ])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "warm start from pso: 1 episodes, 628 samples" in printed
+    meta = json.loads((out / "ppo_paper-fast_s0.json").read_text())
+    c = meta["config"]
+    assert (c["bc_agent"], c["bc_episodes"], c["bc_epochs"], c["bc_batch_size"]) == (
+        "pso", 1, 1, 128)
+    assert (c["bc_learning_rate"], c["bc_log_std"], c["bc_critic"], c["bc_val_fraction"]) == (
+        0.002, -2.0, False, 0.5)
+    assert meta["bc"]["fit"]["log_std"] == [-2.0, -2.0] and "eval" not in meta["bc"]
