@@ -117,6 +117,11 @@ class PSONMPC(MPCController):
         hold_yielding: under ``"priority"``, a robot checks its hard distance to the robots
             that give way to it at where they are, not along their plans
             (:meth:`_hold_yielding`).
+        yield_intent: under ``"priority"``, the running mean squared error [m^2] of a robot
+            of right of way beyond which the robots that give way to it keep their distance
+            from where it means to go (straight towards its reference, at most at the wheel
+            limit) instead of from its broadcast plan (:meth:`_intent`); ``None`` (default):
+            always the plan.
     """
 
     name = "pso"
@@ -144,6 +149,7 @@ class PSONMPC(MPCController):
         pose_gain: float | None = POSE_GAIN,
         stuck_error: float | None = STUCK_ERROR,
         hold_yielding: bool = True,
+        yield_intent: float | None = None,
     ):
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
@@ -161,6 +167,8 @@ class PSONMPC(MPCController):
         if not isinstance(hold_yielding, bool):
             raise ValueError(f"hold_yielding must be a bool, got {hold_yielding!r}")
         self.hold_yielding = hold_yielding
+        self.yield_intent = (None if yield_intent is None
+                             else check_float("yield_intent", yield_intent, 0.0))
         self.solver = SwarmPSO(self.problem, opts, backend=backend)
         self._objw = np.ones((self.scenario.n_robots, 1))
 
@@ -182,6 +190,8 @@ class PSONMPC(MPCController):
         # the passing sides from what each robot knows: its predictions of the others one step
         # ahead (its own shifted plan on the diagonal), not their true current poses
         prob.set_sides(prob.fixed[:, :, 0])
+        if self.yield_intent is not None and self.coordination == "priority":
+            prob.fixed = self._intent(prob.fixed)
         if self.hold_yielding and self.coordination == "priority":
             prob.fixed = self._hold_yielding(prob.fixed)
         seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
@@ -213,6 +223,38 @@ class PSONMPC(MPCController):
         r = np.asarray(self.priority)
         ii, jj = np.nonzero(r[None, :] < r[:, None])  # j gives way to i
         fx[ii, jj] = fx[ii, jj, :1]
+        return fx
+
+    def _intent(self, fixed: np.ndarray) -> np.ndarray:
+        """``fixed`` with the robots of right of way that fell behind where they mean to go.
+
+        In the rows of the robots that give way to ``j`` (sub-problem ``i`` controls robot
+        ``i``), ``j``'s prediction becomes its intended path when ``j``'s running mean squared
+        error exceeds ``yield_intent``: from ``i``'s prediction of ``j`` one step ahead
+        straight towards ``j``'s (detoured) reference at each step, at most
+        ``max_wheel_speed`` times the time since that first step away from it. A robot of
+        right of way held up (by a robot that gives way to it standing in a gap next to an
+        obstacle) broadcasts a plan that stands still, and against a standing plan the robot
+        that gives way only kept the soft distance, in the gap, so neither passed while both
+        leaders moved on
+        (``docs/robustness.md``, ninth session). Both the soft and the hard distance of
+        ``i`` then use the intended path; ``j`` still checks its own against ``i``.
+        """
+        r = np.asarray(self.priority)
+        late = self._ema > self.yield_intent
+        ii, jj = np.nonzero((r[None, :] > r[:, None]) & late[None, :])  # i gives way to late j
+        if not len(ii):
+            return fixed
+        prob = self.problem
+        fx = np.array(fixed)
+        start = fx[ii, jj, :1]  # (P, 1, 2): where i predicts j after one step
+        goal = prob.ref[jj, :, :2]  # (P, N, 2): j's reference over the horizon
+        d = goal - start
+        dist = np.hypot(d[..., 0], d[..., 1])
+        reach = self.scenario.robot.max_wheel_speed * self.scenario.dt * np.arange(
+            prob.horizon, dtype=np.float64)
+        f = np.minimum(1.0, reach[None, :] / np.maximum(dist, 1e-9))
+        fx[ii, jj] = start + f[..., None] * d
         return fx
 
     def _head_on_free(self, world, gap: np.ndarray) -> np.ndarray:

@@ -334,10 +334,47 @@ def test_right_of_way_holds_the_robots_giving_way_for_its_hard_distance():
                 np.testing.assert_array_equal(out[i, j], fixed[i, j])
 
 
+def test_yield_intent_moves_a_late_robot_of_right_of_way_towards_its_reference():
+    """``yield_intent``: in the rows of the robots that give way to a robot whose running mean
+    squared error exceeds the threshold, that robot's prediction runs from its first predicted
+    position straight towards its reference, at most the wheel limit times the time from
+    that start; every other row and
+    robot keeps its prediction, and below the threshold nothing changes."""
+    sc = robotenv.get_scenario("ring-3")
+    ctrl = PSONMPC(sc, seed=0, priority=(0.0, 2.0, 1.0), yield_intent=0.04)
+    world = _world_at(sc, [(0.3, 0.2, 0.0), (-1.2, 0.0, 0.0), (0.4, -0.6, 0.0)], 0.0)
+    ctrl.problem.update(world)
+    rng = np.random.default_rng(0)
+    fixed = rng.normal(scale=0.1, size=(3, 3, ctrl.horizon, 2))
+    ctrl._ema[:] = (0.0, 0.05, 0.0)  # robot 1 (right of way over 0 and 2) is late
+    out = ctrl._intent(fixed)
+    vstep = sc.robot.max_wheel_speed * sc.dt
+    ref = ctrl.problem.ref[1, :, :2]
+    for i in range(3):
+        for j in range(3):
+            if j == 1 and i != 1:  # robots 0 and 2 give way to robot 1
+                path = out[i, j]
+                np.testing.assert_array_equal(path[0], fixed[i, j, 0])
+                to_ref = np.hypot(*(ref - path).T)
+                # on the segment from the start to each step's reference point
+                d0 = np.hypot(*(ref - path[0]).T)
+                moved = np.hypot(*(path - path[0]).T)
+                np.testing.assert_allclose(moved + to_ref, d0, atol=1e-12)
+                np.testing.assert_allclose(moved, np.minimum(vstep * np.arange(10), d0))
+            else:
+                np.testing.assert_array_equal(out[i, j], fixed[i, j])
+    ctrl._ema[:] = (0.0, 0.03, 0.0)  # below the threshold: the plans
+    np.testing.assert_array_equal(ctrl._intent(fixed), fixed)
+    off = PSONMPC(sc, seed=0, priority=(0.0, 2.0, 1.0))  # default: off
+    assert off.yield_intent is None
+
+
 @pytest.mark.parametrize(("option", "value", "match"), [
     ("stuck_error", -0.1, r"stuck_error must be in \[0.0, inf\], got -0.1"),
     ("stuck_error", "big", "stuck_error must be a number"),
     ("hold_yielding", 1, "hold_yielding must be a bool, got 1"),
+    ("yield_intent", -0.01, r"yield_intent must be in \[0.0, inf\], got -0.01"),
+    ("yield_intent", "late", "yield_intent must be a number"),
 ])
 def test_pso_refuses_bad_coordination_options(option, value, match):
     with pytest.raises(ValueError, match=match):
