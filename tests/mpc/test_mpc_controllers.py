@@ -334,39 +334,44 @@ def test_right_of_way_holds_the_robots_giving_way_for_its_hard_distance():
                 np.testing.assert_array_equal(out[i, j], fixed[i, j])
 
 
-def test_yield_intent_moves_a_late_robot_of_right_of_way_towards_its_reference():
-    """``yield_intent``: in the rows of the robots that give way to a robot whose running mean
-    squared error exceeds the threshold, that robot's prediction runs from its first predicted
-    position straight towards its reference, at most the wheel limit times the time from
-    that start; every other row and
-    robot keeps its prediction, and below the threshold nothing changes."""
-    sc = robotenv.get_scenario("ring-3")
-    ctrl = PSONMPC(sc, seed=0, priority=(0.0, 2.0, 1.0), yield_intent=0.04)
-    world = _world_at(sc, [(0.3, 0.2, 0.0), (-1.2, 0.0, 0.0), (0.4, -0.6, 0.0)], 0.0)
+def test_yield_intent_moves_a_held_up_robot_of_right_of_way_towards_its_reference():
+    """``yield_intent``: in the row of a robot that gives way head-on and near to a robot of
+    right of way that is late (running mean squared error over the threshold) and whose plan
+    stands, that robot's prediction runs from its first predicted position straight towards
+    its reference, at most the wheel limit times the time from that start. Every other row
+    and robot keeps its prediction: a robot out of range, a plan that moves, an error below
+    the threshold, and the option off (default)."""
+    from agents.mpc.pso_nmpc import INTENT_STAND
+
+    sc = robotenv.get_scenario("ring-3")  # at t = 0 leader 0 comes towards leaders 1 and 2
+    ctrl = PSONMPC(sc, seed=0, priority=(2.0, 0.0, 1.0), yield_intent=0.04)  # 0 has way
+    where = np.array([(0.0, 0.0), (0.4, 0.0), (0.0, 1.5)])  # robot 2 out of range
+    world = _world_at(sc, [(*p, 0.0) for p in where], 0.0)
     ctrl.problem.update(world)
-    rng = np.random.default_rng(0)
-    fixed = rng.normal(scale=0.1, size=(3, 3, ctrl.horizon, 2))
-    ctrl._ema[:] = (0.0, 0.05, 0.0)  # robot 1 (right of way over 0 and 2) is late
+    head = ctrl.problem.lead_dir
+    assert -(head[0] @ head[1]) > 0 and -(head[0] @ head[2]) > 0
+    fixed = np.broadcast_to(where[None, :, None, :], (3, 3, ctrl.horizon, 2)).copy()
+    ctrl._ema[:] = (0.05, 0.0, 0.0)
     out = ctrl._intent(fixed)
     vstep = sc.robot.max_wheel_speed * sc.dt
-    ref = ctrl.problem.ref[1, :, :2]
-    for i in range(3):
-        for j in range(3):
-            if j == 1 and i != 1:  # robots 0 and 2 give way to robot 1
-                path = out[i, j]
-                np.testing.assert_array_equal(path[0], fixed[i, j, 0])
-                to_ref = np.hypot(*(ref - path).T)
-                # on the segment from the start to each step's reference point
-                d0 = np.hypot(*(ref - path[0]).T)
-                moved = np.hypot(*(path - path[0]).T)
-                np.testing.assert_allclose(moved + to_ref, d0, atol=1e-12)
-                np.testing.assert_allclose(moved, np.minimum(vstep * np.arange(10), d0))
-            else:
-                np.testing.assert_array_equal(out[i, j], fixed[i, j])
-    ctrl._ema[:] = (0.0, 0.03, 0.0)  # below the threshold: the plans
+    ref = ctrl.problem.ref[0, :, :2]
+    path = out[1, 0]  # robot 1 gives way to robot 0, 0.4 m away, head-on
+    np.testing.assert_array_equal(path[0], fixed[1, 0, 0])
+    to_ref = np.hypot(*(ref - path).T)
+    d0 = np.hypot(*(ref - path[0]).T)
+    moved = np.hypot(*(path - path[0]).T)
+    np.testing.assert_allclose(moved + to_ref, d0, atol=1e-12)  # on the way to the reference
+    np.testing.assert_allclose(moved, np.minimum(vstep * np.arange(10), d0))
+    assert moved[-1] > INTENT_STAND
+    keep = np.ones((3, 3), dtype=bool)
+    keep[1, 0] = False
+    np.testing.assert_array_equal(out[keep], fixed[keep])
+    moving = fixed.copy()
+    moving[:, 0] += np.linspace(0.0, 2 * INTENT_STAND, ctrl.horizon)[:, None]
+    np.testing.assert_array_equal(ctrl._intent(moving), moving)  # robot 0's plan moves
+    ctrl._ema[:] = (0.03, 0.0, 0.0)  # below the threshold: the plans
     np.testing.assert_array_equal(ctrl._intent(fixed), fixed)
-    off = PSONMPC(sc, seed=0, priority=(0.0, 2.0, 1.0))  # default: off
-    assert off.yield_intent is None
+    assert PSONMPC(sc, seed=0).yield_intent is None  # off by default
 
 
 @pytest.mark.parametrize(("option", "value", "match"), [
