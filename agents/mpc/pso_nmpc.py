@@ -68,7 +68,7 @@ from agents.mpc.problem import PAPER_WEIGHTS, SIDE_ROOM, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
-__all__ = ["INTENT_STAND", "KEEP_PLANS", "PSONMPC", "PaperPSONMPC", "STUCK_ERROR"]
+__all__ = ["KEEP_PLANS", "PSONMPC", "PaperPSONMPC", "STUCK_ERROR"]
 
 KEEP_PLANS = 64
 """Broadcast plans kept for robots whose information arrives late [steps]."""
@@ -79,11 +79,6 @@ which a robot that gives way in a head-on encounter may take right of way
 (:meth:`PSONMPC._head_on_free`). At ``paper``'s crossings the yielding robot reaches at most
 0.12 on seeds 0 and 11-20, where the roles hold; on the reported seeds it fired at one crossing
 (``docs/robustness.md``). Stuck robots pass it within seconds."""
-
-
-INTENT_STAND = 0.05
-"""Net displacement [m] over the horizon below which a broadcast plan counts as standing
-(:meth:`PSONMPC._intent`)."""
 
 
 class PSONMPC(MPCController):
@@ -122,11 +117,6 @@ class PSONMPC(MPCController):
         hold_yielding: under ``"priority"``, a robot checks its hard distance to the robots
             that give way to it at where they are, not along their plans
             (:meth:`_hold_yielding`).
-        yield_intent: under ``"priority"``, the running mean squared error [m^2] of a robot
-            of right of way beyond which the robots that give way to it head-on, while its
-            plan stands, keep their distance from where it means to go (straight towards its
-            reference, at most at the wheel limit) instead of from its broadcast plan
-            (:meth:`_intent`); ``None`` (default): always the plan.
     """
 
     name = "pso"
@@ -154,7 +144,6 @@ class PSONMPC(MPCController):
         pose_gain: float | None = POSE_GAIN,
         stuck_error: float | None = STUCK_ERROR,
         hold_yielding: bool = True,
-        yield_intent: float | None = None,
     ):
         super().__init__(
             scenario, controlled="each", horizon=horizon, move_blocking=move_blocking,
@@ -172,8 +161,6 @@ class PSONMPC(MPCController):
         if not isinstance(hold_yielding, bool):
             raise ValueError(f"hold_yielding must be a bool, got {hold_yielding!r}")
         self.hold_yielding = hold_yielding
-        self.yield_intent = (None if yield_intent is None
-                             else check_float("yield_intent", yield_intent, 0.0))
         self.solver = SwarmPSO(self.problem, opts, backend=backend)
         self._objw = np.ones((self.scenario.n_robots, 1))
 
@@ -195,8 +182,6 @@ class PSONMPC(MPCController):
         # the passing sides from what each robot knows: its predictions of the others one step
         # ahead (its own shifted plan on the diagonal), not their true current poses
         prob.set_sides(prob.fixed[:, :, 0])
-        if self.yield_intent is not None and self.coordination == "priority":
-            prob.fixed = self._intent(prob.fixed)
         if self.hold_yielding and self.coordination == "priority":
             prob.fixed = self._hold_yielding(prob.fixed)
         seeds = np.stack([prob.to_blocks(prev[:, None]), np.zeros((prob.n_batch, prob.n_dims))], 1)
@@ -228,47 +213,6 @@ class PSONMPC(MPCController):
         r = np.asarray(self.priority)
         ii, jj = np.nonzero(r[None, :] < r[:, None])  # j gives way to i
         fx[ii, jj] = fx[ii, jj, :1]
-        return fx
-
-    def _intent(self, fixed: np.ndarray) -> np.ndarray:
-        """``fixed`` with the robots of right of way that are held up where they mean to go.
-
-        In the row of a robot ``i`` that gives way to ``j`` (sub-problem ``i`` controls robot
-        ``i``), ``j``'s prediction becomes its intended path when ``j`` is held up in a
-        head-on encounter with ``i``: ``j``'s running mean squared error exceeds
-        ``yield_intent``, their leaders come towards each other, ``i``'s predictions of the
-        two after one step are within ``i``'s right-hand range (``yield_range``) and ``j``'s
-        broadcast plan moves less than :data:`INTENT_STAND` over the horizon. The intended
-        path runs from ``i``'s prediction of ``j`` after one step straight towards ``j``'s
-        (detoured) reference at each step, at most ``max_wheel_speed`` times the time since
-        that first step away from it. A robot of right of way held up (by a robot that gives
-        way to it standing in a gap next to an obstacle) broadcasts a plan that stands still,
-        and against a standing plan the robot that gives way only kept the soft distance, in
-        the gap, so neither passed while both leaders moved on (``docs/robustness.md``, ninth
-        session). Both the soft and the hard distance of ``i`` then use the intended path;
-        ``j`` still checks its own against ``i``.
-        """
-        r = np.asarray(self.priority)
-        prob = self.problem
-        late = self._ema > self.yield_intent
-        head = prob.lead_dir
-        onc = -(head @ head.T) > 0
-        pred = fixed[:, :, 0]  # (n, n, 2): row i, where i predicts each robot after one step
-        own = pred[np.arange(len(r)), np.arange(len(r))]
-        near = np.hypot(*(pred - own[:, None]).transpose(2, 0, 1)) < prob.pair[..., 1]
-        stand = np.hypot(*(fixed[:, :, -1] - fixed[:, :, 0]).transpose(2, 0, 1)) < INTENT_STAND
-        ii, jj = np.nonzero((r[None, :] > r[:, None]) & late[None, :] & onc & near & stand)
-        if not len(ii):
-            return fixed
-        fx = np.array(fixed)
-        start = fx[ii, jj, :1]  # (P, 1, 2): where i predicts j after one step
-        goal = prob.ref[jj, :, :2]  # (P, N, 2): j's reference over the horizon
-        d = goal - start
-        dist = np.hypot(d[..., 0], d[..., 1])
-        reach = self.scenario.robot.max_wheel_speed * self.scenario.dt * np.arange(
-            prob.horizon, dtype=np.float64)
-        f = np.minimum(1.0, reach[None, :] / np.maximum(dist, 1e-9))
-        fx[ii, jj] = start + f[..., None] * d
         return fx
 
     def _head_on_free(self, world, gap: np.ndarray) -> np.ndarray:

@@ -334,52 +334,10 @@ def test_right_of_way_holds_the_robots_giving_way_for_its_hard_distance():
                 np.testing.assert_array_equal(out[i, j], fixed[i, j])
 
 
-def test_yield_intent_moves_a_held_up_robot_of_right_of_way_towards_its_reference():
-    """``yield_intent``: in the row of a robot that gives way head-on and near to a robot of
-    right of way that is late (running mean squared error over the threshold) and whose plan
-    stands, that robot's prediction runs from its first predicted position straight towards
-    its reference, at most the wheel limit times the time from that start. Every other row
-    and robot keeps its prediction: a robot out of range, a plan that moves, an error below
-    the threshold, and the option off (default)."""
-    from agents.mpc.pso_nmpc import INTENT_STAND
-
-    sc = robotenv.get_scenario("ring-3")  # at t = 0 leader 0 comes towards leaders 1 and 2
-    ctrl = PSONMPC(sc, seed=0, priority=(2.0, 0.0, 1.0), yield_intent=0.04)  # 0 has way
-    where = np.array([(0.0, 0.0), (0.4, 0.0), (0.0, 1.5)])  # robot 2 out of range
-    world = _world_at(sc, [(*p, 0.0) for p in where], 0.0)
-    ctrl.problem.update(world)
-    head = ctrl.problem.lead_dir
-    assert -(head[0] @ head[1]) > 0 and -(head[0] @ head[2]) > 0
-    fixed = np.broadcast_to(where[None, :, None, :], (3, 3, ctrl.horizon, 2)).copy()
-    ctrl._ema[:] = (0.05, 0.0, 0.0)
-    out = ctrl._intent(fixed)
-    vstep = sc.robot.max_wheel_speed * sc.dt
-    ref = ctrl.problem.ref[0, :, :2]
-    path = out[1, 0]  # robot 1 gives way to robot 0, 0.4 m away, head-on
-    np.testing.assert_array_equal(path[0], fixed[1, 0, 0])
-    to_ref = np.hypot(*(ref - path).T)
-    d0 = np.hypot(*(ref - path[0]).T)
-    moved = np.hypot(*(path - path[0]).T)
-    np.testing.assert_allclose(moved + to_ref, d0, atol=1e-12)  # on the way to the reference
-    np.testing.assert_allclose(moved, np.minimum(vstep * np.arange(10), d0))
-    assert moved[-1] > INTENT_STAND
-    keep = np.ones((3, 3), dtype=bool)
-    keep[1, 0] = False
-    np.testing.assert_array_equal(out[keep], fixed[keep])
-    moving = fixed.copy()
-    moving[:, 0] += np.linspace(0.0, 2 * INTENT_STAND, ctrl.horizon)[:, None]
-    np.testing.assert_array_equal(ctrl._intent(moving), moving)  # robot 0's plan moves
-    ctrl._ema[:] = (0.03, 0.0, 0.0)  # below the threshold: the plans
-    np.testing.assert_array_equal(ctrl._intent(fixed), fixed)
-    assert PSONMPC(sc, seed=0).yield_intent is None  # off by default
-
-
 @pytest.mark.parametrize(("option", "value", "match"), [
     ("stuck_error", -0.1, r"stuck_error must be in \[0.0, inf\], got -0.1"),
     ("stuck_error", "big", "stuck_error must be a number"),
     ("hold_yielding", 1, "hold_yielding must be a bool, got 1"),
-    ("yield_intent", -0.01, r"yield_intent must be in \[0.0, inf\], got -0.01"),
-    ("yield_intent", "late", "yield_intent must be a number"),
 ])
 def test_pso_refuses_bad_coordination_options(option, value, match):
     with pytest.raises(ValueError, match=match):
