@@ -248,9 +248,9 @@ class MPCWeights:
     lane_room: float = 0.0
     """Fraction in [0, 1] of the lane shift (``coordination="lanes"``, and ``head_on_lanes``)
     that a robot whose shifted reference would lie in an obstacle's soft zone where the two
-    leaders meet hands to the other robot of the pair, if the other's shifted point is free
-    (:meth:`NMPCProblem._lane_offsets`): 1 shifts the free robot a whole lane and the pinned
-    one not at all; 0 (the default) keeps half a lane each."""
+    leaders meet, closer than the soft distance, hands to the other robot of the pair, if the
+    other's shifted point is free (:meth:`NMPCProblem._lane_offsets`): 1 shifts the free robot
+    a whole lane and the pinned one not at all; 0 (the default) keeps half a lane each."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -1238,8 +1238,9 @@ class NMPCProblem:
                         continue
                     sd = self.sides(ref[[i, j], kc, :2], vel[[i, j], kc])[0, 1]
                     pass_side[k0:k1] = sd
-                    if w.lane_room > 0 and sc.obstacles:
-                        # a pinned robot hands its share of the room to the free one
+                    if w.lane_room > 0 and sc.obstacles and dist[kc] < 2.0 * lane:
+                        # leaders that meet within the soft distance: a pinned robot hands
+                        # its share of the room to the free one
                         blocked = self._lane_blocked(ref, (i, j), kc, sd, lane,
                                                      None if times is None else times[kc])
                         if blocked[0] and not blocked[1]:
