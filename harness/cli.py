@@ -85,6 +85,69 @@ def _parse_models(values: Sequence[str] | None) -> tuple[str | None, dict[str, s
     return bare, named
 
 
+def parse_agent_options(values: Sequence[str] | None) -> dict[str, dict[str, Any]]:
+    """``["pso.horizon=15", "pso.weights.arc_follow=0.5"]`` -> per agent ``{option: value}``.
+
+    The values are Python literals (``15``, ``0.5``, ``"lanes"``, ``(0, 1)``); anything else is
+    kept as a string. ``weights.FIELD`` options are collected in a ``"weights"`` dict (turned
+    into the agent's own weights with those fields replaced by :func:`_agent_weights`).
+    """
+    import ast
+
+    out: dict[str, dict[str, Any]] = {}
+    for v in values or []:
+        target, sep, text = v.partition("=")
+        agent, dot, field = target.strip().partition(".")
+        if not (sep and dot and agent and field and text.strip()):
+            raise ValueError(f"--option must look like AGENT.OPTION=VALUE or "
+                             f"AGENT.weights.FIELD=VALUE (e.g. pso.horizon=15), got {v!r}")
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError):
+            value = text.strip()
+        opts = out.setdefault(agent, {})
+        if field.startswith("weights."):
+            sub = field[len("weights."):]
+            if not sub or "." in sub:
+                raise ValueError(f"--option {v!r}: expected AGENT.weights.FIELD=VALUE")
+            opts.setdefault("weights", {})[sub] = value
+        elif "." in field:
+            raise ValueError(f"--option {v!r}: nested options other than weights.FIELD are "
+                             "not supported")
+        else:
+            if field == "weights":
+                raise ValueError(f"--option {v!r}: give weight fields one by one, "
+                                 "AGENT.weights.FIELD=VALUE")
+            opts[field] = value
+    return out
+
+
+def _agent_weights(name: str, sc: Scenario, opts: dict[str, Any]) -> dict[str, Any]:
+    """``opts`` with a ``weights`` dict replaced by the agent's own weights with those fields.
+
+    The base is what the agent (and its variant) uses without the option, so ``pso:paper``
+    keeps the paper's weights and a controller's own defaults (``side_room``...) stay.
+    """
+    if not isinstance(opts.get("weights"), dict):
+        return opts
+    import dataclasses
+
+    import agents
+
+    fields = opts["weights"]
+    rest = {k: v for k, v in opts.items() if k != "weights"}
+    base = getattr(agents.make(name, sc, **rest), "weights", None)
+    if base is None or not dataclasses.is_dataclass(base):
+        raise ValueError(f"agent {name!r} has no cost weights to set (--option "
+                         f"{name}.weights.FIELD)")
+    known = {f.name for f in dataclasses.fields(base)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValueError(f"agent {name!r}: unknown weight field(s) {unknown}; known: "
+                         f"{', '.join(sorted(known))}")
+    return {**rest, "weights": dataclasses.replace(base, **fields)}
+
+
 def _check_model_file(agent: str, path: str) -> None:
     """A saved SB3 model is a zip archive named ``*.zip`` (the suffix may be left out)."""
     p = Path(path)
@@ -173,6 +236,10 @@ def build_parser(prog: str | None = None) -> ArgumentParser:
     p.add_argument("--settling-time", type=float, default=None,
                    help="settling time [s] for the settled metrics (default: 10%% of the "
                    "episode)")
+    p.add_argument("--option", action="append", default=None, metavar="AGENT.OPTION=VALUE",
+                   help="a controller option for one agent, e.g. pso.horizon=15 or "
+                   "pso.weights.arc_follow=0.5 (repeatable; values are Python literals; "
+                   "part of the episodes' resume key)")
     p.add_argument("--model", action="append", default=None, metavar="[NAME=]PATH",
                    help="saved policy of an RL agent (ppo, sac, td3); NAME=PATH with --agent "
                    "all or several RL agents")
@@ -258,8 +325,13 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True)
                          "(or use --gif)")
     try:
         bare, named = _parse_models(args.model)
+        extra = parse_agent_options(args.option)
     except ValueError as exc:
         parser.error(str(exc))
+    strange = sorted(set(extra) - set(explicit))
+    if strange:
+        parser.error(f"--option for agent(s) {strange} not named in --agent "
+                     f"({', '.join(explicit) or 'all'})")
     if bare is not None:
         rl_named = [a for a in explicit if a.partition(":")[0] in RL_AGENTS]
         if not rl_named:
@@ -295,6 +367,7 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True)
     for name in (names if use_all else explicit):
         base = name.partition(":")[0] if name not in names else name
         opts = {"model": named[name]} if name in named else {}
+        opts.update(extra.get(name, {}))
         try:
             cls, _ = agent_class(base)
         except Exception as exc:  # noqa: BLE001 - any import failure is reported by name
@@ -317,6 +390,11 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True)
             inspect.signature(cls).bind(sc, **opts)
         except TypeError as exc:
             parser.error(f"agent {name!r}: bad options {sorted(opts)}: {exc}")
+        if "weights" in opts:
+            try:
+                opts = _agent_weights(name, sc, opts)
+            except (ValueError, TypeError) as exc:
+                parser.error(f"--option: {exc}")
         if single or (use_all and name not in explicit) or opts or name not in names:
             # build it once now: 'all' means every agent that can be built here, a --model
             # must load, a variant must be known, and an agent must accept the scenario
