@@ -245,13 +245,6 @@ class MPCWeights:
     that gives way. ``None``: the controller's default
     (:func:`resolve_defaults`: :data:`HEAD_ON_LANES` for MOPSO-NMPC, 0 for the others)."""
 
-    lane_room: float = 0.0
-    """Fraction in [0, 1] of the lane shift (``coordination="lanes"``, and ``head_on_lanes``)
-    that a robot whose shifted reference would lie in an obstacle's soft zone where the two
-    leaders meet, closer than the soft distance, hands to the other robot of the pair, if the
-    other's shifted point is free (:meth:`NMPCProblem._lane_offsets`): 1 shifts the free robot
-    a whole lane and the pinned one not at all; 0 (the default) keeps half a lane each."""
-
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
@@ -265,7 +258,7 @@ class MPCWeights:
         for name in ("right_hand_range", "yield_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCWeights.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("detour", "pair_shrink", "head_on_lanes", "lane_room"):
+        for name in ("detour", "pair_shrink", "head_on_lanes"):
             if getattr(self, name) is not None and getattr(self, name) > 1:
                 raise ValueError(
                     f"MPCWeights.{name} must be in [0, 1], got {getattr(self, name)!r}")
@@ -1238,15 +1231,6 @@ class NMPCProblem:
                         continue
                     sd = self.sides(ref[[i, j], kc, :2], vel[[i, j], kc])[0, 1]
                     pass_side[k0:k1] = sd
-                    if w.lane_room > 0 and sc.obstacles and dist[kc] < 2.0 * lane:
-                        # leaders that meet within the soft distance: a pinned robot hands
-                        # its share of the room to the free one
-                        blocked = self._lane_blocked(ref, (i, j), kc, sd, lane,
-                                                     None if times is None else times[kc])
-                        if blocked[0] and not blocked[1]:
-                            a[k0:k1] *= 1.0 - w.lane_room
-                        elif blocked[1] and not blocked[0]:
-                            a[k0:k1] *= 1.0 + w.lane_room
                 take = a > amount[i]
                 amount[i] = np.where(take, a, amount[i])
                 side[i] = np.where(take, pass_side, side[i])
@@ -1254,29 +1238,6 @@ class NMPCProblem:
         if close_only:
             lane *= w.head_on_lanes
         return lane * (side * amount)[..., None] * right
-
-    def _lane_blocked(self, ref: np.ndarray, pair: tuple[int, int], k: int, side: float,
-                      lane: float, t: float | None) -> tuple[bool, bool]:
-        """Whether each robot's lane point at step ``k`` lies in an obstacle's soft zone.
-
-        The lane point of robot ``i`` of ``pair`` is its leader's position at step ``k`` moved
-        ``lane`` to its passing ``side`` (+1 right) across its direction; the soft zone is the
-        obstacle term's (contact radius + margin + buffer). ``t``: the time of step ``k`` [s]
-        for moving obstacles (``None``: the obstacles where they start).
-        """
-        sc = self.scenario
-        if self._motion.static or t is None:
-            cen = np.array([[o.x, o.y] for o in sc.obstacles])
-        else:
-            cen = self._motion.states(np.array([t]))[0][0]
-        zone = (np.array([o.radius for o in sc.obstacles]) + sc.robot.radius
-                + self.prm[K.P_R_OBS])
-        out = []
-        for i in pair:
-            right = np.array([ref[i, k, 3], -ref[i, k, 2]])
-            spot = ref[i, k, :2] + side * lane * right
-            out.append(bool(np.min(np.hypot(*(cen - spot).T) - zone) < 0))
-        return out[0], out[1]
 
     def _crowded(self, ref: np.ndarray, i: int, j: int, k: int, t: float) -> bool:
         """Whether a third body crowds the point where leaders ``i`` and ``j`` meet at step ``k``.

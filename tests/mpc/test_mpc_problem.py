@@ -324,42 +324,6 @@ def test_lanes_shift_apart_on_the_side_the_leaders_pass(lat):
     assert np.all(np.sign(off[0, :, 1]) * np.sign(lat) <= 0)  # one side over the encounter
 
 
-@pytest.mark.parametrize("room", [0.0, 0.5, 1.0])
-def test_lane_room_hands_a_pinned_robots_lane_to_the_free_one(room):
-    """``lane_room``: where robot 0's lane point at the meeting lies in an obstacle's soft zone
-    and robot 1's is free, robot 0 shifts ``1 - lane_room`` of its half lane and robot 1
-    ``1 + lane_room`` of its own, over the whole encounter; 0 keeps the lanes as they are,
-    and so does any value without such an obstacle."""
-    base = get_scenario("paper")
-    x = 0.1 * np.arange(60)  # 1 m/s in steps of 0.1 s
-    ref = np.zeros((2, 60, 4))
-    ref[0, :, 0], ref[0, :, 2] = -3.0 + x, 1.0
-    ref[1, :, 0], ref[1, :, 1], ref[1, :, 2] = 3.0 - x, 0.2, -1.0  # on robot 0's left
-    vel = np.zeros((2, 60, 2))
-    vel[0, :, 0], vel[1, :, 0] = 1.0, -1.0
-    times = 0.1 * np.arange(60)
-    plain = NMPCProblem(base.replace(obstacles=()), [(0, 1)], coordination="lanes")
-    want = plain._lane_offsets(ref, vel, times=times)
-    rock = Obstacle(x=0.0, y=-0.30, radius=0.02)  # soft zone 0.18 m: covers (0, -0.175)
-    sc = base.replace(obstacles=(rock,))
-    prob = NMPCProblem(sc, [(0, 1)], coordination="lanes", weights=MPCWeights(lane_room=room))
-    k = 30  # the leaders meet at x = 0
-    spot = ref[0, k, :2] + want[0, k]
-    assert np.hypot(*(spot - (rock.x, rock.y))) < rock.radius + sc.robot.radius + 0.08
-    got = prob._lane_offsets(ref, vel, times=times)
-    np.testing.assert_allclose(got[0], (1.0 - room) * want[0], atol=1e-15)
-    np.testing.assert_allclose(got[1], (1.0 + room) * want[1], atol=1e-15)
-    np.testing.assert_array_equal(
-        NMPCProblem(base.replace(obstacles=()), [(0, 1)], coordination="lanes",
-                    weights=MPCWeights(lane_room=room))._lane_offsets(ref, vel, times=times),
-        want)
-
-
-def test_lane_room_must_be_a_fraction():
-    with pytest.raises(ValueError, match=r"MPCWeights.lane_room must be in \[0, 1\], got 1.5"):
-        MPCWeights(lane_room=1.5)
-
-
 def test_centralized_proximity_uses_the_candidates_joint_motion():
     sc = get_scenario("paper").replace(obstacles=())
     w = MPCWeights(tracking=0, terminal=0, heading=0, effort=0, rate=0, right_hand=0)
