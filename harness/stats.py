@@ -9,13 +9,15 @@ functions of their arguments.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from harness.criteria import wilson_interval  # the one Wilson interval (also for success rates)
 
-__all__ = ["STATISTICS", "VERDICTS", "bootstrap_ci", "statistic", "verdict", "wilson_interval"]
+__all__ = ["STATISTICS", "VERDICTS", "bootstrap_ci", "cluster_rate_ci", "statistic", "verdict",
+           "wilson_interval"]
 
 VERDICTS = ("holds", "does not hold", "inconclusive")
 """The possible verdicts of a check."""
@@ -66,6 +68,43 @@ def bootstrap_ci(
     with np.errstate(invalid="ignore"):
         stats = _STATS[statistic](x[idx], axis=1)
     lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
+    return float(lo), float(hi)
+
+
+def cluster_rate_ci(
+    successes: Sequence[int] | np.ndarray,
+    trials: Sequence[int] | np.ndarray,
+    *,
+    resamples: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of a pooled success rate, resampling whole clusters.
+
+    ``successes[c]`` of ``trials[c]`` in cluster ``c`` (a scenario, whose seeds are
+    correlated: a scenario that fails tends to fail for every seed). Each resample draws the
+    clusters with replacement and pools them, so the interval reflects how many *scenarios*
+    the rate rests on; with one trial per cluster it is the ordinary bootstrap of the rate.
+    Clusters without a trial are dropped; none at all gives ``(nan, nan)``.
+    """
+    k = np.asarray(successes, dtype=np.float64)
+    n = np.asarray(trials, dtype=np.float64)
+    if k.shape != n.shape or k.ndim != 1:
+        raise ValueError(f"successes and trials must be 1-D of one length, got {k.shape} and "
+                         f"{n.shape}")
+    if np.any(n < 0) or np.any(k < 0) or np.any(k > n) or not np.all(np.isfinite(n)):
+        raise ValueError("trials must be finite and >= 0, with 0 <= successes <= trials")
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise ValueError(f"resamples must be an int >= 1, got {resamples!r}")
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    keep = n > 0
+    k, n = k[keep], n[keep]
+    if not len(n):
+        return math.nan, math.nan
+    idx = np.random.default_rng(seed).integers(0, len(n), size=(resamples, len(n)))
+    rates = k[idx].sum(axis=1) / n[idx].sum(axis=1)
+    lo, hi = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
     return float(lo), float(hi)
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 from harness.criteria import CAUSES, DEFAULT_CRITERIA, SuccessCriteria, wilson_interval
 from harness.report import finite_or_none
+from harness.stats import cluster_rate_ci
 from robotenv import metrics
 from robotenv.metrics import Episode
 
@@ -118,7 +119,9 @@ def agent_rows(records: Sequence[Mapping[str, Any]], *, agent_order: Sequence[st
     """One row per (agent, level) over all scenarios and seeds: the success rate and its causes.
 
     ``success_rate`` is successes / finished episodes with the Wilson score interval
-    ``ci_low``-``ci_high`` at ``confidence`` (episodes treated as independent trials);
+    ``ci_low``-``ci_high`` at ``confidence`` (episodes treated as independent trials) and
+    ``scenario_ci_low``-``scenario_ci_high``, a bootstrap interval that resamples whole
+    scenarios (:func:`harness.stats.cluster_rate_ci`; seeds of a scenario are correlated);
     ``failed_<cause>`` counts episodes failing for each cause (one episode may count under
     several); ``errors`` episodes that raised (not in the rate).
     """
@@ -128,11 +131,19 @@ def agent_rows(records: Sequence[Mapping[str, Any]], *, agent_order: Sequence[st
         ok = [r for r in recs if r["status"] == "ok"]
         k, n = sum(bool(r["success"]) for r in ok), len(ok)
         lo, hi = wilson_interval(k, n, confidence)
+        per = {}
+        for r in ok:
+            c = per.setdefault(r["scenario"], [0, 0])
+            c[0] += bool(r["success"])
+            c[1] += 1
+        clo, chi = cluster_rate_ci([c[0] for c in per.values()], [c[1] for c in per.values()],
+                                   level=confidence)
         rmse = _finite(r["worst_settled_rmse_m"] for r in ok)
         row = {
             "agent": agent, "level": level, "episodes": n, "errors": len(recs) - n,
             "successes": k, "success_rate": k / n if n else math.nan, "ci_low": lo,
-            "ci_high": hi, "contacts": sum(int(r["contacts"]) for r in ok),
+            "ci_high": hi, "scenario_ci_low": clo, "scenario_ci_high": chi,
+            "scenarios": len(per), "contacts": sum(int(r["contacts"]) for r in ok),
             "robot_contacts": sum(int(r["robot_contacts"]) for r in ok),
             "obstacle_contacts": sum(int(r["obstacle_contacts"]) for r in ok),
             "longest_standstill_s": max((float(r["longest_standstill_s"]) for r in ok),
@@ -181,7 +192,8 @@ def agent_table(rows: Sequence[Mapping[str, Any]], *, field: str | None = None,
     sweep = any(r["level"] is not None for r in rows)
     pct = f"{confidence:.0%}"
     header = ["agent", *([field or "level"] if sweep else []), "episodes", "success",
-              f"success rate [{pct} CI]", "contacts", "longest standstill [s]",
+              f"success rate [{pct} CI]", f"[{pct} CI, scenarios resampled]", "contacts",
+              "longest standstill [s]",
               "worst-robot settled RMSE mean / worst [m]",
               *(f"failed: {c}" for c in CAUSES), "errors"]
     body = []
@@ -191,11 +203,18 @@ def agent_table(rows: Sequence[Mapping[str, Any]], *, field: str | None = None,
             f"{r['successes']}/{r['episodes']}",
             f"{fmt(r['success_rate'] * 100 if r['episodes'] else None, 1)} % "
             f"[{r['ci_low'] * 100:.1f}, {r['ci_high'] * 100:.1f}]",
+            _pct_interval(r.get("scenario_ci_low"), r.get("scenario_ci_high")),
             str(r["contacts"]), fmt(r["longest_standstill_s"], 1),
             f"{fmt(r['mean_worst_settled_rmse_m'])} / {fmt(r['worst_settled_rmse_m'])}",
             *(str(r[f"failed_{c}"]) for c in CAUSES), str(r["errors"]),
         ])
     return "\n".join(_md(header, body))
+
+
+def _pct_interval(lo: Any, hi: Any) -> str:
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
+        return "-"
+    return f"[{lo * 100:.1f}, {hi * 100:.1f}]"
 
 
 def scenario_table(rows: Sequence[Mapping[str, Any]], *, field: str | None = None) -> str:
@@ -225,7 +244,9 @@ def suite_markdown(*, title: str, setting: Mapping[str, Any], agents: Sequence[M
         f"Rates are over finished episodes (scenarios x seeds), with the {confidence:.0%} "
         "Wilson score interval (episodes counted as independent trials: scenarios are not "
         "weighted, and seeds of one scenario are correlated, so read the interval as a "
-        "lower bound on the uncertainty). An episode may fail for several causes at once; "
+        "lower bound on the uncertainty) and a bootstrap interval that resamples whole "
+        "scenarios with all their seeds (2000 resamples, seed 0; it says how much the rate "
+        "rests on which scenarios were drawn). An episode may fail for several causes at once; "
         "errors (episodes that raised) are not in the rates.",
         "",
         "## Per agent",

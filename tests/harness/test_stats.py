@@ -99,3 +99,38 @@ def test_wilson_known_values():
 def test_wilson_bad_input(k, n, match):
     with pytest.raises(ValueError, match=match):
         wilson_interval(k, n)
+
+
+# --- cluster_rate_ci: the success rate's interval with scenarios resampled -----------------
+def test_cluster_rate_ci_resamples_whole_clusters():
+    from harness.stats import cluster_rate_ci
+
+    # 30 scenarios x 3 seeds, 27 pass every seed, 3 fail every seed: 90 %
+    k, n = [3] * 27 + [0] * 3, [3] * 30
+    lo, hi = cluster_rate_ci(k, n)
+    assert lo <= 0.9 <= hi
+    # the same 81 of 90 as independent episodes: the Wilson interval is narrower
+    wlo, whi = wilson_interval(81, 90)
+    assert hi - lo > whi - wlo
+    assert cluster_rate_ci(k, n) == (lo, hi)  # seeded
+    # one trial per cluster: the ordinary bootstrap of the rate
+    one = [1] * 9 + [0]
+    assert cluster_rate_ci(one, [1] * 10) == bootstrap_ci(one)
+    # clusters without a trial are dropped; nothing at all is NaN
+    assert cluster_rate_ci(k + [0], n + [0]) == (lo, hi)
+    assert all(math.isnan(x) for x in cluster_rate_ci([0], [0]))
+    assert cluster_rate_ci([2, 2], [2, 2]) == (1.0, 1.0)
+
+
+@pytest.mark.parametrize("args,kw,match", [
+    (([1], [1, 2]), {}, "1-D of one length"),
+    (([3], [2]), {}, "0 <= successes <= trials"),
+    (([-1], [2]), {}, "0 <= successes <= trials"),
+    (([1], [2]), {"resamples": 0}, "resamples must be an int >= 1"),
+    (([1], [2]), {"level": 1.0}, r"level must be in \(0, 1\)"),
+])
+def test_cluster_rate_ci_bad_input(args, kw, match):
+    from harness.stats import cluster_rate_ci
+
+    with pytest.raises(ValueError, match=match):
+        cluster_rate_ci(*args, **kw)

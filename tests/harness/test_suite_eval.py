@@ -297,3 +297,25 @@ def test_an_interrupted_suite_reports_what_finished(tmp_path, monkeypatch):
     md = (tmp_path / "i" / "suite.md").read_text()
     assert "interrupted by SIGINT: 1 of 2 episodes" in md
     assert res.agents[0]["episodes"] == 1
+
+
+def test_agent_rows_resample_scenarios():
+    """The scenario-resampled interval pools whole scenarios: wider than Wilson's when a
+    scenario fails for every seed."""
+    recs = []
+    for s in range(10):
+        for _seed in range(3):
+            recs.append({"agent": "pso", "level": None, "status": "ok", "scenario": f"s{s}",
+                         "success": s != 0, "contacts": 0, "robot_contacts": 0,
+                         "obstacle_contacts": 0, "longest_standstill_s": 0.0,
+                         "worst_settled_rmse_m": 0.1, "causes": "" if s else "rmse"})
+    (row,) = agent_rows(recs)
+    assert row["scenarios"] == 10 and row["success_rate"] == pytest.approx(0.9)
+    assert row["scenario_ci_low"] <= 0.9 <= row["scenario_ci_high"]
+    assert (row["scenario_ci_high"] - row["scenario_ci_low"]) > (row["ci_high"] - row["ci_low"])
+    from harness.suite_report import agent_table
+
+    table = agent_table([row])
+    assert "[95% CI, scenarios resampled]" in table
+    lo, hi = row["scenario_ci_low"] * 100, row["scenario_ci_high"] * 100
+    assert f"[{lo:.1f}, {hi:.1f}]" in table
