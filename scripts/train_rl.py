@@ -165,9 +165,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--bc-learning-rate", type=float, default=d.bc_learning_rate)
     p.add_argument(
         "--bc-log-std",
-        type=float,
+        type=lambda x: None if x == "residual" else float(x),
         default=d.bc_log_std,
-        help="log_std PPO starts from after cloning (default: log of the clone's residual RMS)",
+        help=f"log_std PPO starts from after cloning (default {d.bc_log_std}); 'residual': "
+        "the log of the clone's held-out residual RMS",
     )
     p.add_argument("--bc-critic", action=argparse.BooleanOptionalAction, default=d.bc_critic,
                    help="fit the critic to the demonstrations' returns too")

@@ -294,9 +294,10 @@ class TrainConfig:
     """Minibatch of the behaviour-cloning fit."""
     bc_learning_rate: float = 1e-3
     """Adam step size of the behaviour-cloning fit."""
-    bc_log_std: float | None = None
-    """``log_std`` PPO starts from after cloning; ``None``: the log of the clone's held-out
-    residual RMS per action dimension (the Gaussian likelihood's choice)."""
+    bc_log_std: float | None = -1.6
+    """``log_std`` PPO starts from after cloning (default: plain PPO's ``log_std_init``);
+    ``None``: the log of the clone's held-out residual RMS per action dimension (the Gaussian
+    likelihood's choice, about -4 for PSO-NMPC on ``paper-fast``: too little exploration)."""
     bc_critic: bool = True
     """Fit the critic to the demonstrations' discounted training returns as well."""
     bc_val_fraction: float = 0.1

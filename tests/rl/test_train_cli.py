@@ -182,3 +182,5 @@ def test_bc_flags_reach_the_config_and_the_summary(tmp_path, capsys):
     assert (c["bc_learning_rate"], c["bc_log_std"], c["bc_critic"], c["bc_val_fraction"]) == (
         0.002, -2.0, False, 0.5)
     assert meta["bc"]["fit"]["log_std"] == [-2.0, -2.0] and "eval" not in meta["bc"]
+    assert train_rl.parse_args(["--bc-log-std", "residual"]).bc_log_std is None
+    assert train_rl.parse_args([]).bc_log_std == -1.6
