@@ -328,10 +328,11 @@ def _plan(args: argparse.Namespace, parser: ArgumentParser, single: bool = True)
         extra = parse_agent_options(args.option)
     except ValueError as exc:
         parser.error(str(exc))
-    strange = sorted(set(extra) - set(explicit))
+    runs = set(explicit) | (set(names) if use_all else set())
+    strange = sorted(set(extra) - runs)
     if strange:
         parser.error(f"--option for agent(s) {strange} not named in --agent "
-                     f"({', '.join(explicit) or 'all'})")
+                     f"({', '.join(args.agent)})")
     if bare is not None:
         rl_named = [a for a in explicit if a.partition(":")[0] in RL_AGENTS]
         if not rl_named:

@@ -64,6 +64,8 @@ def test_options_reach_the_controller_and_the_key(tmp_path):
 @pytest.mark.parametrize("argv,match", [
     (["--agent", "pso", "--option", "ws.horizon=8"],
      "--option for agent(s) ['ws'] not named in --agent (pso)"),
+    (["--agent", "all", "--option", "nope.horizon=8"],
+     "--option for agent(s) ['nope'] not named in --agent (all)"),
     (["--agent", "pso", "--option", "pso.horizn=8"], "agent 'pso': bad options ['horizn']"),
     (["--agent", "pso", "--option", "pso.weights.nope=1"],
      "--option: agent 'pso': unknown weight field(s) ['nope']"),
