@@ -57,7 +57,7 @@ ALGOS = ("ppo", "sac", "td3")
 
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "ppo": {
-        "learning_rate": 3e-4,
+        "learning_rate": 1e-4,
         "n_steps": 512,
         "batch_size": 512,
         "n_epochs": 10,
