@@ -226,9 +226,14 @@ def test_evaluate_script_runs_the_saved_model(ppo_run, tmp_path):
 
 @pytest.mark.slow
 def test_ppo_learns_to_track(tmp_path):
-    """A few minutes of PPO with the defaults: the tracking error falls well below the start."""
+    """A few minutes of PPO: the tracking error falls well below the start.
+
+    At the former learning rate 3e-4: the default 1e-4 was chosen for 15-minute runs (about
+    10M timesteps, docs/rl.md) and, annealed to 0 over only 300k timesteps, stays at 0.72 m.
+    """
     config = TrainConfig(
-        timesteps=300_000, out=str(tmp_path), eval_freq=0, checkpoint_freq=0, progress_bar=False
+        timesteps=300_000, out=str(tmp_path), eval_freq=0, checkpoint_freq=0, progress_bar=False,
+        hyperparams={"learning_rate": 3e-4},
     )
     res = train(config)
     ctrl = agents.make("ppo", "paper-fast", model=str(res.model_path))
