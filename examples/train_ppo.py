@@ -34,7 +34,9 @@ config = TrainConfig(
     eval_freq=0 if small else 50_000,
     checkpoint_freq=0,
     progress_bar=sys.stderr.isatty(),
-    hyperparams={"n_steps": 256, "batch_size": 256, "n_epochs": 2} if small else {},
+    # 3e-4: the default 1e-4 is chosen for runs of millions of timesteps (docs/rl.md)
+    hyperparams={"learning_rate": 3e-4,
+                 **({"n_steps": 256, "batch_size": 256, "n_epochs": 2} if small else {})},
 )
 print(f"training PPO on {args.scenario} for {args.timesteps} timesteps")
 trained = train(config)
