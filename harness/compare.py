@@ -169,9 +169,9 @@ def run_episodes(folder: str | Path) -> dict[str, Path]:
     return out
 
 
-def _judge(path: Path, criteria: SuccessCriteria) -> tuple[str, int, Any]:
+def _judge(path: Path, criteria: SuccessCriteria) -> tuple[Episode, Any]:
     ep = Episode.from_npz(path)
-    return ep.agent, ep.seed, (ep.scenario, criteria.judge(ep))
+    return ep, criteria.judge(ep)
 
 
 def compare_runs(folders: Sequence[tuple[str | Path, str | Path]], *,
@@ -196,10 +196,10 @@ def compare_runs(folders: Sequence[tuple[str | Path, str | Path]], *,
         unpaired[0] += len(set(a) - set(b))
         unpaired[1] += len(set(b) - set(a))
         for k in both:
-            ag, sd, (scen, va) = _judge(a[k], crit)
-            _, _, (_, vb) = _judge(b[k], crit)
+            ep, va = _judge(a[k], crit)
+            _, vb = _judge(b[k], crit)
             pairs.append(PairedEpisode(
-                agent=ag, scenario=scen, seed=sd, base_success=va.success,
+                agent=ep.agent, scenario=ep.scenario, seed=ep.seed, base_success=va.success,
                 cand_success=vb.success, base_causes=va.causes, cand_causes=vb.causes,
                 base_rmse_m=va.worst_settled_rmse_m, cand_rmse_m=vb.worst_settled_rmse_m,
                 base_standstill_s=va.longest_standstill_s,

@@ -35,6 +35,14 @@ def statistic(values: Sequence[float] | np.ndarray, name: str = "mean") -> float
     return float(_STATS[name](np.asarray(values, dtype=np.float64)))
 
 
+def _check_resampling(resamples: int, level: float) -> None:
+    """The checks every bootstrap here shares."""
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise ValueError(f"resamples must be an int >= 1, got {resamples!r}")
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+
+
 def bootstrap_ci(
     values: Sequence[float] | np.ndarray,
     statistic: str = "mean",
@@ -59,10 +67,7 @@ def bootstrap_ci(
         raise ValueError(f"values must be a non-empty 1-D sequence, got shape {x.shape}")
     if np.isnan(x).any():
         raise ValueError("values must not contain NaN")
-    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
-        raise ValueError(f"resamples must be an int >= 1, got {resamples!r}")
-    if not 0 < level < 1:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    _check_resampling(resamples, level)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(x), size=(resamples, len(x)))
     with np.errstate(invalid="ignore"):
@@ -94,10 +99,7 @@ def cluster_rate_ci(
                          f"{n.shape}")
     if np.any(n < 0) or np.any(k < 0) or np.any(k > n) or not np.all(np.isfinite(n)):
         raise ValueError("trials must be finite and >= 0, with 0 <= successes <= trials")
-    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
-        raise ValueError(f"resamples must be an int >= 1, got {resamples!r}")
-    if not 0 < level < 1:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    _check_resampling(resamples, level)
     keep = n > 0
     k, n = k[keep], n[keep]
     if not len(n):
