@@ -149,6 +149,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "less overhead)",
     )
     p.add_argument(
+        "--fast-update",
+        action=argparse.BooleanOptionalAction,
+        default=d.fast_update,
+        help="PPO with the lean update: the written-out update without autograd (the same "
+        "algorithm, not the same bits; --no-fast-update gives the lean update)",
+    )
+    p.add_argument(
         "--bc-agent",
         default=d.bc_agent,
         help="PPO warm start: clone this agent's demonstrations (e.g. pso) before PPO; its "
@@ -229,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
             fused_optimizer=a.fused_optimizer,
             lean_update=a.lean_update,
             lean_rollouts=a.lean_rollouts,
+            fast_update=a.fast_update,
             bc_agent=a.bc_agent,
             bc_episodes=a.bc_episodes,
             bc_epochs=a.bc_epochs,

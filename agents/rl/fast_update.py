@@ -34,7 +34,7 @@ import numpy as np
 
 from agents.rl._deps import require
 
-__all__ = ["fast_train", "fast_update_supported"]
+__all__ = ["fast_train", "fast_update_supported", "minibatch_gradients"]
 
 _th = require("torch")
 _spaces = require("gymnasium.spaces")
@@ -377,6 +377,53 @@ class _Minibatch:
         tanh_backward(grad, self.h[0], grad_input=grad)
         th.mm(grad.t(), self.obs, out=g["w0"])
         th.sum(grad, 0, out=g["b0"])
+
+
+def minibatch_gradients(
+    policy: Any,
+    batch: dict[str, Any],
+    *,
+    clip_range: float,
+    clip_range_vf: float | None = None,
+    ent_coef: float = 0.0,
+    vf_coef: float = 0.5,
+    normalize_advantage: bool = True,
+) -> tuple[dict[str, Any], np.ndarray]:
+    """The loss gradient of one minibatch by :func:`fast_train`'s passes, without a step.
+
+    ``batch`` holds float32 tensors ``obs`` (b, obs_dim), ``actions`` (b, a) and
+    ``old_log_prob``, ``advantages``, ``returns``, ``old_values`` (b,). Returns the gradients
+    keyed as ``policy.named_parameters()`` (new tensors) and the statistics (policy loss, clip
+    fraction, value loss, entropy loss, approximate KL, loss). For tests and diagnostics.
+    """
+    th = _th
+    layout = _Layout(policy)
+    b = batch["obs"].shape[0]
+    with th.no_grad():
+        theta = th.empty(layout.size, dtype=th.float32)
+        layout.pack({id(q): q for q in policy.parameters()}, theta)
+        grad = th.zeros_like(theta)
+        p, g = layout.views(theta), layout.views(grad)
+        mb = _Minibatch(layout, b)
+        mb.obs.copy_(batch["obs"])
+        mb.actions.copy_(batch["actions"])
+        for row, key in enumerate(("old_log_prob", "advantages", "returns", "old_values")):
+            mb.vectors[row].copy_(batch[key])
+        mb.forward(p)
+        stats = np.zeros(_N_STATS)
+        vec = mb.np["vectors"]
+        _loss_terms(
+            mb.np["mean"], mb.np["actions"], p["log_std"].numpy(), vec[0], vec[1],
+            mb.np["value"], vec[2], vec[3], bool(normalize_advantage), float(clip_range),
+            -1.0 if clip_range_vf is None else float(clip_range_vf), float(ent_coef),
+            float(vf_coef), mb.grad_mean, mb.grad_value.reshape(-1), g["log_std"].numpy(),
+            stats,
+        )
+        mb.backward(p, g)
+        out = {name: th.empty_like(q) for name, q in policy.named_parameters()}
+        ids = {id(q): out[name] for name, q in policy.named_parameters()}
+        layout.unpack(grad, ids)
+    return out, stats
 
 
 def fast_train(model: Any) -> None:

@@ -349,20 +349,28 @@ class LeanPPO(_sb3.PPO):
     """Stable-Baselines3 PPO whose :meth:`train` and :meth:`collect_rollouts` skip bookkeeping.
 
     Same constructor, same hyperparameters, same saved files as ``stable_baselines3.PPO``, plus
-    ``lean_rollouts`` (keyword only, default True; False collects with SB3's own rollout).
+    ``lean_rollouts`` (keyword only, default True; False collects with SB3's own rollout) and
+    ``fast_update`` (keyword only, default False; True updates with
+    :func:`agents.rl.fast_update.fast_train`, the gradients written out: the same algorithm,
+    not the same bits, for SB3's default MLP policy; other policies keep the lean update).
     """
 
-    def __init__(self, *args: Any, lean_rollouts: bool = True, **kwargs: Any):
+    def __init__(
+        self, *args: Any, lean_rollouts: bool = True, fast_update: bool = False, **kwargs: Any
+    ):
         if not isinstance(lean_rollouts, bool):
             raise ValueError(
                 f"LeanPPO lean_rollouts must be True or False, got {lean_rollouts!r}"
             )
+        if not isinstance(fast_update, bool):
+            raise ValueError(f"LeanPPO fast_update must be True or False, got {fast_update!r}")
         self.lean_rollouts = lean_rollouts
+        self.fast_update = fast_update
         super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         # a plain PPO reads the saved model: it gets no attribute it does not know
-        return [*super()._excluded_save_params(), "lean_rollouts"]
+        return [*super()._excluded_save_params(), "lean_rollouts", "fast_update"]
 
     def collect_rollouts(
         self, env: Any, callback: Any, rollout_buffer: Any, n_rollout_steps: int
@@ -470,7 +478,16 @@ class LeanPPO(_sb3.PPO):
         return True
 
     def train(self) -> None:
-        """Update the policy on the rollout buffer exactly as ``PPO.train`` does."""
+        """Update the policy on the rollout buffer exactly as ``PPO.train`` does.
+
+        With ``fast_update`` and a policy :func:`~agents.rl.fast_update.fast_update_supported`
+        accepts, :func:`~agents.rl.fast_update.fast_train` runs instead (not bit for bit).
+        """
+        if getattr(self, "fast_update", False):
+            from agents.rl.fast_update import fast_train, fast_update_supported
+
+            if fast_update_supported(self):
+                return fast_train(self)
         if not lean_update_supported(self):
             return super().train()
         th = _th

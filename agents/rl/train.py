@@ -275,6 +275,12 @@ class TrainConfig:
     :class:`~agents.rl.lean_normalize.LeanVecNormalize` (SB3's ``VecNormalize`` with fewer
     NumPy wrappers; saved as a plain ``VecNormalize``). ``False`` runs SB3's own
     ``collect_rollouts`` and ``VecNormalize``."""
+    fast_update: bool = True
+    """PPO with ``lean_update``: update with :func:`~agents.rl.fast_update.fast_train`, the
+    forward and backward passes written out without autograd (about 1.7x less CPU per update
+    for the default policy). The same algorithm and hyperparameters, not the same bits
+    (parameters within about 1e-7 of the lean update's after one update); other policies
+    keep the lean update. ``False``: the lean update, SB3's bit for bit."""
     bc_agent: str | None = None
     """PPO warm start: an agent of :mod:`agents` (e.g. ``"pso"``) whose demonstrations the
     policy, its critic and its ``VecNormalize`` statistics are fitted to before ``learn``
@@ -366,6 +372,10 @@ class TrainConfig:
         if not isinstance(self.lean_update, bool):
             raise ValueError(
                 f"TrainConfig.lean_update must be True or False, got {self.lean_update!r}"
+            )
+        if not isinstance(self.fast_update, bool):
+            raise ValueError(
+                f"TrainConfig.fast_update must be True or False, got {self.fast_update!r}"
             )
         if not isinstance(self.lean_rollouts, bool):
             raise ValueError(
@@ -594,6 +604,7 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
     cls = _algo_class(config.algo, lean_update=config.lean_update)
     if config.algo == "ppo" and config.lean_update:
         kw["lean_rollouts"] = config.lean_rollouts
+        kw["fast_update"] = config.fast_update
     model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
