@@ -27,9 +27,9 @@ progress bar, torch on ``--ppo-threads`` threads (``1,2``: every row, the baseli
 per count, so each count's table compares equal thread budgets, and a last table puts each row
 on more threads against itself on the first count); every training runs in a fresh process
 (``_bench_ppo_run.py``) and the rows are alternated. ``--ppo-rows default`` keeps only the
-baseline, the default and the wide default rows. ``--ppo-baseline PATH`` adds a first row:
-the training pipeline of an older checkout (its own ``agents`` and ``robotenv``, its default
-route), e.g. the commit issue 15 was filed at::
+baseline, the lean update, the default (the fast update) and the wide default rows.
+``--ppo-baseline PATH`` adds a first row: the training pipeline of an older checkout (its own
+``agents`` and ``robotenv``, its default route), e.g. the commit issue 15 was filed at::
 
     git worktree add /tmp/base303 303c608
     python scripts/benchmark.py vector --num-envs 1 --no-vmas --seconds 0.05 --repeats 1 \
@@ -46,9 +46,11 @@ trained before ``TrainConfig.check_distributions``, ``fused_optimizer``, ``lean_
 own ``PPO.train`` and ``collect_rollouts``) and with the defaults (checks off, fused Adam, the
 lean update and rollout: the same numbers as SB3's), and the ``"vector"`` route (the default)
 with Adam's loop and fused, with SB3's update, the lean update with SB3's rollout, and both
-lean, same ``n_envs`` and everything else equal. The last three rows run the vector route with
+lean, and the default (the fast update of :mod:`agents.rl.fast_update` with the lean rollout),
+same ``n_envs`` and everything else equal. The last rows run the vector route with
 ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``, with SB3's update, the
-lean update, and the lean update and rollout: the same samples per update (``n_envs * n_robots
+lean update (with SB3's and with the lean rollout), and the fast update with the lean rollout
+(the only wide row of ``--ppo-rows default``): the same samples per update (``n_envs * n_robots
 * n_steps``) and every other hyperparameter equal, but fewer, wider policy calls per rollout
 (``n_steps`` changes, so this is not the default).
 """
@@ -213,7 +215,8 @@ def _ppo_table(args: argparse.Namespace) -> None:
             other, {"route": "vector", "n_envs": n}
         )
     sb3 = {"lean_update": False}
-    sb3_roll = {"lean_rollouts": False}
+    lean = {"fast_update": False}  # the lean update (SB3's bit for bit), not the fast one
+    sb3_roll = {"lean_rollouts": False, **lean}
     every = args.ppo_rows == "all"
     if every:
         rows[f"route robotenv, {head}, checks on, Adam loop, SB3 update"] = (
@@ -222,7 +225,7 @@ def _ppo_table(args: argparse.Namespace) -> None:
              "fused_optimizer": False, **sb3},
         )
         rows[f"route robotenv, {head}, checks off, Adam fused, lean update + rollout"] = (
-            here, {"route": "robotenv", "n_envs": n}
+            here, {"route": "robotenv", "n_envs": n, **lean}
         )
         rows[f"route vector, {head}, checks off, Adam loop, SB3 update"] = (
             here, {"route": "vector", "n_envs": n, "fused_optimizer": False, **sb3}
@@ -234,6 +237,9 @@ def _ppo_table(args: argparse.Namespace) -> None:
             here, {"route": "vector", "n_envs": n, **sb3_roll}
         )
     rows[f"route vector, {head}, checks off, Adam fused, lean update + rollout"] = (
+        here, {"route": "vector", "n_envs": n, **lean}
+    )
+    rows[f"route vector, {head}, checks off, fast update, lean rollout (default)"] = (
         here, {"route": "vector", "n_envs": n}
     )
     if wide > 1 and n_steps % wide == 0:
@@ -247,7 +253,10 @@ def _ppo_table(args: argparse.Namespace) -> None:
             rows[f"route vector, {wide_head}, checks off, Adam fused, lean update, SB3 rollout"] = (
                 here, {**wide_spec, **sb3_roll}
             )
-        rows[f"route vector, {wide_head}, checks off, Adam fused, lean update + rollout"] = (
+            rows[f"route vector, {wide_head}, checks off, Adam fused, lean update + rollout"] = (
+                here, {**wide_spec, **lean}
+            )
+        rows[f"route vector, {wide_head}, checks off, fast update, lean rollout"] = (
             here, wide_spec
         )
     threads = args.ppo_thread_counts

@@ -309,9 +309,6 @@ class _Minibatch:
         self.layout = layout
         widths = layout.widths
         f32 = th.float32
-        self.obs = th.empty((b, layout.obs_dim), dtype=f32)
-        self.actions = th.empty((b, layout.action_dim), dtype=f32)
-        self.vectors = th.empty((4, b), dtype=f32)  # old log-prob, advantage, return, old value
         # activations: the first layer as (b, 2 h0), deeper ones as (2, b, h)
         self.h = [th.empty((b, 2 * widths[0]), dtype=f32)]
         self.h += [th.empty((2, b, w), dtype=f32) for w in widths[1:]]
@@ -322,11 +319,9 @@ class _Minibatch:
         self.grad_value = np.empty((b, 1), dtype=np.float32)
         self.grad_mean_t = th.from_numpy(self.grad_mean)
         self.grad_value_t = th.from_numpy(self.grad_value)
-        self.np = {
-            "obs": self.obs.numpy(), "actions": self.actions.numpy(),
-            "vectors": self.vectors.numpy(), "mean": self.mean.numpy(),
-            "value": self.value.numpy().reshape(-1),
-        }
+        self.mean_np = self.mean.numpy()
+        self.value_np = self.value.numpy().reshape(-1)
+        self.grad_value_np = self.grad_value.reshape(-1)
 
     def _stacked(self, k: int) -> Any:
         """Activation ``k`` as (2, b, h): the first layer's is a strided view."""
@@ -337,10 +332,10 @@ class _Minibatch:
         x = self.grad_h[k]
         return x if k else x.view(self.size, 2, -1).transpose(0, 1)
 
-    def forward(self, p: dict[str, Any]) -> None:
-        """Mean actions and values of ``self.obs`` with the parameters' blocks ``p``."""
+    def forward(self, p: dict[str, Any], obs: Any) -> None:
+        """Mean actions and values of ``obs`` (b, obs_dim) with the parameters' blocks ``p``."""
         th = _th
-        th.addmm(p["b0"], self.obs, p["w0"].t(), out=self.h[0])
+        th.addmm(p["b0"], obs, p["w0"].t(), out=self.h[0])
         self.h[0].tanh_()
         for k in range(1, len(self.h)):
             th.baddbmm(p[f"b{k}"], self._stacked(k - 1), p[f"w{k}"].transpose(1, 2),
@@ -350,8 +345,8 @@ class _Minibatch:
         th.addmm(p["ba"], last[0], p["wa"].t(), out=self.mean)
         th.addmm(p["bv"], last[1], p["wv"].t(), out=self.value)
 
-    def backward(self, p: dict[str, Any], g: dict[str, Any]) -> None:
-        """Gradients of all blocks into ``g``, from ``grad_mean`` / ``grad_value``.
+    def backward(self, p: dict[str, Any], g: dict[str, Any], obs: Any) -> None:
+        """Gradients of all blocks into ``g``, from ``grad_mean`` / ``grad_value`` at ``obs``.
 
         ``g["log_std"]`` is written by :func:`_loss_terms` and left alone here.
         """
@@ -375,7 +370,7 @@ class _Minibatch:
             th.bmm(grad, p[f"w{k}"], out=self._grad_stacked(k - 1))
         grad = self.grad_h[0]
         tanh_backward(grad, self.h[0], grad_input=grad)
-        th.mm(grad.t(), self.obs, out=g["w0"])
+        th.mm(grad.t(), obs, out=g["w0"])
         th.sum(grad, 0, out=g["b0"])
 
 
@@ -405,21 +400,18 @@ def minibatch_gradients(
         grad = th.zeros_like(theta)
         p, g = layout.views(theta), layout.views(grad)
         mb = _Minibatch(layout, b)
-        mb.obs.copy_(batch["obs"])
-        mb.actions.copy_(batch["actions"])
-        for row, key in enumerate(("old_log_prob", "advantages", "returns", "old_values")):
-            mb.vectors[row].copy_(batch[key])
-        mb.forward(p)
+        obs = batch["obs"].contiguous()
+        vec = [batch[key].numpy() for key in
+               ("old_log_prob", "advantages", "returns", "old_values")]
+        mb.forward(p, obs)
         stats = np.zeros(_N_STATS)
-        vec = mb.np["vectors"]
         _loss_terms(
-            mb.np["mean"], mb.np["actions"], p["log_std"].numpy(), vec[0], vec[1],
-            mb.np["value"], vec[2], vec[3], bool(normalize_advantage), float(clip_range),
+            mb.mean_np, batch["actions"].numpy(), p["log_std"].numpy(), vec[0], vec[1],
+            mb.value_np, vec[2], vec[3], bool(normalize_advantage), float(clip_range),
             -1.0 if clip_range_vf is None else float(clip_range_vf), float(ent_coef),
-            float(vf_coef), mb.grad_mean, mb.grad_value.reshape(-1), g["log_std"].numpy(),
-            stats,
+            float(vf_coef), mb.grad_mean, mb.grad_value_np, g["log_std"].numpy(), stats,
         )
-        mb.backward(p, g)
+        mb.backward(p, g, obs)
         out = {name: th.empty_like(q) for name, q in policy.named_parameters()}
         ids = {id(q): out[name] for name, q in policy.named_parameters()}
         layout.unpack(grad, ids)
@@ -447,6 +439,9 @@ def fast_train(model: Any) -> None:
     batch_size = model.batch_size if model.batch_size is not None else n
     obs_t, act_t, old_values_t, old_log_prob_t, adv_t, returns_t = _buffer_tensors(buf)
     vectors_t = th.stack([old_log_prob_t, adv_t, returns_t, old_values_t])
+    # each epoch's permutation of the buffer, copied once: the minibatches are slices of it
+    obs_perm, act_perm, vec_perm = (th.empty_like(x) for x in (obs_t, act_t, vectors_t))
+    act_np, vec_np = act_perm.numpy(), vec_perm.numpy()
 
     layout = _Layout(policy)
     opt = policy.optimizer
@@ -483,6 +478,7 @@ def fast_train(model: Any) -> None:
     vf_clip = -1.0 if clip_range_vf is None else clip_range_vf
     target_kl = model.target_kl
     normalize = bool(model.normalize_advantage)
+    ent_coef, vf_coef = float(model.ent_coef), float(model.vf_coef)
     count = 0
     continue_training = True
     with th.no_grad():
@@ -490,22 +486,22 @@ def fast_train(model: Any) -> None:
             first_of_epoch = count
             # the same draw from the same generator as RolloutBuffer.get, once per epoch
             indices = th.from_numpy(np.random.permutation(n))
+            th.index_select(obs_t, 0, indices, out=obs_perm)
+            th.index_select(act_t, 0, indices, out=act_perm)
+            th.index_select(vectors_t, 1, indices, out=vec_perm)
             for start in range(0, n, batch_size):
-                idx = indices[start : start + batch_size]
-                b = len(idx)
+                end = min(start + batch_size, n)
+                b = end - start
                 mb = batches.get(b)
                 if mb is None:
                     mb = batches[b] = _Minibatch(layout, b)
-                th.index_select(obs_t, 0, idx, out=mb.obs)
-                th.index_select(act_t, 0, idx, out=mb.actions)
-                th.index_select(vectors_t, 1, idx, out=mb.vectors)
-                mb.forward(p)
-                vec = mb.np["vectors"]
+                obs = obs_perm[start:end]
+                mb.forward(p, obs)
                 _loss_terms(
-                    mb.np["mean"], mb.np["actions"], log_std_np, vec[0], vec[1],
-                    mb.np["value"], vec[2], vec[3], normalize, clip_range, vf_clip,
-                    float(model.ent_coef), float(model.vf_coef), mb.grad_mean,
-                    mb.grad_value.reshape(-1), grad_log_std_np, stats[count],
+                    mb.mean_np, act_np[start:end], log_std_np, vec_np[0, start:end],
+                    vec_np[1, start:end], mb.value_np, vec_np[2, start:end],
+                    vec_np[3, start:end], normalize, clip_range, vf_clip, ent_coef, vf_coef,
+                    mb.grad_mean, mb.grad_value_np, grad_log_std_np, stats[count],
                 )
                 count += 1
                 if target_kl is not None:
@@ -518,7 +514,7 @@ def fast_train(model: Any) -> None:
                                 f"{kl:.2f}"
                             )
                         break
-                mb.backward(p, g)
+                mb.backward(p, g, obs)
                 # clip_grad_norm_: scale by max_norm / (norm + 1e-6), at most 1
                 norm = th.linalg.vector_norm(grad)
                 coef = th.clamp(max_norm / (norm + 1e-6), max=1.0)
