@@ -156,6 +156,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "algorithm, not the same bits; --no-fast-update gives the lean update)",
     )
     p.add_argument(
+        "--numpy-rollouts",
+        action=argparse.BooleanOptionalAction,
+        default=d.numpy_rollouts,
+        help="PPO with the lean rollout: the policy call in NumPy (the same Gaussian from a "
+        "seeded NumPy generator: not SB3's numbers)",
+    )
+    p.add_argument(
         "--bc-agent",
         default=d.bc_agent,
         help="PPO warm start: clone this agent's demonstrations (e.g. pso) before PPO; its "
@@ -237,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
             lean_update=a.lean_update,
             lean_rollouts=a.lean_rollouts,
             fast_update=a.fast_update,
+            numpy_rollouts=a.numpy_rollouts,
             bc_agent=a.bc_agent,
             bc_episodes=a.bc_episodes,
             bc_epochs=a.bc_epochs,

@@ -34,7 +34,12 @@ import numpy as np
 
 from agents.rl._deps import require
 
-__all__ = ["fast_train", "fast_update_supported", "minibatch_gradients"]
+__all__ = [
+    "NumpyRolloutPolicy",
+    "fast_train",
+    "fast_update_supported",
+    "minibatch_gradients",
+]
 
 _th = require("torch")
 _spaces = require("gymnasium.spaces")
@@ -555,3 +560,81 @@ def fast_train(model: Any) -> None:
     logger.record("train/clip_range", clip_range)
     if clip_range_vf is not None:
         logger.record("train/clip_range_vf", clip_range_vf)
+
+
+class NumpyRolloutPolicy:
+    """The rollout's policy call in NumPy, for the policies :func:`fast_update_supported` takes.
+
+    The interface of ``lean_ppo._RolloutPolicy`` (``step`` and ``values`` on an observation
+    tensor), for a rollout of ``LeanPPO(numpy_rollouts=True)``: the actor's and critic's first
+    layers as one product, the deeper layers and heads as NumPy products on the parameters
+    (transposed copies made once per rollout: the policy does not change inside one), and the
+    Gaussian sampled from ``rng`` (a seeded ``numpy.random.Generator``) as ``mean + eps *
+    std`` with the log-density of the sampled action. The same distribution as SB3's rollout,
+    not the same numbers: the noise comes from another generator and the products round
+    differently in the last bits.
+    """
+
+    def __init__(self, policy: Any, rng: np.random.Generator):
+        layout = _Layout(policy)
+        mlp = policy.mlp_extractor
+        pi, vf = _mlp_linears(mlp.policy_net), _mlp_linears(mlp.value_net)
+        assert pi is not None and vf is not None
+
+        def arr(t: Any) -> np.ndarray:
+            return np.ascontiguousarray(t.detach().cpu().numpy())
+
+        h0 = layout.widths[0]
+        self.h0 = h0
+        self.w0 = np.ascontiguousarray(np.concatenate([arr(pi[0].weight), arr(vf[0].weight)]).T)
+        self.b0 = np.concatenate([arr(pi[0].bias), arr(vf[0].bias)])
+        self.pi = [(arr(m.weight).T.copy(), arr(m.bias)) for m in pi[1:]]
+        self.vf = [(arr(m.weight).T.copy(), arr(m.bias)) for m in vf[1:]]
+        self.wa, self.ba = arr(policy.action_net.weight).T.copy(), arr(policy.action_net.bias)
+        self.wv, self.bv = arr(policy.value_net.weight).T.copy(), arr(policy.value_net.bias)
+        log_std = arr(policy.log_std)
+        # DiagGaussianDistribution: scale exp(log_std), Normal.log_prob's terms
+        self.scale = np.exp(log_std)
+        self.two_var = 2 * self.scale * self.scale
+        self.log_terms = np.log(self.scale) + np.float32(_LOG_SQRT_2PI)
+        self.rng = rng
+        self.action_shape = (-1, *policy.action_space.shape)
+
+    @staticmethod
+    def _layers(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        for w, b in layers:
+            x = x @ w
+            x += b
+            np.tanh(x, out=x)
+        return x
+
+    def _latents(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = obs @ self.w0
+        h += self.b0
+        np.tanh(h, out=h)
+        return self._layers(h[:, : self.h0], self.pi), self._layers(h[:, self.h0 :], self.vf)
+
+    def _values(self, latent_vf: np.ndarray) -> Any:
+        v = latent_vf @ self.wv
+        v += self.bv
+        return _th.from_numpy(v)
+
+    def values(self, obs: Any) -> Any:
+        """``predict_values(obs)`` as a (n, 1) tensor."""
+        x = np.asarray(obs.numpy(), dtype=np.float32)
+        h = x @ self.w0[:, self.h0 :]
+        h += self.b0[self.h0 :]
+        np.tanh(h, out=h)
+        return self._values(self._layers(h, self.vf))
+
+    def step(self, obs: Any) -> tuple[np.ndarray, Any, np.ndarray]:
+        """Actions (NumPy, the action space's shape), values (tensor), log-probs (NumPy)."""
+        x = np.asarray(obs.numpy(), dtype=np.float32)
+        latent_pi, latent_vf = self._latents(x)
+        mean = latent_pi @ self.wa
+        mean += self.ba
+        eps = self.rng.standard_normal(mean.shape, dtype=np.float32)
+        actions = mean + eps * self.scale
+        d = actions - mean
+        log_prob = (-(d * d) / self.two_var - self.log_terms).sum(axis=1)
+        return actions.reshape(self.action_shape), self._values(latent_vf), log_prob

@@ -352,25 +352,48 @@ class LeanPPO(_sb3.PPO):
     ``lean_rollouts`` (keyword only, default True; False collects with SB3's own rollout) and
     ``fast_update`` (keyword only, default False; True updates with
     :func:`agents.rl.fast_update.fast_train`, the gradients written out: the same algorithm,
-    not the same bits, for SB3's default MLP policy; other policies keep the lean update).
+    not the same bits, for SB3's default MLP policy; other policies keep the lean update) and
+    ``numpy_rollouts`` (keyword only, default False; True runs the lean rollout's policy call
+    in NumPy, :class:`agents.rl.fast_update.NumpyRolloutPolicy`, for the same policies: the
+    same Gaussian sampled from a NumPy generator seeded from torch's, so not SB3's numbers).
     """
 
     def __init__(
-        self, *args: Any, lean_rollouts: bool = True, fast_update: bool = False, **kwargs: Any
+        self,
+        *args: Any,
+        lean_rollouts: bool = True,
+        fast_update: bool = False,
+        numpy_rollouts: bool = False,
+        **kwargs: Any,
     ):
-        if not isinstance(lean_rollouts, bool):
-            raise ValueError(
-                f"LeanPPO lean_rollouts must be True or False, got {lean_rollouts!r}"
-            )
-        if not isinstance(fast_update, bool):
-            raise ValueError(f"LeanPPO fast_update must be True or False, got {fast_update!r}")
+        for name, value in (("lean_rollouts", lean_rollouts), ("fast_update", fast_update),
+                            ("numpy_rollouts", numpy_rollouts)):
+            if not isinstance(value, bool):
+                raise ValueError(f"LeanPPO {name} must be True or False, got {value!r}")
         self.lean_rollouts = lean_rollouts
         self.fast_update = fast_update
+        self.numpy_rollouts = numpy_rollouts
+        self._rollout_rng: np.random.Generator | None = None
         super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         # a plain PPO reads the saved model: it gets no attribute it does not know
-        return [*super()._excluded_save_params(), "lean_rollouts", "fast_update"]
+        return [*super()._excluded_save_params(), "lean_rollouts", "fast_update",
+                "numpy_rollouts", "_rollout_rng"]
+
+    def _numpy_policy(self) -> Any:
+        """The NumPy policy of ``numpy_rollouts`` for this rollout, or None (not supported).
+
+        Its generator is seeded once, from torch's (which SB3 seeds with the model's seed).
+        """
+        from agents.rl.fast_update import NumpyRolloutPolicy, fast_update_supported
+
+        if not fast_update_supported(self):
+            return None
+        if getattr(self, "_rollout_rng", None) is None:
+            seed = int(_th.randint(0, 2**62, (1,)).item())
+            self._rollout_rng = np.random.default_rng(seed)
+        return NumpyRolloutPolicy(self.policy, self._rollout_rng)
 
     def collect_rollouts(
         self, env: Any, callback: Any, rollout_buffer: Any, n_rollout_steps: int
@@ -402,6 +425,8 @@ class LeanPPO(_sb3.PPO):
         new_obs = dones = None
         # CPU: the flattened policy and NumPy Gaussian (_RolloutPolicy); else the torch calls
         fast = _RolloutPolicy(policy) if device.type == "cpu" else None
+        if fast is not None and getattr(self, "numpy_rollouts", False):
+            fast = self._numpy_policy() or fast
         cache = _Scale()
         while n_steps < n_rollout_steps:
             with th.no_grad():

@@ -281,6 +281,11 @@ class TrainConfig:
     for the default policy). The same algorithm and hyperparameters, not the same bits
     (parameters within about 1e-7 of the lean update's after one update); other policies
     keep the lean update. ``False``: the lean update, SB3's bit for bit."""
+    numpy_rollouts: bool = False
+    """PPO with ``lean_rollouts``: the rollout's policy call in NumPy
+    (:class:`~agents.rl.fast_update.NumpyRolloutPolicy`, for the policies ``fast_update``
+    takes): the same Gaussian, sampled from a NumPy generator seeded from torch's, so the
+    same distribution but not SB3's numbers. Off by default (see docs/rl.md)."""
     bc_agent: str | None = None
     """PPO warm start: an agent of :mod:`agents` (e.g. ``"pso"``) whose demonstrations the
     policy, its critic and its ``VecNormalize`` statistics are fitted to before ``learn``
@@ -376,6 +381,10 @@ class TrainConfig:
         if not isinstance(self.fast_update, bool):
             raise ValueError(
                 f"TrainConfig.fast_update must be True or False, got {self.fast_update!r}"
+            )
+        if not isinstance(self.numpy_rollouts, bool):
+            raise ValueError(
+                f"TrainConfig.numpy_rollouts must be True or False, got {self.numpy_rollouts!r}"
             )
         if not isinstance(self.lean_rollouts, bool):
             raise ValueError(
@@ -605,6 +614,7 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
     if config.algo == "ppo" and config.lean_update:
         kw["lean_rollouts"] = config.lean_rollouts
         kw["fast_update"] = config.fast_update
+        kw["numpy_rollouts"] = config.numpy_rollouts
     model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )

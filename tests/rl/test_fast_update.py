@@ -17,7 +17,12 @@ from agents.rl.fast_update import fast_update_supported, minibatch_gradients  # 
 from agents.rl.lean_normalize import LeanVecNormalize  # noqa: E402
 from agents.rl.lean_ppo import LeanPPO, _evaluate_actions  # noqa: E402
 from agents.rl.rewards import ShapedReward  # noqa: E402
-from agents.rl.train import TrainConfig, _make_model, _use_fused_adam  # noqa: E402
+from agents.rl.train import (  # noqa: E402
+    TrainConfig,
+    _make_model,
+    _use_fused_adam,
+    distribution_checks,
+)
 from agents.rl.vec_env import make_vec_env  # noqa: E402
 from robotenv import get_scenario  # noqa: E402
 
@@ -156,7 +161,8 @@ def _run(hyperparams, fused, fast):
         _use_fused_adam(model.policy)
     rows = _Rows()
     model.set_logger(Logger(folder=None, output_formats=[rows]))
-    model.learn(UPDATES * model.n_steps * venv.num_envs)
+    with distribution_checks(False):  # as train runs: the lean rollout
+        model.learn(UPDATES * model.n_steps * venv.num_envs)
     venv.close()
     last = {k: v for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
     return model, [*rows.rows, last]
@@ -346,3 +352,58 @@ def test_train_config_passes_fast_update(tmp_path):
     venv.close()
     with pytest.raises(ValueError, match="fast_update"):
         TrainConfig(fast_update=1)
+
+
+def test_numpy_rollout_policy_is_the_policys_gaussian():
+    """Values and log-probabilities as the torch policy computes them; N(mean, std) samples."""
+    from agents.rl.fast_update import NumpyRolloutPolicy
+
+    for net_arch, obs_dim, action_dim in (([128, 128], 59, 2), ([16], 5, 3), ([8, 8, 8], 4, 1)):
+        policy = _policy(net_arch, obs_dim, action_dim, log_std_init=-1.0).policy
+        obs = torch.as_tensor(np.random.default_rng(1).normal(size=(4096, obs_dim)),
+                              dtype=torch.float32)
+        fast = NumpyRolloutPolicy(policy, np.random.default_rng(2))
+        actions, values, log_prob = fast.step(obs)
+        with torch.no_grad():
+            ref_values, ref_log_prob, _ = _evaluate_actions(
+                policy, obs, torch.as_tensor(actions)
+            )
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(obs)).numpy()
+        torch.testing.assert_close(values, ref_values, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(fast.values(obs), ref_values, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(log_prob, ref_log_prob.numpy(), rtol=1e-5, atol=1e-5)
+        z = (actions - mean) / torch.exp(policy.log_std).detach().numpy()
+        # 4096 standard normal draws per dimension: mean within 4 / 64, std within 5 %
+        assert np.all(np.abs(z.mean(axis=0)) < 4 / 64)
+        assert np.all(np.abs(z.std(axis=0) - 1) < 0.05)
+
+
+def test_numpy_rollouts_are_deterministic_and_fall_back(monkeypatch):
+    hyperparams, fused = UPDATE_CASES["defaults"]
+
+    def run(numpy_rollouts, kwargs=hyperparams):
+        venv = make_vec_env(get_scenario("paper-fast").replace(max_steps=40), 2, seed=0,
+                            route="vector", shaping=ShapedReward(), observation="body")
+        venv = LeanVecNormalize(venv, norm_obs=True, norm_reward=True)
+        model = LeanPPO("MlpPolicy", venv, seed=0, device="cpu", fast_update=True,
+                        numpy_rollouts=numpy_rollouts, **copy.deepcopy(kwargs))
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        with distribution_checks(False):
+            model.learn(2 * model.n_steps * venv.num_envs)
+        venv.close()
+        return model
+
+    one, two, torch_rollout = run(True), run(True), run(False)
+    buffers = [m.rollout_buffer.actions for m in (one, two, torch_rollout)]
+    assert np.array_equal(buffers[0], buffers[1])
+    assert not np.array_equal(buffers[0], buffers[2])  # another generator: other samples
+    for key, value in one.policy.state_dict().items():
+        assert torch.equal(value, two.policy.state_dict()[key]), key
+    # a policy the fast update does not take keeps the torch rollout, SB3's numbers
+    relu = {**hyperparams, "policy_kwargs": {"net_arch": [16], "activation_fn": torch.nn.ReLU}}
+    a, b = run(True, relu), run(False, relu)
+    assert np.array_equal(a.rollout_buffer.actions, b.rollout_buffer.actions)
+    with pytest.raises(ValueError, match="numpy_rollouts"):
+        LeanPPO("MlpPolicy", "Pendulum-v1", numpy_rollouts=1)
+    with pytest.raises(ValueError, match="numpy_rollouts"):
+        TrainConfig(numpy_rollouts=1)
