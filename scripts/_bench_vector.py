@@ -27,7 +27,8 @@ progress bar, torch on ``--ppo-threads`` threads (``1,2``: every row, the baseli
 per count, so each count's table compares equal thread budgets, and a last table puts each row
 on more threads against itself on the first count); every training runs in a fresh process
 (``_bench_ppo_run.py``) and the rows are alternated. ``--ppo-rows default`` keeps only the
-baseline, the lean update, the default (the fast update) and the wide default rows.
+baseline, the lean update, the default (the fast update), the fast update with the NumPy
+policy call in the rollout (``TrainConfig.numpy_rollouts``) and the wide default rows.
 ``--ppo-baseline PATH`` adds a first row: the training pipeline of an older checkout (its own
 ``agents`` and ``robotenv``, its default route), e.g. the commit issue 15 was filed at::
 
@@ -46,8 +47,9 @@ trained before ``TrainConfig.check_distributions``, ``fused_optimizer``, ``lean_
 own ``PPO.train`` and ``collect_rollouts``) and with the defaults (checks off, fused Adam, the
 lean update and rollout: the same numbers as SB3's), and the ``"vector"`` route (the default)
 with Adam's loop and fused, with SB3's update, the lean update with SB3's rollout, and both
-lean, and the default (the fast update of :mod:`agents.rl.fast_update` with the lean rollout),
-same ``n_envs`` and everything else equal. The last rows run the vector route with
+lean, the default (the fast update of :mod:`agents.rl.fast_update` with the lean rollout),
+and the same with the rollout's policy call in NumPy, same ``n_envs`` and everything else
+equal. The last rows run the vector route with
 ``--ppo-wide`` times more worlds and as many times fewer ``n_steps``, with SB3's update, the
 lean update (with SB3's and with the lean rollout), and the fast update with the lean rollout
 (the only wide row of ``--ppo-rows default``): the same samples per update (``n_envs * n_robots
@@ -241,6 +243,9 @@ def _ppo_table(args: argparse.Namespace) -> None:
     )
     rows[f"route vector, {head}, checks off, fast update, lean rollout (default)"] = (
         here, {"route": "vector", "n_envs": n}
+    )
+    rows[f"route vector, {head}, checks off, fast update, lean rollout, NumPy policy call"] = (
+        here, {"route": "vector", "n_envs": n, "numpy_rollouts": True}
     )
     if wide > 1 and n_steps % wide == 0:
         wide_steps = n_steps // wide

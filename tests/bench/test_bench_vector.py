@@ -43,8 +43,8 @@ def test_vector_benchmark_ppo_section(capsys):
     assert _bench_vector.main(argv) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
-    assert len(rows) == 7 and "checks on" in rows[0] and "route vector" in rows[6]
-    assert "fast update" in rows[6] and "(default)" in rows[6]
+    assert len(rows) == 8 and "checks on" in rows[0] and "route vector" in rows[6]
+    assert "fast update" in rows[6] and "(default)" in rows[6] and "NumPy" in rows[7]
     assert all("rollouts" in r and "updates" in r for r in rows)
 
 
@@ -65,11 +65,12 @@ def test_vector_benchmark_ppo_threads_and_default_rows(capsys):
     rows = [line for line in out.splitlines() if line.strip().startswith("route ")]
     # the lean update, the default and the wide default, on 1 and on 2 threads, then 2
     # against 1
-    assert len(rows) == 9
-    for first in (0, 3):
+    assert len(rows) == 12
+    for first in (0, 4):
         assert "n_envs=4, n_steps=512" in rows[first] and "lean update" in rows[first]
         assert "n_envs=4, n_steps=512" in rows[first + 1] and "(default)" in rows[first + 1]
-        assert "n_envs=64, n_steps=32" in rows[first + 2] and "fast update" in rows[first + 2]
+        assert "n_envs=4, n_steps=512" in rows[first + 2] and "NumPy" in rows[first + 2]
+        assert "n_envs=64, n_steps=32" in rows[first + 3] and "fast update" in rows[first + 3]
     assert all("CPU" in r for r in rows)
-    assert all("2 vs 1 threads" in r for r in rows[6:])
+    assert all("2 vs 1 threads" in r for r in rows[8:])
     assert "torch on 1 thread(s):" in out and "torch on 2 thread(s):" in out
