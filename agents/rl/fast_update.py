@@ -18,8 +18,9 @@ end, so the model saves, loads and keeps training as an ordinary SB3 PPO model.
 
 It is the same algorithm, not the same bits: the products are blocked differently, the loss
 terms are computed in float64 and rounded once, the gradient norm is one norm over all
-parameters instead of a norm of per-tensor norms, and Adam runs on one flat tensor
-(``torch.optim.Adam``, fused when the policy's optimizer is). ``tests/rl/test_fast_update.py``
+parameters instead of a norm of per-tensor norms, and the clipping and Adam's step run as
+one compiled pass over the flat vectors (:func:`_clipped_adam`, torch's formula; the same
+for a fused or a per-tensor Adam). ``tests/rl/test_fast_update.py``
 compares gradients with autograd and whole updates with ``LeanPPO``'s. Any other
 configuration (:func:`fast_update_supported` False) runs ``LeanPPO``'s update.
 """
@@ -232,6 +233,45 @@ def _loss_terms(
     stats[3] = entropy_loss
     stats[4] = kl_sum / b
     stats[5] = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss
+
+
+@numba.njit(cache=True, nogil=True)
+def _clipped_adam(
+    param: np.ndarray,
+    grad: np.ndarray,
+    exp_avg: np.ndarray,
+    exp_avg_sq: np.ndarray,
+    clip_coef: float,
+    lr: float,
+    beta1: float,
+    beta2: float,
+    eps: float,
+    step: float,
+) -> None:
+    """``grad *= clip_coef`` then one Adam step, in one pass over the flat float32 vectors.
+
+    torch's Adam (no weight decay, AMSGrad or ``maximize``) in its single-tensor order:
+    ``exp_avg.lerp_(g, 1 - beta1)``, ``exp_avg_sq.mul_(beta2).addcmul_(g, g, 1 - beta2)``,
+    ``denom = sqrt(exp_avg_sq) / sqrt(1 - beta2**step) + eps``, ``param -= lr / (1 -
+    beta1**step) * exp_avg / denom``; the scalars in float64, then float32 as torch's
+    kernels take them. ``step`` is the step being taken (1 for the first). ``grad`` is
+    left unscaled.
+    """
+    f32 = np.float32
+    c = f32(clip_coef)
+    w1 = f32(1.0 - beta1)
+    b2 = f32(beta2)
+    w2 = f32(1.0 - beta2)
+    step_size = f32(lr / (1.0 - beta1**step))
+    bc2_sqrt = f32(math.sqrt(1.0 - beta2**step))
+    e = f32(eps)
+    for i in range(param.size):
+        g = grad[i] * c
+        m = exp_avg[i] + w1 * (g - exp_avg[i])
+        v = exp_avg_sq[i] * b2 + w2 * g * g
+        exp_avg[i] = m
+        exp_avg_sq[i] = v
+        param[i] = param[i] - step_size * (m / (np.sqrt(v) / bc2_sqrt + e))
 
 
 class _Layout:
@@ -456,21 +496,18 @@ def fast_train(model: Any) -> None:
         theta = th.empty(layout.size, dtype=th.float32)
         layout.pack({id(q): q for q in params}, theta)
         grad = th.zeros_like(theta)
-        theta.grad = grad
         first = not opt.state or any(q not in opt.state for q in params)
-        fused = bool(group.get("fused"))
-        flat_opt = th.optim.Adam(
-            [theta], lr=group["lr"], betas=group["betas"], eps=group["eps"], fused=fused,
-            foreach=None if fused else False,
-        )
         exp_avg = th.zeros_like(theta)
         exp_avg_sq = th.zeros_like(theta)
-        step = th.zeros((), dtype=th.float32)
+        step = 0.0
         if not first:
             layout.pack({id(q): opt.state[q]["exp_avg"] for q in params}, exp_avg)
             layout.pack({id(q): opt.state[q]["exp_avg_sq"] for q in params}, exp_avg_sq)
-            step = opt.state[params[0]]["step"].detach().clone().to(th.float32)
-        flat_opt.state[theta] = {"step": step, "exp_avg": exp_avg, "exp_avg_sq": exp_avg_sq}
+            step = float(opt.state[params[0]]["step"])
+    lr, eps = float(group["lr"]), float(group["eps"])
+    beta1, beta2 = (float(x) for x in group["betas"])
+    theta_np, grad_np = theta.numpy(), grad.numpy()
+    exp_avg_np, exp_avg_sq_np = exp_avg.numpy(), exp_avg_sq.numpy()
 
     p = layout.views(theta)
     g = layout.views(grad)
@@ -521,10 +558,11 @@ def fast_train(model: Any) -> None:
                         break
                 mb.backward(p, g, obs)
                 # clip_grad_norm_: scale by max_norm / (norm + 1e-6), at most 1
-                norm = th.linalg.vector_norm(grad)
-                coef = th.clamp(max_norm / (norm + 1e-6), max=1.0)
-                grad.mul_(coef)
-                flat_opt.step()
+                norm = th.linalg.vector_norm(grad).item()
+                coef = min(float(np.float32(max_norm) / np.float32(norm + 1e-6)), 1.0)
+                step += 1.0
+                _clipped_adam(theta_np, grad_np, exp_avg_np, exp_avg_sq_np, coef, lr, beta1,
+                              beta2, eps, step)
             model._n_updates += 1
             if not continue_training:
                 break
@@ -541,8 +579,7 @@ def fast_train(model: Any) -> None:
         layout.unpack(exp_avg, {id(q): opt.state[q]["exp_avg"] for q in params})
         layout.unpack(exp_avg_sq, {id(q): opt.state[q]["exp_avg_sq"] for q in params})
         for q in params:
-            opt.state[q]["step"].copy_(step)
-        theta.grad = None
+            opt.state[q]["step"].fill_(step)
 
     explained_var = _utils.explained_variance(buf.values.flatten(), buf.returns.flatten())
     done = stats[:count].astype(np.float32)

@@ -224,7 +224,7 @@ def test_updates_agree_with_the_lean_update(case, monkeypatch):
     rollout acts with the updated policy, so its data moves by as much. Measured for these
     cases after three updates (up to 48 Adam steps, each moving a parameter by up to about
     the learning rate): parameters within 1.2e-7 (they are of order 0.1-1), Adam's moments
-    within 5.4e-7 of each tensor's largest value, logged values within 7e-5 relative (the
+    within 7e-7 of each tensor's largest value, logged values within 7e-5 relative (the
     small ones, such as ``approx_kl`` of order 1e-4, within 3e-8). The bounds leave a factor
     of about 100 for other BLAS builds; a wrong term (a missing factor, a sign, a dropped
     clip) moves a parameter by the order of the learning rate, 1e-4 or more.
