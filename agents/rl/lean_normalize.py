@@ -13,19 +13,23 @@ skipped, and the clips of observations and rewards are ``minimum(maximum(x, lo),
 (``np.clip``'s loop, NaN included).
 
 Anything else (dict observations, statistics that are not plain ``RunningMeanStd``, integer
-or half-precision arrays) runs SB3's code. Saved statistics pickle as a plain
+or half-precision arrays) runs SB3's code. :class:`FastVecNormalize` (for
+``TrainConfig.numpy_rollouts``) goes further: the training step as one compiled call, the
+same float64 statistics up to rounding, not bit for bit. Saved statistics pickle as a plain
 ``VecNormalize``: ``VecNormalize.load`` reads them without this module.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import numba
 import numpy as np
 
 from agents.rl._deps import require
 
-__all__ = ["LeanVecNormalize"]
+__all__ = ["FastVecNormalize", "LeanVecNormalize"]
 
 _vec_env = require("stable_baselines3.common.vec_env")
 _rms = require("stable_baselines3.common.running_mean_std")
@@ -83,6 +87,10 @@ class LeanVecNormalize(VecNormalize):
     def step_wait(self) -> Any:
         """``VecNormalize.step_wait``: the same statistics updates and normalized outputs."""
         obs, rewards, dones, infos = self.venv.step_wait()
+        return self._lean_step(obs, rewards, dones, infos)
+
+    def _lean_step(self, obs: Any, rewards: Any, dones: Any, infos: Any) -> Any:
+        """What ``step_wait`` does with the wrapped env's step."""
         if not (
             self._lean_obs(obs)
             and type(self.ret_rms) is RunningMeanStd
@@ -155,3 +163,136 @@ class LeanVecNormalize(VecNormalize):
         x = reward / np.sqrt(self.ret_rms.var + self.epsilon)
         x = np.maximum(x, -self.clip_reward, out=x)
         return np.minimum(x, self.clip_reward, out=x).astype(np.float32)
+
+
+@numba.njit(cache=True, nogil=True)
+def _moments_step(
+    obs: np.ndarray,
+    rewards: np.ndarray,
+    dones: np.ndarray,
+    obs_mean: np.ndarray,
+    obs_var: np.ndarray,
+    ret: np.ndarray,
+    returns: np.ndarray,
+    gamma: float,
+    epsilon: float,
+    clip_obs: float,
+    clip_reward: float,
+    out_obs: np.ndarray,
+    out_rewards: np.ndarray,
+) -> None:
+    """One training step of ``VecNormalize`` on (n, d) observations and (n,) rewards.
+
+    ``obs_mean`` / ``obs_var`` (d,) and ``ret`` = (ret mean, ret var, ret count, obs count)
+    are updated in place as ``RunningMeanStd.update`` updates them (the batch moments, then
+    ``update_from_moments``), all in float64; ``returns`` too (discounted, zeroed where
+    ``dones``). Writes the normalized, clipped observations and rewards (float32).
+    """
+    n, d = obs.shape
+    count = ret[3]
+    tot = count + n
+    for j in range(d):
+        s = 0.0
+        for i in range(n):
+            s += obs[i, j]
+        bmean = s / n
+        ss = 0.0
+        for i in range(n):
+            x = obs[i, j] - bmean
+            ss += x * x
+        bvar = ss / n
+        delta = bmean - obs_mean[j]
+        obs_mean[j] = obs_mean[j] + delta * n / tot
+        m2 = obs_var[j] * count + bvar * n + delta * delta * count * n / tot
+        obs_var[j] = m2 / tot
+    ret[3] = tot
+    for j in range(d):
+        scale = math.sqrt(obs_var[j] + epsilon)
+        for i in range(n):
+            x = (obs[i, j] - obs_mean[j]) / scale
+            out_obs[i, j] = min(max(x, -clip_obs), clip_obs)
+    s = 0.0
+    for i in range(n):
+        returns[i] = returns[i] * gamma + rewards[i]
+        s += returns[i]
+    bmean = s / n
+    ss = 0.0
+    for i in range(n):
+        x = returns[i] - bmean
+        ss += x * x
+    bvar = ss / n
+    rcount = ret[2]
+    rtot = rcount + n
+    delta = bmean - ret[0]
+    ret[0] = ret[0] + delta * n / rtot
+    ret[1] = (ret[1] * rcount + bvar * n + delta * delta * rcount * n / rtot) / rtot
+    ret[2] = rtot
+    scale = math.sqrt(ret[1] + epsilon)
+    for i in range(n):
+        x = rewards[i] / scale
+        out_rewards[i] = min(max(x, -clip_reward), clip_reward)
+        if dones[i]:
+            returns[i] = 0.0
+
+
+class FastVecNormalize(LeanVecNormalize):
+    """``VecNormalize`` whose training step is one compiled call (:func:`_moments_step`).
+
+    The same statistics and outputs as SB3's wrapper computed in float64 in one pass: the
+    batch moments are summed in another order than NumPy's (pairwise, in the input's
+    float32), so the statistics agree to about 1e-7 relative, not bit for bit
+    (``tests/rl/test_lean_normalize.py``). It covers training with both normalizations on,
+    (n, d) float32 observations, float rewards and plain ``RunningMeanStd`` statistics;
+    anything else is :class:`LeanVecNormalize`'s step. Used by ``TrainConfig.numpy_rollouts``;
+    it pickles as a plain ``VecNormalize``.
+    """
+
+    def step_wait(self) -> Any:
+        """``VecNormalize.step_wait`` with the training arithmetic compiled."""
+        if not (
+            self.training
+            and self.norm_obs
+            and self.norm_reward
+            and type(self.obs_rms) is RunningMeanStd
+            and type(self.ret_rms) is RunningMeanStd
+            and type(self).normalize_obs is LeanVecNormalize.normalize_obs
+            and type(self).normalize_reward is LeanVecNormalize.normalize_reward
+            and type(self)._update_reward is VecNormalize._update_reward
+        ):
+            return super().step_wait()
+        obs, rewards, dones, infos = self.venv.step_wait()
+        rewards_arr = np.asarray(rewards)
+        if not (
+            type(obs) is np.ndarray
+            and obs.ndim == 2
+            and obs.dtype == np.float32
+            and obs.shape[0] > 0
+            and rewards_arr.shape == (obs.shape[0],)
+            and rewards_arr.dtype.kind == "f"
+            and type(self.returns) is np.ndarray
+            and self.returns.dtype == np.float64
+            and self.returns.shape == rewards_arr.shape
+        ):
+            return self._lean_step(obs, rewards, dones, infos)
+        self.old_obs = obs
+        self.old_reward = rewards
+        obs_rms, ret_rms = self.obs_rms, self.ret_rms
+        mean = np.array(obs_rms.mean, dtype=np.float64)
+        var = np.array(obs_rms.var, dtype=np.float64)
+        state = np.array([ret_rms.mean, ret_rms.var, ret_rms.count, obs_rms.count], np.float64)
+        out_obs = np.empty(obs.shape, np.float32)
+        out_rewards = np.empty(rewards_arr.shape, np.float32)
+        _moments_step(
+            obs, rewards_arr, np.asarray(dones, dtype=np.bool_), mean, var, state, self.returns,
+            float(self.gamma), float(self.epsilon), float(self.clip_obs),
+            float(self.clip_reward), out_obs, out_rewards,
+        )
+        obs_rms.mean, obs_rms.var, obs_rms.count = mean, var, float(state[3])
+        ret_rms.mean, ret_rms.var = np.float64(state[0]), np.float64(state[1])
+        ret_rms.count = float(state[2])
+        for idx in np.flatnonzero(dones).tolist():
+            if "terminal_observation" in infos[idx]:
+                infos[idx]["terminal_observation"] = self.normalize_obs(
+                    infos[idx]["terminal_observation"]
+                )
+        return out_obs, out_rewards, dones, infos

@@ -285,7 +285,9 @@ class TrainConfig:
     """PPO with ``lean_rollouts``: the rollout's policy call in NumPy
     (:class:`~agents.rl.fast_update.NumpyRolloutPolicy`, for the policies ``fast_update``
     takes): the same Gaussian, sampled from a NumPy generator seeded from torch's, so the
-    same distribution but not SB3's numbers. Off by default (see docs/rl.md)."""
+    same distribution but not SB3's numbers; and the training env normalized by
+    :class:`~agents.rl.lean_normalize.FastVecNormalize` (its step compiled: the same float64
+    statistics up to rounding). Off by default (see docs/rl.md)."""
     bc_agent: str | None = None
     """PPO warm start: an agent of :mod:`agents` (e.g. ``"pso"``) whose demonstrations the
     policy, its critic and its ``VecNormalize`` statistics are fitted to before ``learn``
@@ -728,7 +730,9 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     )
     gamma = config.algo_kwargs.get("gamma", 0.99)
     if config.normalize:
-        if config.lean_rollouts:
+        if config.lean_rollouts and config.numpy_rollouts and config.algo == "ppo":
+            from agents.rl.lean_normalize import FastVecNormalize as normalizer
+        elif config.lean_rollouts:
             from agents.rl.lean_normalize import LeanVecNormalize as normalizer
         else:
             normalizer = VecNormalize

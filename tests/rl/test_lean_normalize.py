@@ -88,3 +88,45 @@ def test_saved_as_plain_vec_normalize(tmp_path):
     assert type(back) is VecNormalize and back.obs_rms.count == lean.obs_rms.count
     ref.close()
     lean.close()
+
+
+def test_fast_vec_normalize_agrees_with_sb3s():
+    """The compiled step: SB3's statistics and outputs to float64 rounding, over 300 steps."""
+    from agents.rl.lean_normalize import FastVecNormalize
+
+    def run(cls):
+        venv = make_vec_env(get_scenario("paper-fast").replace(max_steps=40), 4, seed=0,
+                            route="vector", shaping=ShapedReward(), observation="body")
+        vn = cls(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
+        rng = np.random.default_rng(0)
+        vn.reset()
+        outs = []
+        for _ in range(300):
+            vn.step_async(rng.uniform(-1, 1, (vn.num_envs, 2)).astype(np.float32))
+            obs, rew, dones, infos = vn.step_wait()
+            terminal = [i["terminal_observation"] for i in infos if "terminal_observation" in i]
+            outs.append((obs, rew, dones, terminal))
+        venv.close()
+        return vn, outs
+
+    ref, ref_out = run(VecNormalize)
+    fast, fast_out = run(FastVecNormalize)
+    assert sum(d.sum() for _, _, d, _ in ref_out) > 0  # episodes end: terminal obs normalized
+    # SB3 takes the batch mean of float32 observations in float32 (NumPy's pairwise sum),
+    # this step in float64: a column of almost no variance (sqrt(var + 1e-8) about 1e-4)
+    # turns that rounding into about 1e-5 of its normalized value; the observations are of
+    # order 1 and clipped at 10
+    for (o1, r1, d1, t1), (o2, r2, d2, t2) in zip(ref_out, fast_out, strict=True):
+        assert o2.dtype == np.float32 and r2.dtype == np.float32
+        np.testing.assert_array_equal(d1, d2)
+        np.testing.assert_allclose(o2, o1, rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(r2, r1, rtol=1e-5, atol=1e-6)
+        for a, b in zip(t1, t2, strict=True):
+            np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(fast.obs_rms.mean, ref.obs_rms.mean, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(fast.obs_rms.var, ref.obs_rms.var, rtol=1e-6, atol=1e-9)
+    assert fast.obs_rms.count == pytest.approx(ref.obs_rms.count, rel=1e-12)
+    assert fast.ret_rms.mean == pytest.approx(ref.ret_rms.mean, rel=1e-6)
+    assert fast.ret_rms.var == pytest.approx(ref.ret_rms.var, rel=1e-6)
+    np.testing.assert_allclose(fast.returns, ref.returns, rtol=1e-6)
+    assert type(pickle.loads(pickle.dumps(fast))) is VecNormalize
