@@ -25,6 +25,7 @@ import numpy as np
 
 from harness.criteria import SuccessCriteria
 from harness.stats import bootstrap_ci
+from harness.storage import read_record
 from robotenv.metrics import Episode
 
 __all__ = ["AgentComparison", "Comparison", "PairedEpisode", "compare_runs", "format_markdown",
@@ -157,15 +158,9 @@ def run_episodes(folder: str | Path) -> dict[str, Path]:
                          f"is it an output folder of scripts/evaluate.py?")
     out: dict[str, Path] = {}
     for rec in recs:
-        try:
-            data = json.loads(rec.read_text())
-            key, status, traj = data["key"], data["status"], data.get("trajectory", "")
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # damaged or being written: not finished
-        path = root / traj if traj else None
-        if status != "ok" or path is None or not path.is_file():
-            continue
-        out[_pair_key(key)] = path
+        s = read_record(root, str(rec.relative_to(root)))
+        if s is not None and s.ok:  # else damaged, being written or failed: not finished
+            out[_pair_key(s.key)] = root / s.trajectory
     return out
 
 

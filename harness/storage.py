@@ -278,6 +278,23 @@ class StoredEpisode:
         return self.status == "ok"
 
 
+def read_record(root: Path, rel: str) -> StoredEpisode | None:
+    """The episode record ``root / rel``, or None if it is missing, damaged or half written.
+
+    A finished record (``ok``) whose trajectory file is missing counts as not run. Read only:
+    no lock is taken, so finished records of a folder that a run still writes can be read.
+    """
+    try:
+        data = json.loads((root / rel).read_text())
+        s = StoredEpisode(dict(data["key"]), str(data["key_id"]), str(data["status"]),
+                          str(data.get("error", "")), str(data.get("trajectory", "")))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    if s.ok and not (s.trajectory and (root / s.trajectory).is_file()):
+        return None
+    return s
+
+
 class OutputFolder:
     """An output folder under the rules of the module docstring.
 
@@ -441,16 +458,9 @@ class OutputFolder:
         for rel in sorted(self._files):
             if not (rel.startswith("episodes/") and rel.endswith(".json")):
                 continue
-            p = self.path / rel
-            try:
-                data = json.loads(p.read_text())
-                s = StoredEpisode(dict(data["key"]), str(data["key_id"]), str(data["status"]),
-                                  str(data.get("error", "")), str(data.get("trajectory", "")))
-            except (OSError, ValueError, KeyError, TypeError):
-                continue  # missing or damaged: treated as not run
-            if s.ok and not (s.trajectory and (self.path / s.trajectory).is_file()):
-                continue
-            out[s.key_id] = s
+            s = read_record(self.path, rel)
+            if s is not None:
+                out[s.key_id] = s
         return out
 
     def load_episode(self, stored: StoredEpisode) -> Episode:
