@@ -1,6 +1,7 @@
 """The written-out PPO update: autograd's gradients, LeanPPO's updates, its fallbacks."""
 
 import copy
+import pickle
 
 import numpy as np
 import pytest
@@ -407,3 +408,31 @@ def test_numpy_rollouts_are_deterministic_and_fall_back(monkeypatch):
         LeanPPO("MlpPolicy", "Pendulum-v1", numpy_rollouts=1)
     with pytest.raises(ValueError, match="numpy_rollouts"):
         TrainConfig(numpy_rollouts=1)
+
+
+def test_train_with_numpy_rollouts(tmp_path):
+    """``train`` with ``numpy_rollouts``: FastVecNormalize steps it; the files are plain."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import agents.rl.lean_normalize as lean_normalize
+    from agents.rl.train import train
+
+    steps = []
+    original = lean_normalize.FastVecNormalize.step_wait
+
+    def counted(self):
+        steps.append(1)
+        return original(self)
+
+    lean_normalize.FastVecNormalize.step_wait = counted
+    try:
+        config = TrainConfig(timesteps=512, n_envs=1, out=str(tmp_path), eval_freq=0,
+                             checkpoint_freq=0, progress_bar=False, numpy_rollouts=True,
+                             hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 2})
+        res = train(config)
+    finally:
+        lean_normalize.FastVecNormalize.step_wait = original
+    assert len(steps) == 512 // 2  # one vector step per 2 robots' timesteps
+    with open(res.vecnormalize_path, "rb") as f:
+        assert type(pickle.load(f)) is VecNormalize
+    assert type(PPO.load(str(res.model_path))) is PPO
