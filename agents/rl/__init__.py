@@ -9,6 +9,8 @@ so ``import agents.rl`` works without it and the first use names what to install
 * :mod:`agents.rl.callbacks`: episode metrics to SB3's logger, evaluation, progress bar.
 * :mod:`agents.rl.train`: :class:`TrainConfig` and :func:`train`.
 * :mod:`agents.rl.lean_ppo`: ``LeanPPO``, SB3's PPO with the same update and less overhead.
+* :mod:`agents.rl.fast_update`: PPO's update (and optionally the rollout's policy call) for
+  the default MLP policy written out without autograd: the same algorithm, not the same bits.
 * :mod:`agents.rl.policy`: :class:`PPOPolicy`, :class:`SACPolicy`, :class:`TD3Policy`.
 * :mod:`agents.rl.single`: a single-agent Gymnasium adapter (for SB3's ``check_env``).
 """
