@@ -230,6 +230,16 @@ class MPCWeights:
     instead of moving round at an even pace; near the centre, where that angle swings, the arc
     keeps the even pace. 0 (the default) keeps the even pace everywhere; 0.5 s is measured
     in ``docs/variants.md``."""
+    arc_follow_lobe: float = 0.0
+    """Gate of ``arc_follow``: only a passage whose evenly paced arc is shorter than
+    ``arc_follow_lobe`` times the leader's path through the zone (relative to the centre)
+    follows the leader's angle, i.e. a lobe that enters the zone and leaves it near where it
+    came in, on which the even pace hardly moves; the others keep the even pace. 0 (the
+    default) follows on every passage."""
+    arc_follow_min_s: float = 0.0
+    """Gate of ``arc_follow`` [s]: a passage of the leader through the zone shorter than this
+    keeps the even pace (too short to hold a robot for a standstill); 0 (the default) gates
+    none."""
     pair_shrink: float = 0.0
     """Fraction in [0, 1] of the buffer beyond the safety distance that a pair's soft distance
     gives up where the two robots' references are themselves closer than the soft distance:
@@ -271,7 +281,8 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, side_room=0.0, head_on_lanes=0.0)
+                           arc_follow=0.0, arc_follow_lobe=0.0, arc_follow_min_s=0.0,
+                           side_room=0.0, head_on_lanes=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -959,8 +970,9 @@ class NMPCProblem:
                             cross = (xx - ex) * (x0[i, 1] - ey) - (xy - ey) * (x0[i, 0] - ex)
                             use_ccw = cross < 0  # the ccw arc lies right of the chord
                         follow = None
-                        if self.weights.arc_follow > 0:
-                            sweep = ccw if use_ccw else ccw - 2 * math.pi
+                        sweep = ccw if use_ccw else ccw - 2 * math.pi
+                        if self.weights.arc_follow > 0 and self._follows(
+                                rel[a - 1 : b + 1], R * abs(sweep), (b - a) * dt):
                             follow = _follow_angle(th_in + sweep * frac_s, rel[a - 1 : b + 1],
                                                    R, self.weights.arc_follow / dt)
                         self._arc_sides[key] = (1.0 if use_ccw else -1.0, now - W + b, follow)
@@ -979,6 +991,23 @@ class NMPCProblem:
                     ax[i, cols] = cen[lo:hi, 0] + r_k * np.cos(th)
                     ay[i, cols] = cen[lo:hi, 1] + r_k * np.sin(th)
         return res
+
+    def _follows(self, rel: np.ndarray, arc: float, duration: float) -> bool:
+        """Whether a passage's arc follows the leader's angle (the gates of ``arc_follow``).
+
+        ``rel (L, 2)``: the leader relative to the centre from the step before it enters to
+        the step it leaves; ``arc`` [m] the evenly paced arc's length, ``duration`` [s] the
+        passage's. A passage shorter than ``arc_follow_min_s`` keeps the even pace, and so
+        does one whose arc is not shorter than ``arc_follow_lobe`` times the leader's path
+        in the zone (if ``arc_follow_lobe > 0``).
+        """
+        w = self.weights
+        if duration < w.arc_follow_min_s:
+            return False
+        if w.arc_follow_lobe > 0:
+            path = float(np.sum(np.hypot(*np.diff(rel, axis=0).T)))
+            return arc < w.arc_follow_lobe * path
+        return True
 
     @staticmethod
     def _span_data(rel: np.ndarray, lead: np.ndarray, a: int, b: int) -> tuple:
