@@ -640,6 +640,73 @@ def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
     assert gap[0.5] < 0.7 * gap[0.0]
 
 
+def _lobe_world(**weights):
+    """A thin ellipse whose tip turns inside an obstacle's soft zone: the leader enters the
+    zone, goes round inside it and leaves near where it came in (a slow lobe, 25 s), so the
+    arc between the two crossings is the short one and the even pace hardly moves."""
+    sc = Scenario(leaders=(Lissajous(w0=0.05, ax=1.0, ay=0.1, ratio=1.0, phase=-1.5),),
+                  starts=((0.0, 0.0, 0.0),), obstacles=(Obstacle(1.05, 0.1, 0.1),),
+                  max_steps=700)
+    return sc, NMPCProblem(sc, [(0,)], horizon=10, weights=MPCWeights(detour=1.0, **weights))
+
+
+def _detours(sc: Scenario, prob: NMPCProblem, times: np.ndarray) -> np.ndarray:
+    """``(T, N, 4)``: robot 0's detoured reference at ``times`` (robot on its leader)."""
+    ph = np.array([lead.phase for lead in sc.leaders])
+    out = []
+    for t in times:
+        ref = prob._reference(t, ph)
+        pose = np.column_stack([ref[:, 0, :2], np.zeros(len(ref))])
+        out.append(prob.detour(ref, pose, prob.obst, time=t, phases=ph)[0])
+    return np.array(out)
+
+
+def test_arc_follow_gates_keep_the_even_pace_outside_slow_lobes():
+    """``arc_follow_lobe`` and ``arc_follow_min_s`` gate the follow per passage: a slow lobe
+    whose even arc is short against the leader's path in the zone follows the leader's angle
+    (the same arc as without a gate), a passage shorter than ``arc_follow_min_s`` or one whose
+    arc is not short against the path (a leader passing round the edge) keeps the even pace
+    bit for bit; with ``arc_follow = 0`` the gates change nothing."""
+    times = np.arange(10.0, 56.0, 0.2)
+    sc, even = _lobe_world(arc_follow=0.0)
+    base = _detours(sc, even, times)
+    path = reference(sc.leaders, times[:, None] + sc.dt)[0][:, 0]
+    c = np.array([sc.obstacles[0].x, sc.obstacles[0].y])
+    on = np.hypot(*(path - c).T) < 0.1 + sc.robot.radius + sc.obstacle_margin + 0.03
+    assert 100 < on.sum() < 150  # a passage of 20-30 s
+    follow = _detours(*_lobe_world(arc_follow=0.5), times)
+    gated = _detours(*_lobe_world(arc_follow=0.5, arc_follow_lobe=0.5,
+                                          arc_follow_min_s=5.0), times)
+    np.testing.assert_array_equal(gated, follow)  # the lobe passes both gates
+    assert np.max(np.abs(follow[:, 0, :2] - base[:, 0, :2])) > 0.02
+    # the follow moves the arc nearer the leader
+    gap = [np.mean(np.sum((d[on, 0, :2] - path[on]) ** 2, axis=1)) for d in (base, follow)]
+    assert gap[1] < 0.7 * gap[0]
+    for w in ({"arc_follow_min_s": 30.0}, {"arc_follow_lobe": 0.02}):
+        np.testing.assert_array_equal(
+            _detours(*_lobe_world(arc_follow=0.5, **w), times), base)
+    for w in ({"arc_follow_min_s": 5.0}, {"arc_follow_lobe": 0.5}):
+        np.testing.assert_array_equal(
+            _detours(*_lobe_world(arc_follow=0.0, **w), times), base)
+    # the leader on the unit circle passing 0.1 m outside the obstacle's centre: the even arc
+    # is as long as its path in the zone, so the lobe gate keeps the even pace
+    t2 = np.arange(3.0, 12.0, 0.1)
+    sc2, p_even, _, _ = _circle_world(0.9, arc_follow=0.0)
+    _, p_follow, _, _ = _circle_world(0.9, arc_follow=0.5)
+    _, p_gated, _, _ = _circle_world(0.9, arc_follow=0.5, arc_follow_lobe=0.5)
+    even2, follow2 = _detours(sc2, p_even, t2), _detours(sc2, p_follow, t2)
+    assert np.max(np.abs(follow2 - even2)) > 1e-3
+    np.testing.assert_array_equal(_detours(sc2, p_gated, t2), even2)
+
+
+@pytest.mark.parametrize("field", ["arc_follow_lobe", "arc_follow_min_s"])
+def test_arc_follow_gates_are_validated(field):
+    with pytest.raises(ValueError, match=rf"MPCWeights.{field} must be >= 0, got -0.5"):
+        MPCWeights(**{field: -0.5})
+    with pytest.raises(ValueError, match=rf"MPCWeights.{field} must be a finite number"):
+        MPCWeights(**{field: math.inf})
+
+
 def test_detour_static_lookup_equals_the_window_scan():
     """The passages through static zones are looked up from a table made once per episode;
     the result is bit for bit that of scanning the leaders' window every step (the route of
