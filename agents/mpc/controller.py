@@ -118,6 +118,8 @@ class MPCController(Controller):
     """``MPCWeights.side_room`` [m] of this controller when the weights leave it ``None``."""
     default_head_on_lanes = 0.0
     """``MPCWeights.head_on_lanes`` of this controller when the weights leave it ``None``."""
+    default_arc_follow = 0.0
+    """``MPCWeights.arc_follow`` [s] of this controller when the weights leave it ``None``."""
 
     def __init__(
         self,
@@ -148,7 +150,8 @@ class MPCController(Controller):
         if seed is not None:
             check_int("seed", seed, 0)
         weights = resolve_defaults(weights, side_room=self.default_side_room,
-                                   head_on_lanes=self.default_head_on_lanes)
+                                   head_on_lanes=self.default_head_on_lanes,
+                                   arc_follow=self.default_arc_follow)
         n = self.scenario.n_robots
         groups = [(i,) for i in range(n)] if controlled == "each" else [tuple(range(n))]
         try:

@@ -125,9 +125,9 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "HEAD_ON_LANES", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights",
-           "NMPCProblem", "avoidance", "check_coordination", "make_blocks", "resolve_defaults",
-           "resolve_side_room"]
+__all__ = ["ARC_FOLLOW", "COORDINATIONS", "HEAD_ON_LANES", "PAPER_WEIGHTS", "SIDE_ROOM",
+           "MPCWeights", "NMPCProblem", "avoidance", "check_coordination", "make_blocks",
+           "resolve_defaults", "resolve_side_room"]
 
 LANE_FADE_BEHIND = 0.5
 """Fraction of the lane's ramp range kept once the other leader is behind (the lane ends sooner
@@ -149,7 +149,7 @@ SIDE_TIE = 0.05
 """Miss distance [m] within which two robots pass each other on the conventional side (keep
 right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
 
-_CONTROLLER_DEFAULTS = ("side_room", "head_on_lanes")
+_CONTROLLER_DEFAULTS = ("side_room", "head_on_lanes", "arc_follow")
 """The :class:`MPCWeights` fields whose ``None`` means the controller's own value."""
 
 LANE_LOOKAHEAD = 128
@@ -224,22 +224,23 @@ class MPCWeights:
     nearest its leader, where the leader will leave it, instead of trailing the moved
     reference; 0 keeps the detour over the whole zone."""
 
-    arc_follow: float = 0.0
+    arc_follow: float | None = None
     """Time scale [s] over which an arc round an obstacle's zone (:meth:`NMPCProblem._passages`)
     follows the leader's angle round the centre, i.e. the point of the edge nearest the leader,
-    instead of moving round at an even pace; near the centre, where that angle swings, the arc
-    keeps the even pace. 0 (the default) keeps the even pace everywhere; 0.5 s is measured
-    in ``docs/variants.md``."""
-    arc_follow_lobe: float = 0.0
+    instead of moving round at an even pace, on the passages that ``arc_follow_lobe`` and
+    ``arc_follow_min_s`` let through; near the centre, where that angle swings, the arc keeps
+    the even pace. 0 keeps the even pace everywhere. ``None``: the controller's default
+    (:func:`resolve_defaults`: :data:`ARC_FOLLOW` for PSO-NMPC, WS-MOMPC and their IPOPT
+    twins, 0 for MOPSO-NMPC, the paper variants and a bare :class:`NMPCProblem`)."""
+    arc_follow_lobe: float = 0.5
     """Gate of ``arc_follow``: only a passage whose evenly paced arc is shorter than
     ``arc_follow_lobe`` times the leader's path through the zone (relative to the centre)
-    follows the leader's angle, i.e. a lobe that enters the zone and leaves it near where it
-    came in, on which the even pace hardly moves; the others keep the even pace. 0 (the
-    default) follows on every passage."""
-    arc_follow_min_s: float = 0.0
+    follows the leader's angle: a slow lobe that enters the zone, goes round inside it and
+    leaves near where it came in, on whose short arc the even pace hardly moves while the
+    robot waits at the edge; the others keep the even pace. 0 follows on every passage."""
+    arc_follow_min_s: float = 5.0
     """Gate of ``arc_follow`` [s]: a passage of the leader through the zone shorter than this
-    keeps the even pace (too short to hold a robot for a standstill); 0 (the default) gates
-    none."""
+    keeps the even pace (too short to hold a robot for a standstill); 0 gates none."""
     pair_shrink: float = 0.0
     """Fraction in [0, 1] of the buffer beyond the safety distance that a pair's soft distance
     gives up where the two robots' references are themselves closer than the soft distance:
@@ -296,25 +297,31 @@ HEAD_ON_LANES = 1.0
 """MOPSO-NMPC's ``MPCWeights.head_on_lanes``; the other controllers leave it off
 (``docs/robustness.md``, seventh session, ``pair``)."""
 
+ARC_FOLLOW = 0.5
+"""PSO-NMPC's and WS-MOMPC's ``MPCWeights.arc_follow`` [s] (and their IPOPT twins'), on the
+slow lobes that the gates ``arc_follow_lobe`` and ``arc_follow_min_s`` let through;
+MOPSO-NMPC leaves it off, it lost an episode on the fresh seeds (``docs/robustness.md``,
+tenth session, ``gate``)."""
+
 
 def resolve_defaults(weights: MPCWeights | None, *, side_room: float,
-                     head_on_lanes: float) -> MPCWeights:
+                     head_on_lanes: float, arc_follow: float = 0.0) -> MPCWeights:
     """``weights`` (default :class:`MPCWeights`) with the controller's values for ``None``.
 
-    The fields that each controller sets for itself (``side_room``, ``head_on_lanes``) are
-    ``None`` in :class:`MPCWeights` unless given, so weights passed to one controller do not
-    turn on another's rule.
+    The fields that each controller sets for itself (``side_room``, ``head_on_lanes``,
+    ``arc_follow``) are ``None`` in :class:`MPCWeights` unless given, so weights passed to
+    one controller do not turn on another's rule.
     """
     weights = MPCWeights() if weights is None else weights
     if not isinstance(weights, MPCWeights):
         raise ValueError(f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}")
-    given = {"side_room": side_room, "head_on_lanes": head_on_lanes}
+    given = {"side_room": side_room, "head_on_lanes": head_on_lanes, "arc_follow": arc_follow}
     fill = {k: v for k, v in given.items() if getattr(weights, k) is None}
     return dataclasses.replace(weights, **fill) if fill else weights
 
 
 def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
-    """``weights`` with ``side_room=None`` replaced by ``default`` (``head_on_lanes``: 0)."""
+    """``weights`` with ``side_room=None`` replaced by ``default`` (the others: 0)."""
     return resolve_defaults(weights, side_room=default, head_on_lanes=0.0)
 
 

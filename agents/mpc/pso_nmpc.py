@@ -64,7 +64,7 @@ import numpy as np
 from agents.mpc import _kernels as K
 from agents.mpc.controller import MPCController, check_float, pso_options
 from agents.mpc.estimator import POSE_GAIN
-from agents.mpc.problem import PAPER_WEIGHTS, SIDE_ROOM, MPCWeights
+from agents.mpc.problem import ARC_FOLLOW, PAPER_WEIGHTS, SIDE_ROOM, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
@@ -121,6 +121,7 @@ class PSONMPC(MPCController):
 
     name = "pso"
     default_side_room = SIDE_ROOM
+    default_arc_follow = ARC_FOLLOW
 
     def __init__(
         self,
@@ -268,6 +269,7 @@ class PaperPSONMPC(PSONMPC):
     name = "pso:paper"
     variant = "paper"
     default_side_room = 0.0
+    default_arc_follow = 0.0
 
     def __init__(
         self,

@@ -26,7 +26,7 @@ import numpy as np
 
 from agents.mpc.controller import MPCController, check_float, pso_options
 from agents.mpc.estimator import POSE_GAIN
-from agents.mpc.problem import PAPER_WEIGHTS, MPCWeights
+from agents.mpc.problem import ARC_FOLLOW, PAPER_WEIGHTS, MPCWeights
 from agents.mpc.swarm import SwarmPSO
 from robotenv.scenario import Scenario
 
@@ -64,6 +64,7 @@ class WSMOMPC(MPCController):
     """
 
     name = "ws"
+    default_arc_follow = ARC_FOLLOW
 
     def __init__(
         self,
@@ -149,6 +150,7 @@ class PaperWSMOMPC(WSMOMPC):
 
     name = "ws:paper"
     variant = "paper"
+    default_arc_follow = 0.0
 
     def __init__(
         self,

@@ -42,7 +42,13 @@ import numpy as np
 from agents.base import Controller, StepResult, read_world
 from agents.mpc import _kernels as K
 from agents.mpc.controller import check_float, check_int, safe_actions
-from agents.mpc.problem import SIDE_ROOM, MPCWeights, NMPCProblem, resolve_side_room
+from agents.mpc.problem import (
+    ARC_FOLLOW,
+    SIDE_ROOM,
+    MPCWeights,
+    NMPCProblem,
+    resolve_defaults,
+)
 from robotenv.dynamics import saturate
 from robotenv.scenario import Scenario
 
@@ -312,6 +318,7 @@ class IpoptNMPC(Controller):
     _central = False
     _coordination = "priority"
     default_side_room = SIDE_ROOM
+    default_arc_follow = ARC_FOLLOW  # as PSO-NMPC's (and WS-MOMPC's, the central twin's)
     """``MPCWeights.side_room`` [m] when the weights leave it ``None``: PSO-NMPC's."""
 
     def __init__(
@@ -334,7 +341,8 @@ class IpoptNMPC(Controller):
         self.tol = check_float("tol", tol, 0.0, 1.0, open_lo=True)
         if seed is not None:
             check_int("seed", seed, 0)
-        weights = resolve_side_room(weights, self.default_side_room)
+        weights = resolve_defaults(weights, side_room=self.default_side_room, head_on_lanes=0.0,
+                                   arc_follow=self.default_arc_follow)
         n = self.scenario.n_robots
         groups = [tuple(range(n))] if self._central else [(i,) for i in range(n)]
         coordination = self._coordination if coordination is None else coordination

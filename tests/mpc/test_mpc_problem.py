@@ -623,7 +623,8 @@ def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
     gap = {}
     for follow in (0.0, 0.5):
         prob = NMPCProblem(sc, [(0,)], horizon=10,
-                           weights=MPCWeights(detour=1.0, arc_follow=follow))
+                           weights=MPCWeights(detour=1.0, arc_follow=follow,
+                                              arc_follow_lobe=0.0, arc_follow_min_s=0.0))
         R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
         arc, lead = _arc_angles(prob, sc, ph, c, times)
         on = ~np.isnan(arc)
@@ -674,7 +675,8 @@ def test_arc_follow_gates_keep_the_even_pace_outside_slow_lobes():
     c = np.array([sc.obstacles[0].x, sc.obstacles[0].y])
     on = np.hypot(*(path - c).T) < 0.1 + sc.robot.radius + sc.obstacle_margin + 0.03
     assert 100 < on.sum() < 150  # a passage of 20-30 s
-    follow = _detours(*_lobe_world(arc_follow=0.5), times)
+    ungated = {"arc_follow_lobe": 0.0, "arc_follow_min_s": 0.0}
+    follow = _detours(*_lobe_world(arc_follow=0.5, **ungated), times)
     gated = _detours(*_lobe_world(arc_follow=0.5, arc_follow_lobe=0.5,
                                           arc_follow_min_s=5.0), times)
     np.testing.assert_array_equal(gated, follow)  # the lobe passes both gates
@@ -682,18 +684,21 @@ def test_arc_follow_gates_keep_the_even_pace_outside_slow_lobes():
     # the follow moves the arc nearer the leader
     gap = [np.mean(np.sum((d[on, 0, :2] - path[on]) ** 2, axis=1)) for d in (base, follow)]
     assert gap[1] < 0.7 * gap[0]
+    # the defaults (0.5, 5 s) let it through too
+    np.testing.assert_array_equal(_detours(*_lobe_world(arc_follow=0.5), times), follow)
     for w in ({"arc_follow_min_s": 30.0}, {"arc_follow_lobe": 0.02}):
         np.testing.assert_array_equal(
-            _detours(*_lobe_world(arc_follow=0.5, **w), times), base)
-    for w in ({"arc_follow_min_s": 5.0}, {"arc_follow_lobe": 0.5}):
+            _detours(*_lobe_world(arc_follow=0.5, **{**ungated, **w}), times), base)
+    for w in ({"arc_follow_min_s": 5.0}, {"arc_follow_lobe": 0.5}, ungated):
         np.testing.assert_array_equal(
             _detours(*_lobe_world(arc_follow=0.0, **w), times), base)
     # the leader on the unit circle passing 0.1 m outside the obstacle's centre: the even arc
     # is as long as its path in the zone, so the lobe gate keeps the even pace
     t2 = np.arange(3.0, 12.0, 0.1)
     sc2, p_even, _, _ = _circle_world(0.9, arc_follow=0.0)
-    _, p_follow, _, _ = _circle_world(0.9, arc_follow=0.5)
-    _, p_gated, _, _ = _circle_world(0.9, arc_follow=0.5, arc_follow_lobe=0.5)
+    _, p_follow, _, _ = _circle_world(0.9, arc_follow=0.5, **ungated)
+    _, p_gated, _, _ = _circle_world(0.9, arc_follow=0.5, arc_follow_lobe=0.5,
+                                     arc_follow_min_s=0.0)
     even2, follow2 = _detours(sc2, p_even, t2), _detours(sc2, p_follow, t2)
     assert np.max(np.abs(follow2 - even2)) > 1e-3
     np.testing.assert_array_equal(_detours(sc2, p_gated, t2), even2)
@@ -800,6 +805,25 @@ def test_side_room_none_takes_each_controllers_default(name, expected):
     assert agents.make(name, scenario="paper",
                        weights=MPCWeights(side_room=0.2)).problem.weights.side_room == 0.2
     assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.side_room == 0.0
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [("pso", 0.5), ("ipopt", 0.5), ("mopso", 0.0), ("ws", 0.5), ("ipopt-central", 0.5),
+     ("pso:paper", 0.0), ("mopso:paper", 0.0), ("ws:paper", 0.0)],
+)
+def test_arc_follow_none_takes_each_controllers_default(name, expected):
+    """``arc_follow=None`` (the default) resolves per controller (PSO-NMPC, WS-MOMPC and their
+    IPOPT twins follow slow lobes, MOPSO-NMPC and the paper variants do not), also in weights
+    a user passes; a number is kept, and a bare problem keeps the even pace."""
+    import agents
+
+    for weights in (None, MPCWeights(tracking=2.0)):
+        ctrl = agents.make(name, scenario="paper", weights=weights)
+        assert ctrl.problem.weights.arc_follow == expected
+    assert agents.make(name, scenario="paper",
+                       weights=MPCWeights(arc_follow=0.2)).problem.weights.arc_follow == 0.2
+    assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.arc_follow == 0.0
 
 
 @pytest.mark.parametrize("bad", [-0.1, math.inf, "0.3", True])

@@ -57,13 +57,13 @@ def test_explicit_options_override_the_variant():
     assert c.solver.options.n_particles == 12 and c.solver.options.p_mut == 0.0
     assert c.coordination == "priority" and c.problem.n_blocks == 2
     assert c.solver.options.c1 == 1.0  # the rest stays the paper's
-    w = MPCWeights(heading=0.05, side_room=0.0, head_on_lanes=0.0)
+    w = MPCWeights(heading=0.05, side_room=0.0, head_on_lanes=0.0, arc_follow=0.0)
     assert agents.make("pso", "paper-fast", variant="paper", weights=w).weights is w
-    # side_room, head_on_lanes None: the variant's own (0 for the paper's)
+    # side_room, head_on_lanes, arc_follow None: the variant's own (0 for the paper's)
     w = MPCWeights(heading=0.05)
-    for name in ("pso", "mopso"):
+    for name in ("pso", "mopso", "ws"):
         assert agents.make(name, "paper-fast", variant="paper", weights=w).weights == MPCWeights(
-            heading=0.05, side_room=0.0, head_on_lanes=0.0)
+            heading=0.05, side_room=0.0, head_on_lanes=0.0, arc_follow=0.0)
     with pytest.raises(ValueError, match="unknown option"):
         agents.make("ws:paper", "paper-fast", mutation_rate=0.5)  # ws has no mutation
 
