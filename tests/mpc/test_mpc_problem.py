@@ -623,7 +623,8 @@ def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
     gap = {}
     for follow in (0.0, 0.5):
         prob = NMPCProblem(sc, [(0,)], horizon=10,
-                           weights=MPCWeights(detour=1.0, arc_follow=follow))
+                           weights=MPCWeights(detour=1.0, arc_follow=follow,
+                                              arc_follow_lobe=0.0, arc_follow_min_s=0.0))
         R = 0.1 + sc.robot.radius + sc.obstacle_margin + prob.weights.obstacle_buffer
         arc, lead = _arc_angles(prob, sc, ph, c, times)
         on = ~np.isnan(arc)
@@ -638,6 +639,77 @@ def test_detour_arc_follows_the_leaders_angle_on_a_lobe():
         out = prob.detour(ref, np.array([[0.6, 0.0, 0.0]]), prob.obst, time=30.0, phases=ph)
         np.testing.assert_allclose(np.hypot(*(out[0, :, :2] - c).T), R, atol=1e-12)
     assert gap[0.5] < 0.7 * gap[0.0]
+
+
+def _lobe_world(**weights):
+    """A thin ellipse whose tip turns inside an obstacle's soft zone: the leader enters the
+    zone, goes round inside it and leaves near where it came in (a slow lobe, 25 s), so the
+    arc between the two crossings is the short one and the even pace hardly moves."""
+    sc = Scenario(leaders=(Lissajous(w0=0.05, ax=1.0, ay=0.1, ratio=1.0, phase=-1.5),),
+                  starts=((0.0, 0.0, 0.0),), obstacles=(Obstacle(1.05, 0.1, 0.1),),
+                  max_steps=700)
+    return sc, NMPCProblem(sc, [(0,)], horizon=10, weights=MPCWeights(detour=1.0, **weights))
+
+
+def _detours(sc: Scenario, prob: NMPCProblem, times: np.ndarray) -> np.ndarray:
+    """``(T, N, 4)``: robot 0's detoured reference at ``times`` (robot on its leader)."""
+    ph = np.array([lead.phase for lead in sc.leaders])
+    out = []
+    for t in times:
+        ref = prob._reference(t, ph)
+        pose = np.column_stack([ref[:, 0, :2], np.zeros(len(ref))])
+        out.append(prob.detour(ref, pose, prob.obst, time=t, phases=ph)[0])
+    return np.array(out)
+
+
+def test_arc_follow_gates_keep_the_even_pace_outside_slow_lobes():
+    """``arc_follow_lobe`` and ``arc_follow_min_s`` gate the follow per passage: a slow lobe
+    whose even arc is short against the leader's path in the zone follows the leader's angle
+    (the same arc as without a gate), a passage shorter than ``arc_follow_min_s`` or one whose
+    arc is not short against the path (a leader passing round the edge) keeps the even pace
+    bit for bit; with ``arc_follow = 0`` the gates change nothing."""
+    times = np.arange(10.0, 56.0, 0.2)
+    sc, even = _lobe_world(arc_follow=0.0)
+    base = _detours(sc, even, times)
+    path = reference(sc.leaders, times[:, None] + sc.dt)[0][:, 0]
+    c = np.array([sc.obstacles[0].x, sc.obstacles[0].y])
+    on = np.hypot(*(path - c).T) < 0.1 + sc.robot.radius + sc.obstacle_margin + 0.03
+    assert 100 < on.sum() < 150  # a passage of 20-30 s
+    ungated = {"arc_follow_lobe": 0.0, "arc_follow_min_s": 0.0}
+    follow = _detours(*_lobe_world(arc_follow=0.5, **ungated), times)
+    gated = _detours(*_lobe_world(arc_follow=0.5, arc_follow_lobe=0.5,
+                                          arc_follow_min_s=5.0), times)
+    np.testing.assert_array_equal(gated, follow)  # the lobe passes both gates
+    assert np.max(np.abs(follow[:, 0, :2] - base[:, 0, :2])) > 0.02
+    # the follow moves the arc nearer the leader
+    gap = [np.mean(np.sum((d[on, 0, :2] - path[on]) ** 2, axis=1)) for d in (base, follow)]
+    assert gap[1] < 0.7 * gap[0]
+    # the defaults (0.5, 5 s) let it through too
+    np.testing.assert_array_equal(_detours(*_lobe_world(arc_follow=0.5), times), follow)
+    for w in ({"arc_follow_min_s": 30.0}, {"arc_follow_lobe": 0.02}):
+        np.testing.assert_array_equal(
+            _detours(*_lobe_world(arc_follow=0.5, **{**ungated, **w}), times), base)
+    for w in ({"arc_follow_min_s": 5.0}, {"arc_follow_lobe": 0.5}, ungated):
+        np.testing.assert_array_equal(
+            _detours(*_lobe_world(arc_follow=0.0, **w), times), base)
+    # the leader on the unit circle passing 0.1 m outside the obstacle's centre: the even arc
+    # is as long as its path in the zone, so the lobe gate keeps the even pace
+    t2 = np.arange(3.0, 12.0, 0.1)
+    sc2, p_even, _, _ = _circle_world(0.9, arc_follow=0.0)
+    _, p_follow, _, _ = _circle_world(0.9, arc_follow=0.5, **ungated)
+    _, p_gated, _, _ = _circle_world(0.9, arc_follow=0.5, arc_follow_lobe=0.5,
+                                     arc_follow_min_s=0.0)
+    even2, follow2 = _detours(sc2, p_even, t2), _detours(sc2, p_follow, t2)
+    assert np.max(np.abs(follow2 - even2)) > 1e-3
+    np.testing.assert_array_equal(_detours(sc2, p_gated, t2), even2)
+
+
+@pytest.mark.parametrize("field", ["arc_follow_lobe", "arc_follow_min_s"])
+def test_arc_follow_gates_are_validated(field):
+    with pytest.raises(ValueError, match=rf"MPCWeights.{field} must be >= 0, got -0.5"):
+        MPCWeights(**{field: -0.5})
+    with pytest.raises(ValueError, match=rf"MPCWeights.{field} must be a finite number"):
+        MPCWeights(**{field: math.inf})
 
 
 def test_detour_static_lookup_equals_the_window_scan():
@@ -733,6 +805,25 @@ def test_side_room_none_takes_each_controllers_default(name, expected):
     assert agents.make(name, scenario="paper",
                        weights=MPCWeights(side_room=0.2)).problem.weights.side_room == 0.2
     assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.side_room == 0.0
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [("pso", 0.5), ("ipopt", 0.5), ("mopso", 0.0), ("ws", 0.5), ("ipopt-central", 0.5),
+     ("pso:paper", 0.0), ("mopso:paper", 0.0), ("ws:paper", 0.0)],
+)
+def test_arc_follow_none_takes_each_controllers_default(name, expected):
+    """``arc_follow=None`` (the default) resolves per controller (PSO-NMPC, WS-MOMPC and their
+    IPOPT twins follow slow lobes, MOPSO-NMPC and the paper variants do not), also in weights
+    a user passes; a number is kept, and a bare problem keeps the even pace."""
+    import agents
+
+    for weights in (None, MPCWeights(tracking=2.0)):
+        ctrl = agents.make(name, scenario="paper", weights=weights)
+        assert ctrl.problem.weights.arc_follow == expected
+    assert agents.make(name, scenario="paper",
+                       weights=MPCWeights(arc_follow=0.2)).problem.weights.arc_follow == 0.2
+    assert NMPCProblem(get_scenario("paper"), [(0,), (1,)]).weights.arc_follow == 0.0
 
 
 @pytest.mark.parametrize("bad", [-0.1, math.inf, "0.3", True])
