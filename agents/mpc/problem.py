@@ -125,9 +125,9 @@ from robotenv.leaders import LeaderParams, reference
 from robotenv.obstacles import ObstacleMotion
 from robotenv.scenario import Scenario
 
-__all__ = ["COORDINATIONS", "HEAD_ON_LANES", "PAPER_WEIGHTS", "SIDE_ROOM", "MPCWeights",
-           "NMPCProblem", "avoidance", "check_coordination", "make_blocks", "resolve_defaults",
-           "resolve_side_room"]
+__all__ = ["ARC_FOLLOW", "COORDINATIONS", "HEAD_ON_LANES", "PAPER_WEIGHTS", "SIDE_ROOM",
+           "MPCWeights", "NMPCProblem", "avoidance", "check_coordination", "make_blocks",
+           "resolve_defaults", "resolve_side_room"]
 
 LANE_FADE_BEHIND = 0.5
 """Fraction of the lane's ramp range kept once the other leader is behind (the lane ends sooner
@@ -149,7 +149,7 @@ SIDE_TIE = 0.05
 """Miss distance [m] within which two robots pass each other on the conventional side (keep
 right); beyond it on the side they already pass on (:meth:`NMPCProblem.sides`)."""
 
-_CONTROLLER_DEFAULTS = ("side_room", "head_on_lanes")
+_CONTROLLER_DEFAULTS = ("side_room", "head_on_lanes", "arc_follow")
 """The :class:`MPCWeights` fields whose ``None`` means the controller's own value."""
 
 LANE_LOOKAHEAD = 128
@@ -224,12 +224,23 @@ class MPCWeights:
     nearest its leader, where the leader will leave it, instead of trailing the moved
     reference; 0 keeps the detour over the whole zone."""
 
-    arc_follow: float = 0.0
+    arc_follow: float | None = None
     """Time scale [s] over which an arc round an obstacle's zone (:meth:`NMPCProblem._passages`)
     follows the leader's angle round the centre, i.e. the point of the edge nearest the leader,
-    instead of moving round at an even pace; near the centre, where that angle swings, the arc
-    keeps the even pace. 0 (the default) keeps the even pace everywhere; 0.5 s is measured
-    in ``docs/variants.md``."""
+    instead of moving round at an even pace, on the passages that ``arc_follow_lobe`` and
+    ``arc_follow_min_s`` let through; near the centre, where that angle swings, the arc keeps
+    the even pace. 0 keeps the even pace everywhere. ``None``: the controller's default
+    (:func:`resolve_defaults`: :data:`ARC_FOLLOW` for PSO-NMPC, WS-MOMPC and their IPOPT
+    twins, 0 for MOPSO-NMPC, the paper variants and a bare :class:`NMPCProblem`)."""
+    arc_follow_lobe: float = 0.5
+    """Gate of ``arc_follow``: only a passage whose evenly paced arc is shorter than
+    ``arc_follow_lobe`` times the leader's path through the zone (relative to the centre)
+    follows the leader's angle: a slow lobe that enters the zone, goes round inside it and
+    leaves near where it came in, on whose short arc the even pace hardly moves while the
+    robot waits at the edge; the others keep the even pace. 0 follows on every passage."""
+    arc_follow_min_s: float = 5.0
+    """Gate of ``arc_follow`` [s]: a passage of the leader through the zone shorter than this
+    keeps the even pace (too short to hold a robot for a standstill); 0 gates none."""
     pair_shrink: float = 0.0
     """Fraction in [0, 1] of the buffer beyond the safety distance that a pair's soft distance
     gives up where the two robots' references are themselves closer than the soft distance:
@@ -271,7 +282,8 @@ class MPCWeights:
 
 PAPER_WEIGHTS = MPCWeights(rate=0.0, heading=0.0, heading_lookahead=0.0, heading_gate=0.0,
                            right_hand=0.0, detour=0.0, detour_release=0.0, obstacle_hug=0.0,
-                           arc_follow=0.0, side_room=0.0, head_on_lanes=0.0)
+                           arc_follow=0.0, arc_follow_lobe=0.0, arc_follow_min_s=0.0,
+                           side_room=0.0, head_on_lanes=0.0)
 """The cost of the ``paper`` variants: position tracking (with the terminal weight F of eq. (5)),
 control effort, and the obstacle and robot zones; no rate, heading or right-hand term."""
 
@@ -285,25 +297,31 @@ HEAD_ON_LANES = 1.0
 """MOPSO-NMPC's ``MPCWeights.head_on_lanes``; the other controllers leave it off
 (``docs/robustness.md``, seventh session, ``pair``)."""
 
+ARC_FOLLOW = 0.5
+"""PSO-NMPC's and WS-MOMPC's ``MPCWeights.arc_follow`` [s] (and their IPOPT twins'), on the
+slow lobes that the gates ``arc_follow_lobe`` and ``arc_follow_min_s`` let through;
+MOPSO-NMPC leaves it off, it lost an episode on the fresh seeds (``docs/robustness.md``,
+tenth session, ``gate``)."""
+
 
 def resolve_defaults(weights: MPCWeights | None, *, side_room: float,
-                     head_on_lanes: float) -> MPCWeights:
+                     head_on_lanes: float, arc_follow: float = 0.0) -> MPCWeights:
     """``weights`` (default :class:`MPCWeights`) with the controller's values for ``None``.
 
-    The fields that each controller sets for itself (``side_room``, ``head_on_lanes``) are
-    ``None`` in :class:`MPCWeights` unless given, so weights passed to one controller do not
-    turn on another's rule.
+    The fields that each controller sets for itself (``side_room``, ``head_on_lanes``,
+    ``arc_follow``) are ``None`` in :class:`MPCWeights` unless given, so weights passed to
+    one controller do not turn on another's rule.
     """
     weights = MPCWeights() if weights is None else weights
     if not isinstance(weights, MPCWeights):
         raise ValueError(f"weights must be an agents.mpc.MPCWeights, got {type(weights).__name__}")
-    given = {"side_room": side_room, "head_on_lanes": head_on_lanes}
+    given = {"side_room": side_room, "head_on_lanes": head_on_lanes, "arc_follow": arc_follow}
     fill = {k: v for k, v in given.items() if getattr(weights, k) is None}
     return dataclasses.replace(weights, **fill) if fill else weights
 
 
 def resolve_side_room(weights: MPCWeights | None, default: float) -> MPCWeights:
-    """``weights`` with ``side_room=None`` replaced by ``default`` (``head_on_lanes``: 0)."""
+    """``weights`` with ``side_room=None`` replaced by ``default`` (the others: 0)."""
     return resolve_defaults(weights, side_room=default, head_on_lanes=0.0)
 
 
@@ -959,8 +977,9 @@ class NMPCProblem:
                             cross = (xx - ex) * (x0[i, 1] - ey) - (xy - ey) * (x0[i, 0] - ex)
                             use_ccw = cross < 0  # the ccw arc lies right of the chord
                         follow = None
-                        if self.weights.arc_follow > 0:
-                            sweep = ccw if use_ccw else ccw - 2 * math.pi
+                        sweep = ccw if use_ccw else ccw - 2 * math.pi
+                        if self.weights.arc_follow > 0 and self._follows(
+                                rel[a - 1 : b + 1], R * abs(sweep), (b - a) * dt):
                             follow = _follow_angle(th_in + sweep * frac_s, rel[a - 1 : b + 1],
                                                    R, self.weights.arc_follow / dt)
                         self._arc_sides[key] = (1.0 if use_ccw else -1.0, now - W + b, follow)
@@ -979,6 +998,23 @@ class NMPCProblem:
                     ax[i, cols] = cen[lo:hi, 0] + r_k * np.cos(th)
                     ay[i, cols] = cen[lo:hi, 1] + r_k * np.sin(th)
         return res
+
+    def _follows(self, rel: np.ndarray, arc: float, duration: float) -> bool:
+        """Whether a passage's arc follows the leader's angle (the gates of ``arc_follow``).
+
+        ``rel (L, 2)``: the leader relative to the centre from the step before it enters to
+        the step it leaves; ``arc`` [m] the evenly paced arc's length, ``duration`` [s] the
+        passage's. A passage shorter than ``arc_follow_min_s`` keeps the even pace, and so
+        does one whose arc is not shorter than ``arc_follow_lobe`` times the leader's path
+        in the zone (if ``arc_follow_lobe > 0``).
+        """
+        w = self.weights
+        if duration < w.arc_follow_min_s:
+            return False
+        if w.arc_follow_lobe > 0:
+            path = float(np.sum(np.hypot(*np.diff(rel, axis=0).T)))
+            return arc < w.arc_follow_lobe * path
+        return True
 
     @staticmethod
     def _span_data(rel: np.ndarray, lead: np.ndarray, a: int, b: int) -> tuple:
