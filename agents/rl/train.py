@@ -287,7 +287,9 @@ class TrainConfig:
     takes): the same Gaussian, sampled from a NumPy generator seeded from torch's, so the
     same distribution but not SB3's numbers; and the training env normalized by
     :class:`~agents.rl.lean_normalize.FastVecNormalize` (its step compiled: the same float64
-    statistics up to rounding). Off by default (see docs/rl.md)."""
+    statistics up to rounding). Off by default and experimental: both 15-minute trainings
+    with it collided in 4-6 of 20 evaluation episodes, which the other setups did not
+    (docs/rl.md, tenth session)."""
     bc_agent: str | None = None
     """PPO warm start: an agent of :mod:`agents` (e.g. ``"pso"``) whose demonstrations the
     policy, its critic and its ``VecNormalize`` statistics are fitted to before ``learn``
