@@ -279,8 +279,9 @@ class TrainConfig:
     """PPO with ``lean_update``: update with :func:`~agents.rl.fast_update.fast_train`, the
     forward and backward passes written out without autograd (about 1.7x less CPU per update
     for the default policy). The same algorithm and hyperparameters, not the same bits
-    (parameters within about 1e-7 of the lean update's after one update); other policies
-    keep the lean update. ``False``: the lean update, SB3's bit for bit."""
+    (parameters within about 1e-7 of the lean update's after one update); it steps Adam
+    itself (the same formula, one compiled pass), so ``fused_optimizer`` does not apply to it.
+    Other policies keep the lean update. ``False``: the lean update, SB3's bit for bit."""
     numpy_rollouts: bool = False
     """PPO with ``lean_rollouts``: the rollout's policy call in NumPy
     (:class:`~agents.rl.fast_update.NumpyRolloutPolicy`, for the policies ``fast_update``
