@@ -349,20 +349,51 @@ class LeanPPO(_sb3.PPO):
     """Stable-Baselines3 PPO whose :meth:`train` and :meth:`collect_rollouts` skip bookkeeping.
 
     Same constructor, same hyperparameters, same saved files as ``stable_baselines3.PPO``, plus
-    ``lean_rollouts`` (keyword only, default True; False collects with SB3's own rollout).
+    ``lean_rollouts`` (keyword only, default True; False collects with SB3's own rollout) and
+    ``fast_update`` (keyword only, default False; True updates with
+    :func:`agents.rl.fast_update.fast_train`, the gradients written out: the same algorithm,
+    not the same bits, for SB3's default MLP policy; other policies keep the lean update) and
+    ``numpy_rollouts`` (keyword only, default False; True runs the lean rollout's policy call
+    in NumPy, :class:`agents.rl.fast_update.NumpyRolloutPolicy`, for the same policies: the
+    same Gaussian sampled from a NumPy generator seeded from torch's, so not SB3's numbers).
     """
 
-    def __init__(self, *args: Any, lean_rollouts: bool = True, **kwargs: Any):
-        if not isinstance(lean_rollouts, bool):
-            raise ValueError(
-                f"LeanPPO lean_rollouts must be True or False, got {lean_rollouts!r}"
-            )
+    def __init__(
+        self,
+        *args: Any,
+        lean_rollouts: bool = True,
+        fast_update: bool = False,
+        numpy_rollouts: bool = False,
+        **kwargs: Any,
+    ):
+        for name, value in (("lean_rollouts", lean_rollouts), ("fast_update", fast_update),
+                            ("numpy_rollouts", numpy_rollouts)):
+            if not isinstance(value, bool):
+                raise ValueError(f"LeanPPO {name} must be True or False, got {value!r}")
         self.lean_rollouts = lean_rollouts
+        self.fast_update = fast_update
+        self.numpy_rollouts = numpy_rollouts
+        self._rollout_rng: np.random.Generator | None = None
         super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         # a plain PPO reads the saved model: it gets no attribute it does not know
-        return [*super()._excluded_save_params(), "lean_rollouts"]
+        return [*super()._excluded_save_params(), "lean_rollouts", "fast_update",
+                "numpy_rollouts", "_rollout_rng"]
+
+    def _numpy_policy(self) -> Any:
+        """The NumPy policy of ``numpy_rollouts`` for this rollout, or None (not supported).
+
+        Its generator is seeded once, from torch's (which SB3 seeds with the model's seed).
+        """
+        from agents.rl.fast_update import NumpyRolloutPolicy, fast_update_supported
+
+        if not fast_update_supported(self):
+            return None
+        if getattr(self, "_rollout_rng", None) is None:
+            seed = int(_th.randint(0, 2**62, (1,)).item())
+            self._rollout_rng = np.random.default_rng(seed)
+        return NumpyRolloutPolicy(self.policy, self._rollout_rng)
 
     def collect_rollouts(
         self, env: Any, callback: Any, rollout_buffer: Any, n_rollout_steps: int
@@ -394,6 +425,8 @@ class LeanPPO(_sb3.PPO):
         new_obs = dones = None
         # CPU: the flattened policy and NumPy Gaussian (_RolloutPolicy); else the torch calls
         fast = _RolloutPolicy(policy) if device.type == "cpu" else None
+        if fast is not None and getattr(self, "numpy_rollouts", False):
+            fast = self._numpy_policy() or fast
         cache = _Scale()
         while n_steps < n_rollout_steps:
             with th.no_grad():
@@ -470,7 +503,16 @@ class LeanPPO(_sb3.PPO):
         return True
 
     def train(self) -> None:
-        """Update the policy on the rollout buffer exactly as ``PPO.train`` does."""
+        """Update the policy on the rollout buffer exactly as ``PPO.train`` does.
+
+        With ``fast_update`` and a policy :func:`~agents.rl.fast_update.fast_update_supported`
+        accepts, :func:`~agents.rl.fast_update.fast_train` runs instead (not bit for bit).
+        """
+        if getattr(self, "fast_update", False):
+            from agents.rl.fast_update import fast_train, fast_update_supported
+
+            if fast_update_supported(self):
+                return fast_train(self)
         if not lean_update_supported(self):
             return super().train()
         th = _th

@@ -275,6 +275,22 @@ class TrainConfig:
     :class:`~agents.rl.lean_normalize.LeanVecNormalize` (SB3's ``VecNormalize`` with fewer
     NumPy wrappers; saved as a plain ``VecNormalize``). ``False`` runs SB3's own
     ``collect_rollouts`` and ``VecNormalize``."""
+    fast_update: bool = True
+    """PPO with ``lean_update``: update with :func:`~agents.rl.fast_update.fast_train`, the
+    forward and backward passes written out without autograd (about 1.7x less CPU per update
+    for the default policy). The same algorithm and hyperparameters, not the same bits
+    (parameters within about 1e-7 of the lean update's after one update); it steps Adam
+    itself (the same formula, one compiled pass), so ``fused_optimizer`` does not apply to it.
+    Other policies keep the lean update. ``False``: the lean update, SB3's bit for bit."""
+    numpy_rollouts: bool = False
+    """PPO with ``lean_rollouts``: the rollout's policy call in NumPy
+    (:class:`~agents.rl.fast_update.NumpyRolloutPolicy`, for the policies ``fast_update``
+    takes): the same Gaussian, sampled from a NumPy generator seeded from torch's, so the
+    same distribution but not SB3's numbers; and the training env normalized by
+    :class:`~agents.rl.lean_normalize.FastVecNormalize` (its step compiled: the same float64
+    statistics up to rounding). Off by default and experimental: both 15-minute trainings
+    with it collided in 4-6 of 20 evaluation episodes, which the other setups did not
+    (docs/rl.md, tenth session)."""
     bc_agent: str | None = None
     """PPO warm start: an agent of :mod:`agents` (e.g. ``"pso"``) whose demonstrations the
     policy, its critic and its ``VecNormalize`` statistics are fitted to before ``learn``
@@ -366,6 +382,14 @@ class TrainConfig:
         if not isinstance(self.lean_update, bool):
             raise ValueError(
                 f"TrainConfig.lean_update must be True or False, got {self.lean_update!r}"
+            )
+        if not isinstance(self.fast_update, bool):
+            raise ValueError(
+                f"TrainConfig.fast_update must be True or False, got {self.fast_update!r}"
+            )
+        if not isinstance(self.numpy_rollouts, bool):
+            raise ValueError(
+                f"TrainConfig.numpy_rollouts must be True or False, got {self.numpy_rollouts!r}"
             )
         if not isinstance(self.lean_rollouts, bool):
             raise ValueError(
@@ -594,6 +618,8 @@ def _make_model(config: TrainConfig, env: Any) -> Any:
     cls = _algo_class(config.algo, lean_update=config.lean_update)
     if config.algo == "ppo" and config.lean_update:
         kw["lean_rollouts"] = config.lean_rollouts
+        kw["fast_update"] = config.fast_update
+        kw["numpy_rollouts"] = config.numpy_rollouts
     model = cls(
         "MlpPolicy", env, seed=config.seed, device=config.device, verbose=config.verbose, **kw
     )
@@ -707,7 +733,9 @@ def _train(config: TrainConfig, flag: dict[str, Any]) -> TrainResult:
     )
     gamma = config.algo_kwargs.get("gamma", 0.99)
     if config.normalize:
-        if config.lean_rollouts:
+        if config.lean_rollouts and config.numpy_rollouts and config.algo == "ppo":
+            from agents.rl.lean_normalize import FastVecNormalize as normalizer
+        elif config.lean_rollouts:
             from agents.rl.lean_normalize import LeanVecNormalize as normalizer
         else:
             normalizer = VecNormalize
