@@ -318,8 +318,10 @@ class IpoptNMPC(Controller):
     _central = False
     _coordination = "priority"
     default_side_room = SIDE_ROOM
-    default_arc_follow = ARC_FOLLOW  # as PSO-NMPC's (and WS-MOMPC's, the central twin's)
     """``MPCWeights.side_room`` [m] when the weights leave it ``None``: PSO-NMPC's."""
+    default_arc_follow = ARC_FOLLOW
+    """``MPCWeights.arc_follow`` [s] when the weights leave it ``None``: PSO-NMPC's (and
+    WS-MOMPC's, the central twin's)."""
 
     def __init__(
         self,
