@@ -9,8 +9,9 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
+from _ppo_runs import Rows, training_venv  # noqa: E402  (tests/rl)
 from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
+from stable_baselines3.common.logger import Logger  # noqa: E402
 from torch.nn import functional as F  # noqa: E402
 
 import agents.rl.fast_update as fast_update_module  # noqa: E402
@@ -132,35 +133,14 @@ def test_gradients_are_autograds(case):
         np.testing.assert_allclose(stats, ref_stats, rtol=1e-5, atol=1e-7)
 
 
-class _Rows(KVWriter):
-    """Keeps the ``train/`` values of every logger dump."""
-
-    def __init__(self):
-        self.rows = []
-
-    def write(self, key_values, key_excluded, step=0):
-        row = {k: v for k, v in key_values.items() if k.startswith("train/")}
-        if row:
-            self.rows.append(row)
-
-
 def _run(hyperparams, fused, fast):
     """``UPDATES`` rollouts and updates of LeanPPO on the vector route from seed 0."""
-    venv = make_vec_env(
-        get_scenario("paper-fast").replace(max_steps=40),
-        3,
-        seed=0,
-        route="vector",
-        shaping=ShapedReward(),
-        observation="body",
-        reset_options={"start_noise": 0.1, "heading_noise": 0.3, "phase_noise": 0.3},
-    )
-    venv = LeanVecNormalize(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
+    venv = training_venv(LeanVecNormalize)
     model = LeanPPO("MlpPolicy", venv, seed=0, device="cpu", fast_update=fast,
                     **copy.deepcopy(hyperparams))
     if fused:
         _use_fused_adam(model.policy)
-    rows = _Rows()
+    rows = Rows()
     model.set_logger(Logger(folder=None, output_formats=[rows]))
     with distribution_checks(False):  # as train runs: the lean rollout
         model.learn(UPDATES * model.n_steps * venv.num_envs)

@@ -6,9 +6,10 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
+from _ppo_runs import Rows, training_venv  # noqa: E402  (tests/rl)
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
-from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
+from stable_baselines3.common.logger import Logger  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
 from agents.rl.lean_normalize import LeanVecNormalize  # noqa: E402
@@ -17,7 +18,6 @@ from agents.rl.lean_ppo import (  # noqa: E402
     lean_rollouts_supported,
     lean_update_supported,
 )
-from agents.rl.rewards import ShapedReward  # noqa: E402
 from agents.rl.train import (  # noqa: E402
     TrainConfig,
     _make_model,
@@ -25,21 +25,8 @@ from agents.rl.train import (  # noqa: E402
     distribution_checks,
 )
 from agents.rl.vec_env import make_vec_env  # noqa: E402
-from robotenv import get_scenario  # noqa: E402
 
 UPDATES = 3
-
-
-class _Rows(KVWriter):
-    """Keeps the ``train/`` values of every logger dump."""
-
-    def __init__(self):
-        self.rows = []
-
-    def write(self, key_values, key_excluded, step=0):
-        row = {k: v for k, v in key_values.items() if k.startswith("train/")}
-        if row:
-            self.rows.append(row)
 
 
 class _Steps(BaseCallback):
@@ -99,22 +86,12 @@ def _run(cls, hyperparams, fused, lean_rollouts=True, stop_at=None, checks=False
     are off unless ``checks`` (as ``train`` runs; with them on the lean rollout is not used).
     LeanPPO with ``lean_rollouts`` normalizes with ``LeanVecNormalize``, as ``train`` does.
     """
-    venv = make_vec_env(
-        get_scenario("paper-fast").replace(max_steps=40),
-        3,
-        seed=0,
-        route="vector",
-        shaping=ShapedReward(),
-        observation="body",
-        reset_options={"start_noise": 0.1, "heading_noise": 0.3, "phase_noise": 0.3},
-    )
-    normalizer = LeanVecNormalize if cls is LeanPPO and lean_rollouts else VecNormalize
-    venv = normalizer(venv, norm_obs=True, norm_reward=True, gamma=0.99, clip_obs=10.0)
+    venv = training_venv(LeanVecNormalize if cls is LeanPPO and lean_rollouts else VecNormalize)
     extra = {"lean_rollouts": lean_rollouts} if cls is LeanPPO else {}
     model = cls("MlpPolicy", venv, seed=0, device="cpu", **hyperparams, **extra)
     if fused:
         _use_fused_adam(model.policy)
-    rows = _Rows()
+    rows = Rows()
     model.set_logger(Logger(folder=None, output_formats=[rows]))
     steps = _Steps(stop_at)
     with distribution_checks(checks):
